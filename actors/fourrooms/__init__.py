@@ -1,0 +1,12 @@
+"""The four-room world of the thesis: layouts, exact graph, single and batched envs."""
+
+from .config import MODES, OBS_KINDS, RoomConfig
+from .env import FourRoomsEnv
+from .graph import ACTION_DELTAS, adjacency, distances, laplacian, optimal_steps, state_hash
+from .layout import LAYOUTS, Layout, make_layout
+from .vector import FourRoomsVectorEnv
+
+__all__ = [
+    "ACTION_DELTAS", "LAYOUTS", "MODES", "OBS_KINDS", "FourRoomsEnv", "FourRoomsVectorEnv", "Layout",
+    "RoomConfig", "adjacency", "distances", "laplacian", "make_layout", "optimal_steps", "state_hash",
+]

@@ -1,0 +1,106 @@
+"""The exact state graph of a layout, for evaluation and for hashing states.
+
+Nodes are the free cells in the layout's cell-id order (row-major). Two free
+cells are adjacent when one action moves the agent between them; bumping into
+a wall is a self-loop, which the combinatorial Laplacian ignores (it cancels in
+D - W), so it is left out of W.
+"""
+
+from __future__ import annotations
+
+from functools import lru_cache
+
+import numpy as np
+import scipy.sparse as sp
+from scipy.sparse import csgraph
+
+from .layout import Layout
+
+# Action order shared by the environments: up, down, left, right.
+ACTION_DELTAS = np.array([(-1, 0), (1, 0), (0, -1), (0, 1)], dtype=np.int64)
+
+
+def adjacency(layout: Layout) -> sp.csr_matrix:
+    """Symmetric 0/1 adjacency W (N×N, float64) of the deterministic grid graph."""
+    n, free, cid = layout.size, layout.free_flat, layout.cell_id
+    rows, cols = [], []
+    for step in (1, n):  # right and down neighbours; symmetrised below
+        nb = free + step
+        ok = cid[nb] >= 0
+        rows.append(cid[free[ok]])
+        cols.append(cid[nb[ok]])
+    r, c = np.concatenate(rows), np.concatenate(cols)
+    data = np.ones(2 * r.size)
+    w = sp.coo_matrix((data, (np.concatenate([r, c]), np.concatenate([c, r]))), shape=(layout.num_free,) * 2)
+    return w.tocsr()
+
+
+def laplacian(layout: Layout, normalized: bool = False) -> sp.csr_matrix:
+    """Combinatorial L = D - W, or the symmetric normalised I - D^-1/2 W D^-1/2."""
+    w = adjacency(layout)
+    deg = np.asarray(w.sum(axis=1)).ravel()
+    if not normalized:
+        return (sp.diags(deg) - w).tocsr()
+    inv_sqrt = sp.diags(1.0 / np.sqrt(deg))
+    return (sp.identity(layout.num_free) - inv_sqrt @ w @ inv_sqrt).tocsr()
+
+
+@lru_cache(maxsize=8)
+def _distances_cached(layout: Layout) -> np.ndarray:
+    d = csgraph.shortest_path(adjacency(layout), method="D", unweighted=True)
+    if np.isinf(d).any():
+        raise ValueError(f"layout {layout.name!r} is not connected")
+    out = d.astype(np.int32)
+    out.setflags(write=False)
+    return out
+
+
+def distances(layout: Layout) -> np.ndarray:
+    """All-pairs BFS shortest-path lengths (N×N int32, read-only) between cell ids."""
+    return _distances_cached(layout)
+
+
+def optimal_steps(layout: Layout, agent_flat: np.ndarray, goals_flat: np.ndarray) -> np.ndarray:
+    """Fewest actions from each agent cell to its nearest goal.
+
+    ``agent_flat`` is (B,) and ``goals_flat`` is (B, G), both flat cell indices.
+    """
+    d = distances(layout)
+    cid = layout.cell_id
+    a = cid[np.asarray(agent_flat)]
+    g = cid[np.asarray(goals_flat)]
+    if (a < 0).any() or (g < 0).any():
+        raise ValueError("optimal_steps: agent and goals must be free cells")
+    return d[a[:, None], g].min(axis=1)
+
+
+# --- state hashing ---------------------------------------------------------
+# splitmix64's finaliser is a bijection of uint64, so chaining it over the
+# state's integers gives a hash that is stable across processes, platforms and
+# Python's hash randomisation, and cheap to compute for a whole batch at once.
+_GOLDEN = np.uint64(0x9E3779B97F4A7C15)
+_M1 = np.uint64(0xBF58476D1CE4E5B9)
+_M2 = np.uint64(0x94D049BB133111EB)
+
+
+def _mix(x: np.ndarray) -> np.ndarray:
+    with np.errstate(over="ignore"):
+        z = x + _GOLDEN
+        z = (z ^ (z >> np.uint64(30))) * _M1
+        z = (z ^ (z >> np.uint64(27))) * _M2
+        return z ^ (z >> np.uint64(31))
+
+
+def state_hash(size: int, agent_flat, goals_flat) -> np.ndarray:
+    """Stable 64-bit hash of (grid size, agent cell, set of goal cells).
+
+    ``agent_flat``: (B,) flat cell indices; ``goals_flat``: (B, G). The goal
+    order does not matter. Returns (B,) uint64.
+    """
+    agent = np.asarray(agent_flat, dtype=np.uint64).reshape(-1)
+    goals = np.sort(np.asarray(goals_flat, dtype=np.uint64).reshape(agent.size, -1), axis=1)
+    h = _mix(np.full(agent.shape, size, dtype=np.uint64))
+    h = _mix(h ^ agent)
+    for j in range(goals.shape[1]):
+        h = _mix(h ^ goals[:, j])
+    return h

@@ -1,0 +1,1 @@
+"""The learner: TRPO/TRHPO trust-region updates and the weight broadcast (not built yet)."""

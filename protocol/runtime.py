@@ -1,0 +1,59 @@
+"""What every process main loop needs: structured log lines and a stop signal."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import sys
+import threading
+import time
+from typing import Any, TextIO
+
+
+class EventLog:
+    """Structured log lines on stdout: one JSON object per line.
+
+    Every line has ``ts`` (unix seconds), ``proc`` (the process name) and
+    ``event``; the other keys depend on the event.
+    """
+
+    def __init__(self, proc: str, stream: TextIO | None = None):
+        self.proc = proc
+        self._stream = stream or sys.stdout
+        self._lock = threading.Lock()
+
+    def __call__(self, event: str, **fields: Any) -> None:
+        line = json.dumps({"ts": round(time.time(), 3), "proc": self.proc, "event": event, **fields},
+                          default=str, separators=(",", ":"))
+        with self._lock:
+            self._stream.write(line + "\n")
+            self._stream.flush()
+
+
+class StopSignal:
+    """Set by SIGTERM or SIGINT; main loops wait on it instead of sleeping."""
+
+    def __init__(self, signals=(signal.SIGTERM, signal.SIGINT)):
+        self._event = threading.Event()
+        self.received: str | None = None
+        for sig in signals:
+            signal.signal(sig, self._handle)
+
+    def _handle(self, signum, _frame) -> None:
+        self.received = signal.Signals(signum).name
+        self._event.set()
+
+    def set(self) -> None:
+        self._event.set()
+
+    def is_set(self) -> bool:
+        return self._event.is_set()
+
+    def wait(self, timeout: float | None = None) -> bool:
+        return self._event.wait(timeout)
+
+
+def incarnation() -> int:
+    """A fresh 63-bit id for this start of a process."""
+    return int.from_bytes(os.urandom(8), "little") >> 1

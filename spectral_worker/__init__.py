@@ -1,0 +1,1 @@
+"""The spectral worker: learns Laplacian eigenfunctions from the state-graph stream (not built yet)."""
