@@ -1,0 +1,56 @@
+"""Shared output of the benchmarks: a printed table and bench/results/<name>.json."""
+
+from __future__ import annotations
+
+import json
+import operator
+import os
+import platform
+import shlex
+import sys
+from pathlib import Path
+
+RESULTS = Path(__file__).resolve().parent / "results"
+_OPS = {">=": operator.ge, "<=": operator.le, ">": operator.gt, "<": operator.lt}
+
+
+def pin_to_one_core() -> int:
+    """Run this process on a single CPU so 'per core' figures mean what they say."""
+    cpu = min(os.sched_getaffinity(0))
+    os.sched_setaffinity(0, {cpu})
+    return cpu
+
+
+def target(figure: str, op: str, value: float) -> dict:
+    return {"figure": figure, "op": op, "value": value}
+
+
+def write(name: str, figures: dict[str, float], targets: list[dict], rows: list[list], header: list[str]) -> dict:
+    """Print ``rows`` under ``header`` and the targets, and write the results file."""
+    widths = [max(len(str(h)), *(len(_fmt(r[i])) for r in rows)) for i, h in enumerate(header)]
+    print("  ".join(str(h).rjust(w) for h, w in zip(header, widths)))
+    for r in rows:
+        print("  ".join(_fmt(v).rjust(w) for v, w in zip(r, widths)))
+    checked = []
+    for t in targets:
+        met = bool(_OPS[t["op"]](figures[t["figure"]], t["value"]))
+        checked.append({**t, "met": met})
+        print(f"target {t['figure']} {t['op']} {t['value']:,}: {_fmt(figures[t['figure']])} "
+              f"{'met' if met else 'NOT MET'}")
+    result = {
+        "command": " ".join(["python", *map(shlex.quote, sys.argv)]),
+        "machine": {"python": platform.python_version(), "cpus": os.cpu_count(), "platform": platform.platform()},
+        "figures": figures,
+        "targets": checked,
+    }
+    RESULTS.mkdir(parents=True, exist_ok=True)
+    path = RESULTS / f"{name}.json"
+    path.write_text(json.dumps(result, indent=2) + "\n")
+    print(f"wrote {path}")
+    return result
+
+
+def _fmt(v) -> str:
+    if isinstance(v, float):
+        return f"{v:,.3f}" if abs(v) < 100 else f"{v:,.0f}"
+    return f"{v:,}" if isinstance(v, int) else str(v)
