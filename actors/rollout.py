@@ -1,0 +1,144 @@
+"""Acting with the hierarchical policy in a batched env (call-and-return options).
+
+The gate picks an option at the first step of every episode and every τ-th
+step after that (fixed termination); between decisions the chosen option acts.
+Every step records what the learner needs: the option, whether the step was a
+decision, log π_g(o | s) at decisions and log π(a | s, o), all from the
+behaviour policy. Used by the in-process trainer and by the actor process.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, fields
+
+import numpy as np
+import torch
+
+from protocol.messages import TrajectoryChunk
+
+from .fourrooms import FourRoomsVectorEnv
+
+
+@dataclass
+class Rollout:
+    """T steps of B envs; arrays are (T, B) unless noted (see TrajectoryChunk)."""
+
+    obs: np.ndarray  # (T, B, *O)
+    actions: np.ndarray
+    options: np.ndarray
+    decisions: np.ndarray
+    rewards: np.ndarray
+    terminated: np.ndarray
+    truncated: np.ndarray
+    logp_action: np.ndarray
+    logp_option: np.ndarray
+    bootstrap_obs: np.ndarray  # (B, *O)
+    bootstrap_option: np.ndarray  # (B,)
+    bootstrap_decision: np.ndarray  # (B,)
+    episodes: dict = field(default_factory=dict)  # finished episodes: "r", "l", "optimal_steps" arrays
+
+    def to_chunk(self, actor_id: str, incarnation: int, seq: int, policy_version: int) -> TrajectoryChunk:
+        arrays = {f.name: getattr(self, f.name) for f in fields(self) if f.name != "episodes"}
+        return TrajectoryChunk(actor_id=actor_id, incarnation=incarnation, seq=seq,
+                               policy_version=policy_version, **arrays)
+
+    @classmethod
+    def from_chunk(cls, chunk: TrajectoryChunk) -> Rollout:
+        return cls(**{f.name: getattr(chunk, f.name) for f in fields(cls) if f.name != "episodes"})
+
+    @staticmethod
+    def concat(parts: list[Rollout]) -> Rollout:
+        """Join rollouts of the same length side by side along the env axis."""
+        out = {}
+        for f in fields(Rollout):
+            if f.name == "episodes":
+                continue
+            axis = 0 if f.name.startswith("bootstrap") else 1
+            out[f.name] = np.concatenate([getattr(p, f.name) for p in parts], axis=axis)
+        eps = {k: np.concatenate([p.episodes.get(k, np.zeros(0)) for p in parts]) for k in ("r", "l", "optimal_steps")}
+        return Rollout(**out, episodes=eps)
+
+
+def sample_categorical(rng: np.random.Generator, logp: torch.Tensor) -> np.ndarray:
+    """One draw per row of (B, n) log-probabilities, by inverse CDF with numpy's RNG."""
+    probs = logp.exp().double().numpy()
+    cdf = np.cumsum(probs, axis=1)
+    u = rng.random(probs.shape[0]) * cdf[:, -1]
+    return np.minimum((cdf < u[:, None]).sum(axis=1), probs.shape[1] - 1)
+
+
+class HierarchicalActor:
+    """Steps ``env`` with ``model`` (a protocol.models.HierarchicalPolicy)."""
+
+    def __init__(self, env: FourRoomsVectorEnv, model, option_duration: int, seed: int):
+        if option_duration < 1:
+            raise ValueError(f"option_duration must be >= 1, got {option_duration}")
+        self.env, self.model, self.tau = env, model, option_duration
+        self.rng = np.random.default_rng(seed)
+        b = env.num_envs
+        self.obs, _ = env.reset(seed=seed)
+        self.option = np.zeros(b, dtype=np.int64)
+        self.age = np.zeros(b, dtype=np.int64)  # steps since the last decision
+        self.fresh = np.ones(b, dtype=bool)  # next step starts an episode
+
+    def next_is_decision(self) -> np.ndarray:
+        return self.fresh | (self.age >= self.tau)
+
+    @torch.no_grad()
+    def step(self) -> dict:
+        """One step of every env; returns that step's record and the env's info."""
+        b = self.env.num_envs
+        rows = np.arange(b)
+        x = self.model.preprocess(self.obs)
+        decision = self.next_is_decision()
+        logp_option = np.zeros(b, dtype=np.float32)
+        if decision.any():
+            gate = self.model.gate_logp(x[torch.from_numpy(decision)])
+            chosen = sample_categorical(self.rng, gate)
+            self.option[decision] = chosen
+            self.age[decision] = 0
+            logp_option[decision] = gate[torch.arange(len(chosen)), torch.from_numpy(chosen)].numpy()
+        act_logp = self.model.option_logp(x)[torch.from_numpy(rows), torch.from_numpy(self.option)]
+        actions = sample_categorical(self.rng, act_logp)
+        logp_action = act_logp[torch.from_numpy(rows), torch.from_numpy(actions)].numpy()
+        record = {"obs": self.obs, "actions": actions, "options": self.option.copy(), "decisions": decision,
+                  "logp_action": logp_action, "logp_option": logp_option}
+        self.obs, rewards, term, trunc, info = self.env.step(actions)
+        self.age += 1
+        self.fresh = term | trunc
+        record.update(rewards=rewards, terminated=term, truncated=trunc, info=info)
+        return record
+
+    def collect(self, steps: int) -> Rollout:
+        """``steps`` steps of every env as a Rollout."""
+        keys = ("obs", "actions", "options", "decisions", "rewards", "terminated", "truncated",
+                "logp_action", "logp_option")
+        trace = {k: [] for k in keys}
+        episodes = {"r": [], "l": [], "optimal_steps": []}
+        for _ in range(steps):
+            rec = self.step()
+            for k in keys:
+                trace[k].append(rec[k])
+            info = rec["info"]
+            if "episode" in info:
+                done = info["_episode"]
+                for k in episodes:
+                    episodes[k].append(info["episode"][k][done])
+        arrays = {k: np.stack(v) for k, v in trace.items()}
+        return Rollout(**arrays, bootstrap_obs=self.obs.copy(), bootstrap_option=self.option.copy(),
+                       bootstrap_decision=self.next_is_decision(),
+                       episodes={k: np.concatenate(v) if v else np.zeros(0) for k, v in episodes.items()})
+
+    # checkpointing ----------------------------------------------------------
+    def state(self) -> dict:
+        env = self.env
+        return {"rng": self.rng.bit_generator.state, "obs": self.obs, "option": self.option, "age": self.age,
+                "fresh": self.fresh, "env_rng": env._np_random.bit_generator.state, "agent": env._agent,
+                "goals": env._goals, "t": env._t, "opt": env._opt}
+
+    def load_state(self, state: dict) -> None:
+        env = self.env
+        self.rng.bit_generator.state = state["rng"]
+        env._np_random.bit_generator.state = state["env_rng"]
+        self.obs, self.option, self.age, self.fresh = (np.array(state[k]) for k in ("obs", "option", "age", "fresh"))
+        env._agent[:], env._goals[:], env._t[:], env._opt[:] = state["agent"], state["goals"], state["t"], state["opt"]

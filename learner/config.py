@@ -1,0 +1,78 @@
+"""All hyperparameters of a training run, in one dataclass."""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+ALGOS = ("trpo", "trhpo")
+KL_BOUNDS = ("plain", "adaptive")
+
+
+@dataclass
+class TrainConfig:
+    # environment
+    size: int | None = 16
+    mode: str = "stochastic"
+    obs: str = "onehot"
+    layout: str = "thesis"
+    max_steps: int | None = None  # episode step limit; None: the env's default (10 × free cells)
+    # algorithm
+    algo: str = "trhpo"
+    options: int = 4  # k; TRPO uses one
+    option_duration: int = 8  # τ: the gate decides every τ steps
+    mi_weight: float = 0.05  # λ on Î(O; X)
+    max_kl: float = 0.01  # δ of each option (and of TRPO's policy)
+    gate_max_kl: float | None = None  # δ_g; None: same as max_kl
+    kl_bound: str = "plain"  # plain: mean KL_o over o's states; adaptive: E_s[π_g(o|s) KL_o(s)]
+    damping: float = 0.1
+    cg_iters: int = 10
+    max_backtracks: int = 10
+    gamma: float = 0.99
+    gae_lambda: float = 0.95
+    value_lr: float = 1e-3
+    value_epochs: int = 5
+    value_minibatch: int = 2048
+    hidden: tuple[int, ...] = (64, 64)
+    channels: int = 16
+    # run
+    num_envs: int = 64
+    batch_steps: int = 16384  # env steps per update (num_envs × rollout length)
+    total_steps: int = 1_000_000
+    eval_every: int = 5  # updates between evaluations
+    eval_episodes: int = 256
+    seed: int = 0
+    threads: int = 2  # torch threads of this process
+
+    def __post_init__(self) -> None:
+        if self.algo not in ALGOS:
+            raise ValueError(f"algo must be one of {', '.join(ALGOS)}; got {self.algo!r}")
+        if self.kl_bound not in KL_BOUNDS:
+            raise ValueError(f"kl_bound must be one of {', '.join(KL_BOUNDS)}; got {self.kl_bound!r}")
+        if self.algo == "trpo":
+            self.options = 1
+        checks = {
+            "options": self.options >= 1, "option_duration": self.option_duration >= 1,
+            "mi_weight": self.mi_weight >= 0, "max_kl": self.max_kl > 0,
+            "gate_max_kl": self.gate_max_kl is None or self.gate_max_kl > 0,
+            "gamma": 0 < self.gamma <= 1, "gae_lambda": 0 <= self.gae_lambda <= 1,
+            "num_envs": self.num_envs >= 1, "threads": self.threads >= 1, "eval_every": self.eval_every >= 1,
+            "batch_steps": self.batch_steps >= self.num_envs and self.batch_steps % self.num_envs == 0,
+            "total_steps": self.total_steps >= self.batch_steps, "eval_episodes": self.eval_episodes >= 1,
+        }
+        bad = [name for name, ok in checks.items() if not ok]
+        if bad:
+            raise ValueError(f"invalid setting(s): {', '.join(f'{b}={getattr(self, b)!r}' for b in bad)}"
+                             " (batch_steps must be a multiple of num_envs and <= total_steps)")
+
+    @property
+    def rollout_length(self) -> int:
+        return self.batch_steps // self.num_envs
+
+    @property
+    def delta_gate(self) -> float:
+        return self.max_kl if self.gate_max_kl is None else self.gate_max_kl
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d["hidden"] = list(self.hidden)
+        return d

@@ -1,0 +1,154 @@
+"""``python -m learner.local``: train TRPO or TRHPO in one process.
+
+Writes to ``--out``: config.json, curve.csv / curve.json (one row per
+evaluation), curve.png and checkpoint.pt (atomic, after every evaluation);
+``--resume`` continues from that checkpoint.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+from pathlib import Path
+
+from actors.fourrooms import LAYOUTS, MODES, OBS_KINDS
+
+from . import checkpoint
+from .config import ALGOS, KL_BOUNDS, TrainConfig
+from .curves import plot_curves, write_curve
+from .trainer import Trainer
+
+SHOWN = ("mi", "usage_entropy", "gate.kl", "value_loss")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    d = TrainConfig()
+    p = argparse.ArgumentParser(prog="python -m learner.local", description=__doc__.split("\n\n")[0],
+                                formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    env = p.add_argument_group("environment")
+    env.add_argument("--size", type=int, default=d.size)
+    env.add_argument("--mode", choices=MODES, default=d.mode)
+    env.add_argument("--obs", choices=OBS_KINDS, default=d.obs)
+    env.add_argument("--layout", choices=LAYOUTS, default=d.layout)
+    env.add_argument("--max-steps", type=int, default=d.max_steps, help="episode step limit (default 10 x free cells)")
+    alg = p.add_argument_group("algorithm")
+    alg.add_argument("--algo", choices=ALGOS, default=d.algo)
+    alg.add_argument("--options", type=int, default=d.options, help="k, number of options (TRHPO)")
+    alg.add_argument("--option-duration", type=int, default=d.option_duration, help="tau, steps between gate decisions")
+    alg.add_argument("--mi-weight", type=float, default=d.mi_weight, help="lambda, weight of the mutual information")
+    alg.add_argument("--max-kl", type=float, default=d.max_kl, help="delta, KL bound of each option / TRPO's policy")
+    alg.add_argument("--gate-max-kl", type=float, default=d.gate_max_kl, help="delta_g (default: --max-kl)")
+    alg.add_argument("--kl-bound", choices=KL_BOUNDS, default=d.kl_bound)
+    alg.add_argument("--gamma", type=float, default=d.gamma)
+    alg.add_argument("--gae-lambda", type=float, default=d.gae_lambda)
+    alg.add_argument("--damping", type=float, default=d.damping)
+    alg.add_argument("--value-lr", type=float, default=d.value_lr)
+    alg.add_argument("--value-epochs", type=int, default=d.value_epochs)
+    alg.add_argument("--hidden", type=int, nargs="+", default=list(d.hidden))
+    run = p.add_argument_group("run")
+    run.add_argument("--num-envs", type=int, default=d.num_envs)
+    run.add_argument("--batch-steps", type=int, default=d.batch_steps, help="env steps per update")
+    run.add_argument("--total-steps", type=int, default=d.total_steps)
+    run.add_argument("--eval-every", type=int, default=d.eval_every, help="updates between evaluations")
+    run.add_argument("--eval-episodes", type=int, default=d.eval_episodes)
+    run.add_argument("--seed", type=int, default=d.seed)
+    run.add_argument("--threads", type=int, default=d.threads, help="torch threads")
+    run.add_argument("--out", type=Path, default=None, help="output folder (default runs/local-<algo>-<seed>)")
+    run.add_argument("--resume", action="store_true", help="continue from <out>/checkpoint.pt")
+    run.add_argument("--target-success", type=float, default=None, help="stop once evaluation reaches this success rate")
+    return p
+
+
+def config_from(args: argparse.Namespace) -> TrainConfig:
+    names = TrainConfig.__dataclass_fields__
+    values = {k: v for k, v in vars(args).items() if k in names}
+    values["hidden"] = tuple(values["hidden"])
+    return TrainConfig(**values)
+
+
+class Progress:
+    """A one-line bar on a terminal, one line per update otherwise."""
+
+    def __init__(self, total: int, stream=sys.stdout):
+        self.total, self.stream, self.start = total, stream, time.perf_counter()
+        self.tty = stream.isatty()
+        self.last_eval: dict = {}
+
+    def show(self, stats: dict) -> None:
+        done = stats["env_steps"] / self.total
+        rate = stats["env_steps_run"] / max(time.perf_counter() - self.start, 1e-9)
+        bar = "#" * int(24 * min(done, 1)) + "-" * (24 - int(24 * min(done, 1)))
+        ev = self.last_eval
+        figures = " ".join(f"{k}={stats[k]:.3g}" for k in SHOWN if k in stats)
+        evs = f"succ={ev['success_rate']:.2f} steps/opt={ev['ratio_to_optimal']:.2f} " if ev else ""
+        line = (f"[{bar}] {100 * done:5.1f}% {stats['env_steps']:,} steps {rate:,.0f}/s "
+                f"upd {stats['update_index']} {evs}{figures}")
+        self.stream.write(("\r" + line + " " * 4) if self.tty else line + "\n")
+        self.stream.flush()
+
+    def close(self) -> None:
+        if self.tty:
+            self.stream.write("\n")
+
+
+def train(cfg: TrainConfig, out: Path, resume: bool = False, target_success: float | None = None,
+          stream=sys.stdout) -> Trainer:
+    trainer = Trainer(cfg)
+    ckpt = out / "checkpoint.pt"
+    if resume:
+        if not ckpt.exists():
+            raise FileNotFoundError(f"--resume: no checkpoint at {ckpt}")
+        trainer.load_state_dict(checkpoint.load(ckpt))
+        print(f"resumed from {ckpt} at update {trainer.updates}, {trainer.env_steps:,} env steps", file=stream)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "config.json").write_text(json.dumps(cfg.to_dict(), indent=1) + "\n")
+    progress = Progress(cfg.total_steps, stream)
+    start_steps = trainer.env_steps
+    while trainer.env_steps + cfg.batch_steps <= cfg.total_steps:
+        stats = trainer.train_update()
+        stats["env_steps_run"] = trainer.env_steps - start_steps
+        last = trainer.env_steps + cfg.batch_steps > cfg.total_steps
+        if trainer.updates % cfg.eval_every == 0 or last:
+            row = {"update": trainer.updates, "env_steps": trainer.env_steps, **trainer.evaluate(),
+                   **{k: stats[k] for k in ("mi", "h_o", "h_o_given_x", "usage_entropy", "value_loss",
+                                            "kl_hier", "kl_hier_bound", "train_success") if k in stats}}
+            trainer.curve.append(row)
+            progress.last_eval = row
+            write_curve(out, trainer.curve)
+            checkpoint.save(ckpt, trainer.state_dict())
+            if target_success is not None and row["success_rate"] >= target_success:
+                progress.show(stats)
+                break
+        progress.show(stats)
+    progress.close()
+    if trainer.curve:
+        plot_curves(out / "curve.png", {cfg.algo: trainer.curve},
+                    f"{cfg.algo} on {cfg.layout} n={cfg.size} {cfg.mode} ({cfg.obs})")
+    return trainer
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        cfg = config_from(args)
+    except ValueError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    out = args.out or Path("runs") / f"local-{cfg.algo}-{cfg.seed}"
+    try:
+        trainer = train(cfg, out, args.resume, args.target_success)
+    except (ValueError, FileNotFoundError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    final = trainer.curve[-1] if trainer.curve else {}
+    print(json.dumps({"out": str(out), "updates": trainer.updates, "env_steps": trainer.env_steps,
+                      **{k: final[k] for k in ("success_rate", "ratio_to_optimal", "mi", "usage_entropy") if k in final},
+                      "acting_s": round(trainer.timers.acting, 2), "updating_s": round(trainer.timers.updating, 2)}))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,187 @@
+"""One TRHPO update (and TRPO, its one-option special case), plain code over tensors.
+
+An update (design notes §1, "One update"):
+
+1. advantages from the current values: per-step option advantages, and
+   segment-level gate advantages over the τ-step segments;
+2. a trust-region step for the gate: importance-sampled surrogate over the
+   decision steps plus λ·Î, mean KL over decision states ≤ δ_g;
+3. for each option in turn, with the parameters updated so far: surrogate over
+   that option's own steps plus λ·Î, KL bound plain or adaptive ≤ δ;
+4. the values fitted by regression, separately.
+
+TRPO is the same with k = 1, no gate step and λ = 0: a single trust-region
+step with plain GAE.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from .advantages import gate_gae, normalise, option_gae
+from .config import TrainConfig
+from .information import categorical_kl, hierarchical_kl, mutual_information
+from .trust_region import StepResult, TrustRegionConfig, slices_of, trust_region_step
+
+
+@dataclass
+class Batch:
+    """A rollout flattened to N = T·B steps, as tensors, with its advantages."""
+
+    x: torch.Tensor  # (N, ...) network input
+    actions: torch.Tensor  # (N,)
+    options: torch.Tensor  # (N,)
+    decisions: torch.Tensor  # (N,) bool
+    logp_action: torch.Tensor  # (N,) behaviour log π(a | s, o)
+    logp_option: torch.Tensor  # (N,) behaviour log π_g(o | s) at decisions
+    adv_option: torch.Tensor  # (N,)
+    ret_option: torch.Tensor  # (N,)
+    adv_gate: torch.Tensor  # (N,), meaningful at decisions
+    ret_gate: torch.Tensor  # (N,)
+
+
+def make_batch(model, rollout, cfg: TrainConfig) -> Batch:
+    t_len, b = rollout.actions.shape
+    x = model.preprocess(rollout.obs.reshape(t_len * b, *rollout.obs.shape[2:]))
+    with torch.no_grad():
+        v = model.value(x).reshape(t_len, b, -1).double().numpy()
+        vb = model.value(model.preprocess(rollout.bootstrap_obs)).double().numpy()
+    opts = rollout.options
+    v_gate, v_opt = v[..., 0], np.take_along_axis(v[..., 1:], opts[..., None], axis=2)[..., 0]
+    boot_opt = vb[np.arange(b), 1 + rollout.bootstrap_option]
+    hier = cfg.algo == "trhpo"
+    decisions = rollout.decisions if hier else np.zeros_like(rollout.decisions)
+    boot = np.where(rollout.bootstrap_decision & hier, vb[:, 0], boot_opt)
+    adv_o, ret_o = option_gae(rollout.rewards, rollout.terminated, rollout.truncated, decisions, v_opt, v_gate,
+                              boot, cfg.gamma, cfg.gae_lambda)
+    adv_g, ret_g = gate_gae(rollout.rewards, rollout.terminated, rollout.truncated, rollout.decisions, v_gate,
+                            np.where(rollout.bootstrap_decision, vb[:, 0], boot_opt), cfg.gamma, cfg.gae_lambda)
+    t = lambda a, dtype=torch.float32: torch.as_tensor(np.ascontiguousarray(a).reshape(-1)).to(dtype)  # noqa: E731
+    return Batch(x=x, actions=t(rollout.actions, torch.long), options=t(opts, torch.long),
+                 decisions=t(rollout.decisions, torch.bool), logp_action=t(rollout.logp_action),
+                 logp_option=t(rollout.logp_option), adv_option=t(adv_o), ret_option=t(ret_o),
+                 adv_gate=t(adv_g), ret_gate=t(ret_g))
+
+
+def _taken(logp: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
+    """(N, k, A) → (N, k): log-prob of each step's action under every option."""
+    return logp.gather(2, actions.view(-1, 1, 1).expand(-1, logp.shape[1], 1)).squeeze(2)
+
+
+def _step_stats(prefix: str, r: StepResult, n: int) -> dict:
+    return {f"{prefix}.accepted": float(r.accepted), f"{prefix}.gain": r.surrogate_gain, f"{prefix}.kl": r.kl,
+            f"{prefix}.backtracks": r.backtracks, f"{prefix}.samples": n}
+
+
+def gate_step(model, batch: Batch, opt_taken: torch.Tensor, gate_old: torch.Tensor, cfg, tr) -> dict:
+    dec = batch.decisions
+    xd, od = batch.x[dec], batch.options[dec]
+    adv = torch.as_tensor(normalise(batch.adv_gate[dec].numpy()))
+    old_d = gate_old[dec]
+
+    def surrogate():
+        g = model.gate_logp(batch.x)
+        ratio = torch.exp(g[dec].gather(1, od[:, None]).squeeze(1) - batch.logp_option[dec])
+        return (ratio * adv).mean() + cfg.mi_weight * mutual_information(g, opt_taken).mi
+
+    def kl():
+        return categorical_kl(old_d, model.gate_logp(xd)).mean()
+
+    result = trust_region_step(slices_of(model.gate.member_parameters(0)), surrogate, kl,
+                               TrustRegionConfig(cfg.delta_gate, cfg.damping, cfg.cg_iters, 0.5, cfg.max_backtracks))
+    return _step_stats("gate", result, int(dec.sum()))
+
+
+def option_step(model, o: int, batch: Batch, gate_now: torch.Tensor, opt_old: torch.Tensor, cfg, tr) -> dict:
+    mine = batch.options == o
+    n = int(mine.sum())
+    if n == 0:
+        return _step_stats(f"option{o}", StepResult(False, 0.0, 0.0, 0.0, 0, 0.0), 0)
+    adv = torch.as_tensor(normalise(batch.adv_option[mine].numpy()))
+    acts = batch.actions
+    with torch.no_grad():
+        others = _taken(model.option_logp(batch.x), acts)  # after the previous options' steps
+    column = torch.arange(others.shape[1]) == o
+    x_mine, old_mine = batch.x[mine], opt_old[mine, o]
+    use_mi = cfg.mi_weight > 0 and model.k > 1
+
+    def surrogate():
+        if use_mi:
+            lp = model.option_logp(batch.x, o).gather(1, acts[:, None]).squeeze(1)
+            mi = mutual_information(gate_now, torch.where(column, lp[:, None], others)).mi
+            lp_mine = lp[mine]
+        else:
+            mi = 0.0
+            lp_mine = model.option_logp(x_mine, o).gather(1, acts[mine][:, None]).squeeze(1)
+        ratio = torch.exp(lp_mine - batch.logp_action[mine])
+        return (ratio * adv).mean() + cfg.mi_weight * mi
+
+    if cfg.kl_bound == "adaptive":
+        weight = gate_now[:, o].exp()
+
+        def kl():
+            return (weight * categorical_kl(opt_old[:, o], model.option_logp(batch.x, o))).mean()
+    else:
+        def kl():
+            return categorical_kl(old_mine, model.option_logp(x_mine, o)).mean()
+
+    result = trust_region_step(slices_of(model.options.member_parameters(o)), surrogate, kl, tr)
+    return _step_stats(f"option{o}", result, n)
+
+
+def fit_values(model, optimiser, batch: Batch, cfg: TrainConfig, generator: torch.Generator) -> float:
+    """Regress V(s, o_t) on option returns and V_g(s) on gate returns (decision steps)."""
+    n = batch.x.shape[0]
+    dec = batch.decisions.float()
+    losses = []
+    for _ in range(cfg.value_epochs):
+        for idx in torch.randperm(n, generator=generator).split(cfg.value_minibatch):
+            v = model.value(batch.x[idx])
+            v_opt = v.gather(1, 1 + batch.options[idx, None]).squeeze(1)
+            loss = ((v_opt - batch.ret_option[idx]) ** 2).mean()
+            if cfg.algo == "trhpo":
+                w = dec[idx]
+                loss = loss + (w * (v[:, 0] - batch.ret_gate[idx]) ** 2).sum() / w.sum().clamp_min(1)
+            optimiser.zero_grad()
+            loss.backward()
+            optimiser.step()
+            losses.append(loss.item())
+    return float(np.mean(losses))
+
+
+def update(model, value_optimiser, rollout, cfg: TrainConfig, generator: torch.Generator) -> dict:
+    """One full update from a rollout; returns the logged figures."""
+    batch = make_batch(model, rollout, cfg)
+    tr = TrustRegionConfig(cfg.max_kl, cfg.damping, cfg.cg_iters, 0.5, cfg.max_backtracks)
+    with torch.no_grad():
+        gate_old = model.gate_logp(batch.x)
+        opt_old = model.option_logp(batch.x)
+    stats: dict = {}
+    if cfg.algo == "trhpo" and model.k > 1:
+        stats.update(gate_step(model, batch, _taken(opt_old, batch.actions), gate_old, cfg, tr))
+    with torch.no_grad():
+        gate_now = model.gate_logp(batch.x)
+    for o in range(model.k):
+        stats.update(option_step(model, o, batch, gate_now, opt_old, cfg, tr))
+    stats["value_loss"] = fit_values(model, value_optimiser, batch, cfg, generator)
+    stats.update(diagnostics(model, batch, gate_old, opt_old))
+    return stats
+
+
+@torch.no_grad()
+def diagnostics(model, batch: Batch, gate_old, opt_old) -> dict:
+    gate_new, opt_new = model.gate_logp(batch.x), model.option_logp(batch.x)
+    info = mutual_information(gate_new, _taken(opt_new, batch.actions))
+    lhs, rhs = hierarchical_kl(gate_old, gate_new, opt_old, opt_new)
+    usage = torch.bincount(batch.options, minlength=model.k).double() / batch.options.numel()
+    ent = lambda lp: -(lp.exp() * lp).sum(-1).mean().item()  # noqa: E731
+    out = {"mi": info.mi.item(), "h_o": info.h_o.item(), "h_o_given_x": info.h_o_given_x.item(),
+           "kl_hier": lhs.mean().item(), "kl_hier_bound": rhs.mean().item(),
+           "usage_entropy": float(-(usage[usage > 0] * usage[usage > 0].log()).sum()),
+           "entropy_option": ent(opt_new.gather(1, batch.options.view(-1, 1, 1).expand(-1, 1, opt_new.shape[2])).squeeze(1)),
+           "entropy_gate": ent(gate_new)}
+    out.update({f"usage{o}": float(u) for o, u in enumerate(usage)})
+    return out

@@ -1,0 +1,174 @@
+"""The networks whose weights travel on the wire, built from a ModelSpec.
+
+Importing this module imports torch; ``import protocol`` alone does not.
+
+``hierarchical`` is the policy of TRHPO (and, with one option, of TRPO):
+
+- a gate π_g(o | s): one network with k logits;
+- k option policies π(a | s, o): k networks of the same shape, held as one
+  *ensemble* whose parameters have a leading member axis, so all options run
+  in one batched call and a trust-region step can update exactly one member;
+- values: one network with k + 1 outputs, V_g(s) then V(s, o) for each o.
+
+Encoders: an MLP over ``coords`` (scaled to [0, 1]) or flattened ``onehot``
+planes, a small CNN over ``rgb`` frames (grouped convolutions, one group per
+member). Hidden layers use tanh, as TRPO's reference networks do.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import torch
+from torch import nn
+
+from .messages import ModelSpec, Weights
+
+NUM_ACTIONS = 4
+
+
+def policy_spec(obs: str, obs_shape, size: int, options: int = 4, hidden=(64, 64), channels: int = 16) -> ModelSpec:
+    return ModelSpec(arch="hierarchical", params={
+        "obs": obs, "obs_shape": [int(d) for d in obs_shape], "size": int(size), "options": int(options),
+        "actions": NUM_ACTIONS, "hidden": [int(h) for h in hidden], "channels": int(channels)})
+
+
+class EnsembleLinear(nn.Module):
+    """m independent linear layers: (B, m, in) → (B, m, out)."""
+
+    def __init__(self, members: int, d_in: int, d_out: int, gain: float = 1.0):
+        super().__init__()
+        w = torch.empty(members, d_in, d_out)
+        for i in range(members):
+            nn.init.orthogonal_(w[i].T, gain=gain)
+        self.weight = nn.Parameter(w)
+        self.bias = nn.Parameter(torch.zeros(members, d_out))
+
+    def forward(self, x: torch.Tensor, member: int | None = None) -> torch.Tensor:
+        if member is None:
+            return torch.einsum("bmi,mio->bmo", x, self.weight) + self.bias
+        return x @ self.weight[member] + self.bias[member]
+
+
+class EnsembleNet(nn.Module):
+    """m networks of one shape over the same observations.
+
+    ``forward(x)`` gives (B, m, out); ``forward(x, member=j)`` runs member j
+    alone, (B, out). ``member_slices(j)`` names member j's parameters.
+    """
+
+    def __init__(self, spec: dict, members: int, d_out: int, out_gain: float):
+        super().__init__()
+        self.members, self.kind = members, spec["obs"]
+        hidden = list(spec["hidden"])
+        if self.kind == "rgb":
+            c, n = spec["channels"], spec["size"]
+            self.conv1 = nn.Conv2d(3 * members, c * members, 3, padding=1, groups=members)
+            self.conv2 = nn.Conv2d(c * members, c * members, 3, stride=2, padding=1, groups=members)
+            d_in = c * math.ceil(n / 2) ** 2
+        else:
+            d_in = int(np.prod(spec["obs_shape"]))
+        dims = [d_in, *hidden]
+        self.hidden = nn.ModuleList(EnsembleLinear(members, a, b, gain=math.sqrt(2)) for a, b in zip(dims, dims[1:]))
+        self.out = EnsembleLinear(members, dims[-1], d_out, gain=out_gain)
+
+    def _features(self, x: torch.Tensor, member: int | None) -> torch.Tensor:
+        b = x.shape[0]
+        if self.kind != "rgb":
+            return x.unsqueeze(1).expand(b, self.members, -1) if member is None else x
+        m = self.members
+        if member is None:
+            h = torch.relu(self.conv1(x.repeat(1, m, 1, 1)))
+            h = torch.relu(self.conv2(h))
+            return h.reshape(b, m, -1)
+        c = self.conv1.out_channels // m
+        sl = slice(member * c, (member + 1) * c)
+        h = torch.relu(nn.functional.conv2d(x, self.conv1.weight[sl], self.conv1.bias[sl], padding=1))
+        h = torch.relu(nn.functional.conv2d(h, self.conv2.weight[sl], self.conv2.bias[sl], stride=2, padding=1))
+        return h.reshape(b, -1)
+
+    def forward(self, x: torch.Tensor, member: int | None = None) -> torch.Tensor:
+        h = self._features(x, member)
+        for layer in self.hidden:
+            h = torch.tanh(layer(h, member))
+        return self.out(h, member)
+
+    def member_parameters(self, member: int) -> list[tuple[nn.Parameter, int | slice]]:
+        """(parameter, index) pairs such that ``parameter[index]`` is member ``member``'s part."""
+        out: list[tuple[nn.Parameter, int | slice]] = []
+        if self.kind == "rgb":
+            for conv in (self.conv1, self.conv2):
+                c = conv.out_channels // self.members
+                sl = slice(member * c, (member + 1) * c)
+                out += [(conv.weight, sl), (conv.bias, sl)]
+        for layer in [*self.hidden, self.out]:
+            out += [(layer.weight, member), (layer.bias, member)]
+        return out
+
+
+class HierarchicalPolicy(nn.Module):
+    """Gate, k options and values over one kind of observation (see module doc)."""
+
+    def __init__(self, spec: ModelSpec):
+        super().__init__()
+        if spec.arch != "hierarchical":
+            raise ValueError(f"model arch {spec.arch!r} is not 'hierarchical'")
+        p = spec.params
+        missing = {"obs", "obs_shape", "size", "options", "actions", "hidden", "channels"} - p.keys()
+        if missing:
+            raise ValueError(f"model spec is missing {', '.join(sorted(missing))}")
+        if p["obs"] not in ("coords", "onehot", "rgb"):
+            raise ValueError(f"model spec obs {p['obs']!r} must be coords, onehot or rgb")
+        self.spec = spec
+        self.k, self.obs_kind, self.size = int(p["options"]), p["obs"], int(p["size"])
+        self.gate = EnsembleNet(p, 1, self.k, out_gain=0.01)
+        self.options = EnsembleNet(p, self.k, int(p["actions"]), out_gain=0.01)
+        self.values = EnsembleNet(p, 1, self.k + 1, out_gain=1.0)
+
+    def preprocess(self, obs) -> torch.Tensor:
+        """Raw observations (B, *obs_shape) as the float input of the networks."""
+        x = torch.as_tensor(np.asarray(obs))
+        if self.obs_kind == "coords":
+            return x.float() / (self.size - 1)
+        if self.obs_kind == "onehot":
+            return x.reshape(x.shape[0], -1).float()
+        return x.permute(0, 3, 1, 2).float() / 255.0
+
+    def gate_logp(self, x: torch.Tensor) -> torch.Tensor:
+        """(B, k) log π_g(o | s)."""
+        return torch.log_softmax(self.gate(x)[:, 0], dim=-1)
+
+    def option_logp(self, x: torch.Tensor, option: int | None = None) -> torch.Tensor:
+        """(B, k, A) log π(a | s, o) for all options, or (B, A) for one."""
+        return torch.log_softmax(self.options(x, option), dim=-1)
+
+    def value(self, x: torch.Tensor) -> torch.Tensor:
+        """(B, k + 1): V_g(s), then V(s, o) for o = 0..k-1."""
+        return self.values(x)[:, 0]
+
+    def policy_parameters(self) -> list[nn.Parameter]:
+        return [*self.gate.parameters(), *self.options.parameters()]
+
+
+def build_model(spec: ModelSpec) -> HierarchicalPolicy:
+    return HierarchicalPolicy(spec)
+
+
+def to_weights(model: nn.Module, spec: ModelSpec, version: int) -> Weights:
+    """The model's parameters as a Weights message (float32 arrays)."""
+    tensors = {name.replace("/", "."): t.detach().cpu().numpy().astype(np.float32, copy=True)
+               for name, t in model.state_dict().items()}
+    return Weights(version=version, model=spec, tensors=tensors)
+
+
+def load_weights(model: nn.Module, weights: Weights) -> None:
+    """Load a Weights message, refusing tensors that do not fit the model."""
+    state = model.state_dict()
+    if set(weights.tensors) != set(state):
+        missing, extra = set(state) - set(weights.tensors), set(weights.tensors) - set(state)
+        raise ValueError(f"weights do not fit the model: missing {sorted(missing)}, unexpected {sorted(extra)}")
+    for name, arr in weights.tensors.items():
+        if tuple(arr.shape) != tuple(state[name].shape):
+            raise ValueError(f"weights {name!r}: shape {arr.shape} does not fit {tuple(state[name].shape)}")
+    model.load_state_dict({k: torch.from_numpy(np.array(v, dtype=np.float32)) for k, v in weights.tensors.items()})
