@@ -26,6 +26,7 @@ class TrainConfig:
     kl_bound: str = "plain"  # plain: mean KL_o over o's states; adaptive: E_s[π_g(o|s) KL_o(s)]
     damping: float = 0.1
     cg_iters: int = 10
+    fisher_subsample: int = 5  # Fisher-vector products on every 5th sample, as OpenAI baselines' TRPO does
     max_backtracks: int = 10
     gamma: float = 0.99
     gae_lambda: float = 0.95
@@ -55,7 +56,8 @@ class TrainConfig:
             "mi_weight": self.mi_weight >= 0, "max_kl": self.max_kl > 0,
             "gate_max_kl": self.gate_max_kl is None or self.gate_max_kl > 0,
             "gamma": 0 < self.gamma <= 1, "gae_lambda": 0 <= self.gae_lambda <= 1,
-            "num_envs": self.num_envs >= 1, "threads": self.threads >= 1, "eval_every": self.eval_every >= 1,
+            "num_envs": self.num_envs >= 1, "fisher_subsample": self.fisher_subsample >= 1,
+            "threads": self.threads >= 1, "eval_every": self.eval_every >= 1,
             "batch_steps": self.batch_steps >= self.num_envs and self.batch_steps % self.num_envs == 0,
             "total_steps": self.total_steps >= self.batch_steps, "eval_episodes": self.eval_episodes >= 1,
         }

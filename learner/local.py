@@ -45,6 +45,8 @@ def build_parser() -> argparse.ArgumentParser:
     alg.add_argument("--gamma", type=float, default=d.gamma)
     alg.add_argument("--gae-lambda", type=float, default=d.gae_lambda)
     alg.add_argument("--damping", type=float, default=d.damping)
+    alg.add_argument("--fisher-subsample", type=int, default=d.fisher_subsample,
+                     help="Fisher-vector products use every n-th sample")
     alg.add_argument("--value-lr", type=float, default=d.value_lr)
     alg.add_argument("--value-epochs", type=int, default=d.value_epochs)
     alg.add_argument("--hidden", type=int, nargs="+", default=list(d.hidden))
@@ -72,7 +74,8 @@ def config_from(args: argparse.Namespace) -> TrainConfig:
 class Progress:
     """A one-line bar on a terminal, one line per update otherwise."""
 
-    def __init__(self, total: int, stream=sys.stdout):
+    def __init__(self, total: int, stream=None):
+        stream = stream or sys.stdout
         self.total, self.stream, self.start = total, stream, time.perf_counter()
         self.tty = stream.isatty()
         self.last_eval: dict = {}
@@ -95,7 +98,8 @@ class Progress:
 
 
 def train(cfg: TrainConfig, out: Path, resume: bool = False, target_success: float | None = None,
-          stream=sys.stdout) -> Trainer:
+          stream=None) -> Trainer:
+    stream = stream or sys.stdout
     trainer = Trainer(cfg)
     ckpt = out / "checkpoint.pt"
     if resume:

@@ -76,7 +76,7 @@ def _step_stats(prefix: str, r: StepResult, n: int) -> dict:
             f"{prefix}.backtracks": r.backtracks, f"{prefix}.samples": n}
 
 
-def gate_step(model, batch: Batch, opt_taken: torch.Tensor, gate_old: torch.Tensor, cfg, tr) -> dict:
+def gate_step(model, batch: Batch, opt_taken: torch.Tensor, gate_old: torch.Tensor, cfg) -> dict:
     dec = batch.decisions
     xd, od = batch.x[dec], batch.options[dec]
     adv = torch.as_tensor(normalise(batch.adv_gate[dec].numpy()))
@@ -90,8 +90,14 @@ def gate_step(model, batch: Batch, opt_taken: torch.Tensor, gate_old: torch.Tens
     def kl():
         return categorical_kl(old_d, model.gate_logp(xd)).mean()
 
+    every = cfg.fisher_subsample
+
+    def fisher_kl():
+        return categorical_kl(old_d[::every], model.gate_logp(xd[::every])).mean()
+
     result = trust_region_step(slices_of(model.gate.member_parameters(0)), surrogate, kl,
-                               TrustRegionConfig(cfg.delta_gate, cfg.damping, cfg.cg_iters, 0.5, cfg.max_backtracks))
+                               TrustRegionConfig(cfg.delta_gate, cfg.damping, cfg.cg_iters, 0.5, cfg.max_backtracks),
+                               fisher_kl)
     return _step_stats("gate", result, int(dec.sum()))
 
 
@@ -119,16 +125,18 @@ def option_step(model, o: int, batch: Batch, gate_now: torch.Tensor, opt_old: to
         ratio = torch.exp(lp_mine - batch.logp_action[mine])
         return (ratio * adv).mean() + cfg.mi_weight * mi
 
+    every = cfg.fisher_subsample
     if cfg.kl_bound == "adaptive":
         weight = gate_now[:, o].exp()
 
-        def kl():
-            return (weight * categorical_kl(opt_old[:, o], model.option_logp(batch.x, o))).mean()
+        def kl(s=slice(None)):
+            return (weight[s] * categorical_kl(opt_old[s, o], model.option_logp(batch.x[s], o))).mean()
     else:
-        def kl():
-            return categorical_kl(old_mine, model.option_logp(x_mine, o)).mean()
+        def kl(s=slice(None)):
+            return categorical_kl(old_mine[s], model.option_logp(x_mine[s], o)).mean()
 
-    result = trust_region_step(slices_of(model.options.member_parameters(o)), surrogate, kl, tr)
+    result = trust_region_step(slices_of(model.options.member_parameters(o)), surrogate, kl, tr,
+                               lambda: kl(slice(None, None, every)))
     return _step_stats(f"option{o}", result, n)
 
 
@@ -161,7 +169,7 @@ def update(model, value_optimiser, rollout, cfg: TrainConfig, generator: torch.G
         opt_old = model.option_logp(batch.x)
     stats: dict = {}
     if cfg.algo == "trhpo" and model.k > 1:
-        stats.update(gate_step(model, batch, _taken(opt_old, batch.actions), gate_old, cfg, tr))
+        stats.update(gate_step(model, batch, _taken(opt_old, batch.actions), gate_old, cfg))
     with torch.no_grad():
         gate_now = model.gate_logp(batch.x)
     for o in range(model.k):

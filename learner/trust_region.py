@@ -95,11 +95,14 @@ class TrustRegionConfig:
 
 
 def trust_region_step(slices: Sequence[ParamSlice], surrogate_fn: Callable[[], torch.Tensor],
-                      kl_fn: Callable[[], torch.Tensor], cfg: TrustRegionConfig) -> StepResult:
+                      kl_fn: Callable[[], torch.Tensor], cfg: TrustRegionConfig,
+                      fisher_kl_fn: Callable[[], torch.Tensor] | None = None) -> StepResult:
     """Maximise ``surrogate_fn`` over ``slices`` within ``kl_fn() <= cfg.max_kl``.
 
     ``kl_fn`` must be the mean KL(old ‖ new), zero with zero gradient at the
-    current parameters, which are taken as the old ones.
+    current parameters, which are taken as the old ones. ``fisher_kl_fn``, if
+    given, is the same KL on a subsample, used only for the Fisher-vector
+    products (the line search always checks ``kl_fn`` on all the data).
     """
     old = flat(slices).detach().clone()
     surrogate = surrogate_fn()
@@ -107,7 +110,7 @@ def trust_region_step(slices: Sequence[ParamSlice], surrogate_fn: Callable[[], t
     base = surrogate.item()
     if not torch.isfinite(g).all() or g.abs().max() == 0:
         return StepResult(False, 0.0, 0.0, 0.0, 0, 0.0)
-    fvp = fisher_vector_product(kl_fn, slices, cfg.damping)
+    fvp = fisher_vector_product(fisher_kl_fn or kl_fn, slices, cfg.damping)
     direction = conjugate_gradient(fvp, g, iters=cfg.cg_iters)
     shs = direction.dot(fvp(direction)).item()
     if not (shs > 0 and torch.isfinite(direction).all()):

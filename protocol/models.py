@@ -46,9 +46,14 @@ class EnsembleLinear(nn.Module):
         self.bias = nn.Parameter(torch.zeros(members, d_out))
 
     def forward(self, x: torch.Tensor, member: int | None = None) -> torch.Tensor:
-        if member is None:
-            return torch.einsum("bmi,mio->bmo", x, self.weight) + self.bias
-        return x @ self.weight[member] + self.bias[member]
+        """x: (B, m, in), or (B, in) shared by all members, or (B, in) for ``member``."""
+        if member is not None:
+            return x @ self.weight[member] + self.bias[member]
+        m, d_in, d_out = self.weight.shape
+        if x.dim() == 2:  # one input for every member: a single matrix product
+            w = self.weight.permute(1, 0, 2).reshape(d_in, m * d_out)
+            return (x @ w).view(-1, m, d_out) + self.bias
+        return torch.bmm(x.transpose(0, 1), self.weight).transpose(0, 1) + self.bias
 
 
 class EnsembleNet(nn.Module):
@@ -76,7 +81,7 @@ class EnsembleNet(nn.Module):
     def _features(self, x: torch.Tensor, member: int | None) -> torch.Tensor:
         b = x.shape[0]
         if self.kind != "rgb":
-            return x.unsqueeze(1).expand(b, self.members, -1) if member is None else x
+            return x
         m = self.members
         if member is None:
             h = torch.relu(self.conv1(x.repeat(1, m, 1, 1)))

@@ -1,0 +1,75 @@
+import numpy as np
+import pytest
+import torch
+
+from protocol import decode, encode
+from protocol.models import build_model, load_weights, policy_spec, to_weights
+from learner.trust_region import assign, flat, slices_of
+
+SHAPES = {"coords": (4,), "onehot": (2, 16, 16), "rgb": (16, 16, 3)}
+
+
+def _obs(kind, n=6, seed=0):
+    rng = np.random.default_rng(seed)
+    if kind == "coords":
+        return rng.integers(0, 16, (n, 4))
+    return rng.integers(0, 2 if kind == "onehot" else 256, (n, *SHAPES[kind])).astype(np.uint8)
+
+
+@pytest.mark.parametrize("kind", list(SHAPES))
+def test_shapes_and_distributions(kind):
+    m = build_model(policy_spec(kind, SHAPES[kind], 16, options=3))
+    x = m.preprocess(_obs(kind))
+    assert m.gate_logp(x).shape == (6, 3) and m.option_logp(x).shape == (6, 3, 4) and m.value(x).shape == (6, 4)
+    assert torch.allclose(m.gate_logp(x).exp().sum(-1), torch.ones(6))
+    assert torch.allclose(m.option_logp(x).exp().sum(-1), torch.ones(6, 3))
+
+
+@pytest.mark.parametrize("kind", list(SHAPES))
+def test_one_member_equals_its_column_of_the_ensemble(kind):
+    torch.manual_seed(0)
+    m = build_model(policy_spec(kind, SHAPES[kind], 16, options=3))
+    with torch.no_grad():
+        for p in m.parameters():
+            p.add_(torch.randn_like(p) * 0.3)  # make the members differ
+    x = m.preprocess(_obs(kind))
+    full = m.option_logp(x)
+    for o in range(3):
+        assert torch.allclose(m.option_logp(x, o), full[:, o], atol=1e-5)
+    assert not torch.allclose(full[:, 0], full[:, 1])
+
+
+@pytest.mark.parametrize("kind", ["onehot", "rgb"])
+def test_member_parameters_move_only_that_option(kind):
+    torch.manual_seed(1)
+    m = build_model(policy_spec(kind, SHAPES[kind], 16, options=3))
+    x = m.preprocess(_obs(kind))
+    before = m.option_logp(x).detach()
+    slices = slices_of(m.options.member_parameters(1))
+    assign(slices, flat(slices).detach() + 0.5)
+    after = m.option_logp(x).detach()
+    assert torch.equal(after[:, 0], before[:, 0]) and torch.equal(after[:, 2], before[:, 2])
+    assert not torch.allclose(after[:, 1], before[:, 1])
+    n_member = sum(p[i].numel() for p, i in m.options.member_parameters(1))
+    assert n_member * 3 == sum(p.numel() for p in m.options.parameters())
+
+
+def test_weights_travel_through_the_codec():
+    m = build_model(policy_spec("onehot", SHAPES["onehot"], 16, options=4))
+    frame = encode(to_weights(m, m.spec, version=5))
+    w = decode(frame)
+    assert w.version == 5 and w.model.params["options"] == 4
+    other = build_model(w.model)
+    load_weights(other, w)
+    x = m.preprocess(_obs("onehot"))
+    assert torch.equal(other.option_logp(x), m.option_logp(x))
+
+
+def test_weights_that_do_not_fit_are_refused():
+    m = build_model(policy_spec("onehot", SHAPES["onehot"], 16, options=4))
+    small = build_model(policy_spec("onehot", SHAPES["onehot"], 16, options=2))
+    with pytest.raises(ValueError, match="shape"):
+        load_weights(small, to_weights(m, m.spec, 1))
+    with pytest.raises(ValueError, match="arch"):
+        from protocol import ModelSpec
+        build_model(ModelSpec(arch="transformer", params={}))

@@ -1,0 +1,95 @@
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from learner import checkpoint
+from learner.config import TrainConfig
+from learner.local import main as local_main
+from learner.trainer import Trainer
+from tests.conftest import run_python
+
+SMALL = dict(size=8, mode="deterministic", obs="coords", num_envs=16, batch_steps=512, total_steps=20_000,
+             eval_episodes=32, threads=1, max_steps=200)
+
+
+def _params(model):
+    return torch.cat([p.detach().flatten() for p in model.parameters()])
+
+
+@pytest.mark.parametrize("algo", ["trpo", "trhpo"])
+def test_short_training_improves_steps_to_goal(algo):
+    trainer = Trainer(TrainConfig(algo=algo, seed=3, max_kl=0.02, **SMALL))
+    before = trainer.evaluate()
+    for _ in range(25):
+        stats = trainer.train_update()
+    after = trainer.evaluate()
+    assert after["mean_steps"] < 0.5 * before["mean_steps"]
+    assert after["success_rate"] >= before["success_rate"]
+    assert stats["kl_hier"] <= stats["kl_hier_bound"] + 1e-6
+
+
+def test_same_seed_same_result_and_other_seed_differs():
+    def run(seed):
+        t = Trainer(TrainConfig(algo="trhpo", seed=seed, **SMALL))
+        figures = [t.train_update()["option0.gain"] for _ in range(3)]
+        return _params(t.model), figures
+    p1, f1 = run(0)
+    p2, f2 = run(0)
+    p3, _ = run(1)
+    assert torch.equal(p1, p2) and f1 == f2
+    assert not torch.equal(p1, p3)
+
+
+def test_checkpoint_then_resume_gives_the_same_next_update(tmp_path):
+    cfg = TrainConfig(algo="trhpo", seed=5, **SMALL)
+    straight = Trainer(cfg)
+    for _ in range(2):
+        straight.train_update()
+    checkpoint.save(tmp_path / "ck.pt", straight.state_dict())
+    expected = straight.train_update()
+    resumed = Trainer(TrainConfig(algo="trhpo", seed=99, **{**SMALL}))  # other seed: everything comes from the file
+    with pytest.raises(ValueError, match="seed"):
+        resumed.load_state_dict(checkpoint.load(tmp_path / "ck.pt"))
+    resumed = Trainer(cfg)
+    resumed.train_update()  # advance it elsewhere first: loading must overwrite all of it
+    resumed.load_state_dict(checkpoint.load(tmp_path / "ck.pt"))
+    got = resumed.train_update()
+    assert torch.equal(_params(resumed.model), _params(straight.model))
+    for k in ("gate.gain", "option0.gain", "option1.gain", "value_loss", "mi"):
+        assert got[k] == expected[k], k
+
+
+def test_trhpo_keeps_all_options_in_use():
+    t = Trainer(TrainConfig(algo="trhpo", seed=0, mi_weight=0.05, **SMALL))
+    for _ in range(15):
+        stats = t.train_update()
+    usage = np.array([stats[f"usage{o}"] for o in range(4)])
+    assert (usage > 0.05).all() and stats["usage_entropy"] > 0.8 * np.log(4)
+
+
+def test_cli_writes_curve_plot_and_checkpoint_and_resumes(tmp_path, capsys):
+    args = ["--size", "8", "--mode", "deterministic", "--obs", "coords", "--num-envs", "8", "--batch-steps", "256",
+            "--eval-every", "2", "--eval-episodes", "8", "--threads", "1", "--max-steps", "100", "--out", str(tmp_path)]
+    assert local_main(args + ["--total-steps", "1024"]) == 0
+    for name in ("curve.csv", "curve.json", "curve.png", "checkpoint.pt", "config.json"):
+        assert (tmp_path / name).exists(), name
+    rows = json.loads((tmp_path / "curve.json").read_text())
+    assert [r["update"] for r in rows] == [2, 4]
+    assert {"success_rate", "mean_steps", "ratio_to_optimal", "mi"} <= rows[0].keys()
+    assert local_main(args + ["--total-steps", "2048", "--resume"]) == 0
+    rows = json.loads((tmp_path / "curve.json").read_text())
+    assert [r["update"] for r in rows] == [2, 4, 6, 8]
+    out = capsys.readouterr().out
+    assert "resumed from" in out and "upd 8" in out
+
+
+def test_cli_help_and_bad_config():
+    out = run_python("-m", "learner.local", "--help")
+    assert out.returncode == 0
+    for flag in ("--size", "--mode", "--obs", "--layout", "--algo", "--options", "--option-duration", "--mi-weight",
+                 "--max-kl", "--batch-steps", "--gamma", "--gae-lambda", "--total-steps", "--seed", "--out"):
+        assert flag in out.stdout
+    bad = run_python("-m", "learner.local", "--batch-steps", "100", "--num-envs", "64")
+    assert bad.returncode == 2 and "batch_steps" in bad.stderr
