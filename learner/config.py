@@ -20,8 +20,8 @@ class TrainConfig:
     algo: str = "trhpo"
     options: int = 4  # k; TRPO uses one
     option_duration: int = 8  # τ: the gate decides every τ steps
-    mi_weight: float = 0.05  # λ on Î(O; X)
-    max_kl: float = 0.01  # δ of each option (and of TRPO's policy)
+    mi_weight: float = 0.01  # λ on Î(O; X)
+    max_kl: float = 0.02  # δ of each option (and of TRPO's policy)
     gate_max_kl: float | None = None  # δ_g; None: same as max_kl
     kl_bound: str = "plain"  # plain: mean KL_o over o's states; adaptive: E_s[π_g(o|s) KL_o(s)]
     damping: float = 0.1
@@ -37,7 +37,7 @@ class TrainConfig:
     channels: int = 16
     # run
     num_envs: int = 64
-    batch_steps: int = 16384  # env steps per update (num_envs × rollout length)
+    batch_steps: int = 4096  # env steps per update (num_envs × rollout length)
     total_steps: int = 1_000_000
     eval_every: int = 5  # updates between evaluations
     eval_episodes: int = 256

@@ -1,0 +1,108 @@
+"""Learning curves of TRPO and TRHPO against the exact optimum.
+
+Each run is ``python -m learner.local`` in its own process (``--workers`` at a
+time, one torch thread each); curves come from evaluations every few updates:
+success rate and mean steps / optimal steps (BFS). Runs:
+
+    trpo-s<seed>, trhpo-s<seed>   n=16 stochastic, onehot, --total-steps (3M)
+    trhpo-lam0-s0                 the λ=0 ablation
+    trhpo-rgb-s0                  rgb observations (learning from the screen)
+    trpo-n36-s0, trhpo-n36-s0     n=36 stochastic, --n36-steps (30M)
+
+    python bench/learning.py [--seeds 3] [--only trpo-s0,trhpo-s0] [--workers 2]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+from bench.report import RESULTS, target, write  # noqa: E402
+from learner.curves import plot_curves  # noqa: E402
+
+
+def runs(args) -> dict[str, list[str]]:
+    base = ["--mode", "stochastic", "--threads", "1", "--eval-every", "10"]
+    n16 = base + ["--size", "16", "--obs", "onehot", "--total-steps", str(args.total_steps)]
+    n36 = base + ["--size", "36", "--obs", "onehot", "--total-steps", str(args.n36_steps)]
+    out = {}
+    for s in range(args.seeds):
+        out[f"trpo-s{s}"] = n16 + ["--algo", "trpo", "--seed", str(s)]
+        out[f"trhpo-s{s}"] = n16 + ["--algo", "trhpo", "--seed", str(s)]
+    out["trhpo-lam0-s0"] = n16 + ["--algo", "trhpo", "--mi-weight", "0", "--seed", "0"]
+    out["trhpo-rgb-s0"] = [a if a != "onehot" else "rgb" for a in n16] + ["--algo", "trhpo", "--seed", "0"]
+    out["trpo-n36-s0"] = n36 + ["--algo", "trpo", "--seed", "0"]
+    out["trhpo-n36-s0"] = n36 + ["--algo", "trhpo", "--seed", "0"]
+    return out
+
+
+def run_one(name: str, flags: list[str], folder: Path) -> list[dict]:
+    out = folder / name
+    log = folder / f"{name}.log"
+    print(f"start {name}: python -m learner.local {' '.join(flags)}", flush=True)
+    with open(log, "w") as f:
+        proc = subprocess.run([sys.executable, "-m", "learner.local", *flags, "--out", str(out)], cwd=ROOT,
+                              stdout=f, stderr=subprocess.STDOUT)
+    if proc.returncode != 0:
+        raise RuntimeError(f"{name} failed (exit {proc.returncode}); see {log}")
+    rows = json.loads((out / "curve.json").read_text())
+    last = rows[-1]
+    print(f"done  {name}: success {last['success_rate']:.3f}, steps/opt {last['ratio_to_optimal']:.2f}", flush=True)
+    return rows
+
+
+def first_reaching(rows: list[dict], success: float, ratio: float | None) -> float:
+    for r in rows:
+        if r["success_rate"] >= success and (ratio is None or r["ratio_to_optimal"] <= ratio):
+            return float(r["env_steps"])
+    return float("inf")
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--seeds", type=int, default=3)
+    p.add_argument("--total-steps", type=int, default=3_000_000)
+    p.add_argument("--n36-steps", type=int, default=30_000_000)
+    p.add_argument("--only", default=None, help="comma-separated run names")
+    p.add_argument("--workers", type=int, default=2)
+    args = p.parse_args()
+    plan = runs(args)
+    if args.only:
+        unknown = set(args.only.split(",")) - plan.keys()
+        if unknown:
+            p.error(f"unknown run(s) {', '.join(sorted(unknown))}; known: {', '.join(plan)}")
+        plan = {k: v for k, v in plan.items() if k in args.only.split(",")}
+    folder = RESULTS / "learning"
+    folder.mkdir(parents=True, exist_ok=True)
+    with ThreadPoolExecutor(args.workers) as pool:
+        curves = dict(zip(plan, pool.map(lambda kv: run_one(kv[0], kv[1], folder), plan.items())))
+    figures, rows = {}, []
+    for name, curve in curves.items():
+        last = curve[-1]
+        reach = first_reaching(curve, 0.95, 1.2) if "n36" not in name else first_reaching(curve, 0.8, None)
+        figures.update({f"{name}.final_success": last["success_rate"], f"{name}.final_ratio": last["ratio_to_optimal"],
+                        f"{name}.steps_to_target": reach, f"{name}.final_mi": last.get("mi", 0.0),
+                        f"{name}.final_usage_entropy": last.get("usage_entropy", 0.0)})
+        rows.append([name, last["env_steps"], last["success_rate"], last["ratio_to_optimal"], reach,
+                     last.get("usage_entropy", 0.0)])
+    png = folder / "learning.png"
+    plot_curves(png, curves, "four rooms, stochastic: TRPO vs TRHPO")
+    print(f"plot: {png}")
+    targets = []
+    for s in range(args.seeds):
+        if f"trhpo-s{s}" in curves:
+            targets.append(target(f"trhpo-s{s}.steps_to_target", "<=", args.total_steps))
+    if "trhpo-n36-s0" in curves:
+        targets.append(target("trhpo-n36-s0.steps_to_target", "<=", 30_000_000))
+    write("learning", figures, targets, rows,
+          ["run", "env steps", "success", "steps/opt", "steps to target", "usage entropy"])
+
+
+if __name__ == "__main__":
+    main()

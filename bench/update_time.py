@@ -1,0 +1,54 @@
+"""Seconds per update and env-steps/s of learning: TRPO vs TRHPO (k=4), one run.
+
+Both use the same encoder and a 16k-step batch on n=16 stochastic; each
+trains for a few updates (the first, a warm-up, is not counted).
+
+    python bench/update_time.py [--obs onehot] [--updates 6] [--threads 1]
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from bench.report import target, write  # noqa: E402
+from learner.config import TrainConfig  # noqa: E402
+from learner.trainer import Trainer  # noqa: E402
+
+
+def measure(algo: str, args) -> dict:
+    trainer = Trainer(TrainConfig(algo=algo, obs=args.obs, options=4, batch_steps=16384, num_envs=64,
+                                  threads=args.threads, seed=0))
+    trainer.train_update()
+    updates, acting, walls = [], [], []
+    for _ in range(args.updates):
+        t0 = time.perf_counter()
+        stats = trainer.train_update()
+        walls.append(time.perf_counter() - t0)
+        updates.append(stats["update_s"])
+        acting.append(stats["acting_s"])
+    return {"update_s": statistics.median(updates), "acting_s": statistics.median(acting),
+            "steps_per_s": 16384 / statistics.median(walls)}
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--obs", default="onehot", choices=["coords", "onehot", "rgb"])
+    p.add_argument("--updates", type=int, default=6)
+    p.add_argument("--threads", type=int, default=1)
+    args = p.parse_args()
+    res = {algo: measure(algo, args) for algo in ("trpo", "trhpo")}
+    figures = {f"{algo}_{k}": v for algo, r in res.items() for k, v in r.items()}
+    figures["trhpo_over_trpo_update_s"] = res["trhpo"]["update_s"] / res["trpo"]["update_s"]
+    rows = [[algo, r["update_s"], r["acting_s"], r["steps_per_s"]] for algo, r in res.items()]
+    print(f"16,384-step batch, n=16 stochastic, obs={args.obs}, {args.threads} torch thread(s)")
+    write("update_time", figures, [target("trhpo_over_trpo_update_s", "<=", 2.0)], rows,
+          ["algo", "update s", "acting s", "env-steps/s of learning"])
+
+
+if __name__ == "__main__":
+    main()
