@@ -1,5 +1,5 @@
 import sys
 
-from .demo import main
+from .service import main
 
 sys.exit(main())

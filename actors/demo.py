@@ -18,7 +18,7 @@ from .fourrooms import LAYOUTS, MODES, OBS_KINDS, FourRoomsVectorEnv
 
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
-        prog="python -m actors",
+        prog="python -m actors.demo",
         description="Four-room demo: step B batched environments with a uniform random policy "
         "and print env-steps/s and episode statistics.",
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
@@ -86,3 +86,7 @@ def main(argv: list[str] | None = None) -> int:
     else:
         print("summary: " + ", ".join(f"{k}={v}" for k, v in summary.items()))
     return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

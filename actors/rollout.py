@@ -44,7 +44,8 @@ class Rollout:
 
     @classmethod
     def from_chunk(cls, chunk: TrajectoryChunk) -> Rollout:
-        return cls(**{f.name: getattr(chunk, f.name) for f in fields(cls) if f.name != "episodes"})
+        # copies: decoded arrays are read-only views of the received frame
+        return cls(**{f.name: np.array(getattr(chunk, f.name)) for f in fields(cls) if f.name != "episodes"})
 
     @staticmethod
     def concat(parts: list[Rollout]) -> Rollout:
@@ -111,20 +112,19 @@ class HierarchicalActor:
 
     def collect(self, steps: int) -> Rollout:
         """``steps`` steps of every env as a Rollout."""
+        return self.rollout_from([self.step() for _ in range(steps)])
+
+    def rollout_from(self, records: list[dict]) -> Rollout:
+        """A Rollout of consecutive step records, bootstrapped from the current state."""
         keys = ("obs", "actions", "options", "decisions", "rewards", "terminated", "truncated",
                 "logp_action", "logp_option")
-        trace = {k: [] for k in keys}
+        arrays = {k: np.stack([r[k] for r in records]) for k in keys}
         episodes = {"r": [], "l": [], "optimal_steps": []}
-        for _ in range(steps):
-            rec = self.step()
-            for k in keys:
-                trace[k].append(rec[k])
-            info = rec["info"]
-            if "episode" in info:
-                done = info["_episode"]
+        for r in records:
+            if "episode" in r["info"]:
+                done = r["info"]["_episode"]
                 for k in episodes:
-                    episodes[k].append(info["episode"][k][done])
-        arrays = {k: np.stack(v) for k, v in trace.items()}
+                    episodes[k].append(r["info"]["episode"][k][done])
         return Rollout(**arrays, bootstrap_obs=self.obs.copy(), bootstrap_option=self.option.copy(),
                        bootstrap_decision=self.next_is_decision(),
                        episodes={k: np.concatenate(v) if v else np.zeros(0) for k, v in episodes.items()})

@@ -43,7 +43,8 @@ class Batch:
     ret_gate: torch.Tensor  # (N,)
 
 
-def make_batch(model, rollout, cfg: TrainConfig) -> Batch:
+def _advantages(model, rollout, cfg: TrainConfig) -> dict[str, np.ndarray]:
+    """GAE of one rollout (T, B), flattened to T·B steps."""
     t_len, b = rollout.actions.shape
     x = model.preprocess(rollout.obs.reshape(t_len * b, *rollout.obs.shape[2:]))
     with torch.no_grad():
@@ -52,18 +53,29 @@ def make_batch(model, rollout, cfg: TrainConfig) -> Batch:
     opts = rollout.options
     v_gate, v_opt = v[..., 0], np.take_along_axis(v[..., 1:], opts[..., None], axis=2)[..., 0]
     boot_opt = vb[np.arange(b), 1 + rollout.bootstrap_option]
+    boot_gate = np.where(rollout.bootstrap_decision, vb[:, 0], boot_opt)
     hier = cfg.algo == "trhpo"
     decisions = rollout.decisions if hier else np.zeros_like(rollout.decisions)
-    boot = np.where(rollout.bootstrap_decision & hier, vb[:, 0], boot_opt)
     adv_o, ret_o = option_gae(rollout.rewards, rollout.terminated, rollout.truncated, decisions, v_opt, v_gate,
-                              boot, cfg.gamma, cfg.gae_lambda)
+                              boot_gate if hier else boot_opt, cfg.gamma, cfg.gae_lambda)
     adv_g, ret_g = gate_gae(rollout.rewards, rollout.terminated, rollout.truncated, rollout.decisions, v_gate,
-                            np.where(rollout.bootstrap_decision, vb[:, 0], boot_opt), cfg.gamma, cfg.gae_lambda)
-    t = lambda a, dtype=torch.float32: torch.as_tensor(np.ascontiguousarray(a).reshape(-1)).to(dtype)  # noqa: E731
-    return Batch(x=x, actions=t(rollout.actions, torch.long), options=t(opts, torch.long),
-                 decisions=t(rollout.decisions, torch.bool), logp_action=t(rollout.logp_action),
-                 logp_option=t(rollout.logp_option), adv_option=t(adv_o), ret_option=t(ret_o),
-                 adv_gate=t(adv_g), ret_gate=t(ret_g))
+                            boot_gate, cfg.gamma, cfg.gae_lambda)
+    flat = lambda a: np.ascontiguousarray(a).reshape(-1)  # noqa: E731
+    return {"x": x, "actions": flat(rollout.actions), "options": flat(opts), "decisions": flat(rollout.decisions),
+            "logp_action": flat(rollout.logp_action), "logp_option": flat(rollout.logp_option),
+            "adv_option": flat(adv_o), "ret_option": flat(ret_o), "adv_gate": flat(adv_g), "ret_gate": flat(ret_g)}
+
+
+def make_batch(model, rollouts, cfg: TrainConfig) -> Batch:
+    """One Batch from one rollout or a list of them (each with its own bootstrap)."""
+    parts = [_advantages(model, r, cfg) for r in (rollouts if isinstance(rollouts, list) else [rollouts])]
+    cat = {k: (torch.cat([p[k] for p in parts]) if k == "x" else np.concatenate([p[k] for p in parts]))
+           for k in parts[0]}
+    t = lambda k, dtype=torch.float32: torch.as_tensor(cat[k]).to(dtype)  # noqa: E731
+    return Batch(x=cat["x"], actions=t("actions", torch.long), options=t("options", torch.long),
+                 decisions=t("decisions", torch.bool), logp_action=t("logp_action"), logp_option=t("logp_option"),
+                 adv_option=t("adv_option"), ret_option=t("ret_option"), adv_gate=t("adv_gate"),
+                 ret_gate=t("ret_gate"))
 
 
 def _taken(logp: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
@@ -160,9 +172,9 @@ def fit_values(model, optimiser, batch: Batch, cfg: TrainConfig, generator: torc
     return float(np.mean(losses))
 
 
-def update(model, value_optimiser, rollout, cfg: TrainConfig, generator: torch.Generator) -> dict:
-    """One full update from a rollout; returns the logged figures."""
-    batch = make_batch(model, rollout, cfg)
+def update(model, value_optimiser, rollouts, cfg: TrainConfig, generator: torch.Generator) -> dict:
+    """One full update from a rollout or a list of rollouts; returns the logged figures."""
+    batch = make_batch(model, rollouts, cfg)
     tr = TrustRegionConfig(cfg.max_kl, cfg.damping, cfg.cg_iters, 0.5, cfg.max_backtracks)
     with torch.no_grad():
         gate_old = model.gate_logp(batch.x)

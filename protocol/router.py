@@ -10,13 +10,10 @@ SIGINT.
 from __future__ import annotations
 
 import argparse
-import queue
 import sys
-import time
 
-from .codec import encode
 from .keys import Keys
-from .messages import Heartbeat
+from .responder import health_responder
 from .runtime import EventLog, StopSignal, incarnation
 from .session import ConfigError, add_session_arguments, run_id_from, settings_from
 
@@ -32,29 +29,12 @@ def build_parser() -> argparse.ArgumentParser:
 
 def serve(settings, keys: Keys, stop: StopSignal, log: EventLog) -> None:
     session = settings.open()
-    queries: queue.Queue = queue.Queue(maxsize=64)
-    me, seq = incarnation(), 0
-
-    def on_query(query) -> None:  # zenoh thread: enqueue only
-        try:
-            queries.put_nowait(query)
-        except queue.Full:
-            pass  # the prober asks again
-
-    queryable = session.declare_queryable(keys.health("router"), on_query)
+    health = health_responder(session, keys, "router", "router", incarnation())
     log("ready", zid=str(session.zid()), listen=list(settings.listen), run_id=keys.run_id)
     try:
-        while not stop.is_set():
-            try:
-                query = queries.get(timeout=0.25)
-            except queue.Empty:
-                continue
-            seq += 1
-            beat = Heartbeat(source="router", role="router", incarnation=me, seq=seq, wall_time=time.time())
-            query.reply(keys.health("router"), encode(beat))
-            query.drop()
+        stop.wait()
     finally:
-        queryable.undeclare()
+        health.close()
         session.close()
 
 

@@ -5,7 +5,8 @@ same-step autoreset: when an episode ends, ``step`` already returns the first
 observation of the next episode, the last observation of the finished one is in
 ``infos["final_obs"]`` (rows masked by ``infos["_final_obs"]``), and its
 statistics in ``infos["episode"]`` (``r`` return, ``l`` length,
-``optimal_steps`` the BFS distance from its start to its nearest goal).
+``optimal_steps`` the BFS distance from its start to its nearest goal), and
+the hash of its last state in ``infos["final_state_hash"]``.
 
 The state is two integer arrays of flat cell indices (agent (B,), goals
 (B, G)), so a step is a handful of vectorised array operations whatever B is.
@@ -124,6 +125,8 @@ class FourRoomsVectorEnv(VectorEnv):
     def _finish(self, idx: np.ndarray, done: np.ndarray, rewards: np.ndarray) -> dict[str, Any]:
         final = np.zeros((self.num_envs, *self.single_observation_space.shape), self.single_observation_space.dtype)
         final[idx] = self._observe(self._agent[idx], self._goals[idx])
+        final_hash = np.zeros(self.num_envs, dtype=np.uint64)
+        final_hash[idx] = state_hash(self.room.size, self._agent[idx], self._goals[idx])
         zero = np.zeros(self.num_envs, dtype=np.int64)
         episode = {
             "r": np.where(done, rewards, 0).astype(np.float32),
@@ -131,7 +134,8 @@ class FourRoomsVectorEnv(VectorEnv):
             "optimal_steps": np.where(done, self._opt, zero),
         }
         self._begin(idx)
-        return {"final_obs": final, "_final_obs": done, "episode": episode, "_episode": done}
+        return {"final_obs": final, "_final_obs": done, "final_state_hash": final_hash, "_final_state_hash": done,
+                "episode": episode, "_episode": done}
 
     def _check_actions(self, actions) -> np.ndarray:
         a = np.asarray(actions)

@@ -1,0 +1,254 @@
+"""``python -m actors``: a rollout actor process.
+
+Steps B batched four-room envs with the hierarchical policy (one torch
+thread) and publishes, over Zenoh:
+
+- trajectory chunks of T steps on ``traj/<actor>``, tagged with actor id,
+  incarnation (new at every start), sequence number and the policy version
+  that produced every step of them;
+- the state-graph edges it saw (hash of s, hash of s', both observations),
+  deduplicated within each chunk, on ``edges/<actor>``.
+
+At start it asks the learner for the current weights (``weights/policy/now``)
+and then follows the broadcast on ``weights/policy``. New weights are applied
+between two env steps, never during one; the chunk in progress is then closed
+and sent with the version that produced it, so a chunk never mixes versions.
+It announces itself with a liveliness token, answers ``health/<actor>``, logs
+to Rerun under ``actors/<actor>`` and stops cleanly on SIGTERM/SIGINT.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import threading
+import time
+import zlib
+from pathlib import Path
+
+import numpy as np
+
+from protocol import ProtocolError, StateEdges, Weights, decode, encode
+from protocol.keys import Keys
+from protocol.responder import health_responder
+from protocol.runtime import EventLog, StopSignal, env_defaults, incarnation
+from protocol.session import add_session_arguments, run_id_from, settings_from
+from protocol.telemetry import Telemetry
+
+from .fourrooms import LAYOUTS, MODES, OBS_KINDS, FourRoomsVectorEnv
+
+
+class Latest:
+    """Latest-wins mailbox filled by a Zenoh callback (which only stores)."""
+
+    def __init__(self):
+        self._lock = threading.Lock()
+        self._value = None
+        self.arrived = 0
+
+    def put(self, value) -> None:
+        with self._lock:
+            self._value = value
+            self.arrived += 1
+
+    def take(self):
+        with self._lock:
+            value, self._value = self._value, None
+            return value
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="python -m actors", description=__doc__.split("\n\n")[0],
+                                formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+                                epilog="Every flag can also be set as EIGENHRL_<FLAG> (e.g. EIGENHRL_NUM_ENVS=64).")
+    p.add_argument("--actor-id", default=None, help="default actor-<PC_REPLICA_NUM or pid>")
+    p.add_argument("--num-envs", type=int, default=32, help="B, batched environments")
+    p.add_argument("--chunk-steps", type=int, default=64, help="T, steps per trajectory chunk")
+    p.add_argument("--size", type=int, default=16)
+    p.add_argument("--mode", choices=MODES, default="stochastic")
+    p.add_argument("--obs", choices=OBS_KINDS, default="onehot")
+    p.add_argument("--layout", choices=LAYOUTS, default="thesis")
+    p.add_argument("--max-steps", type=int, default=None)
+    p.add_argument("--option-duration", type=int, default=8, help="tau, steps between gate decisions")
+    p.add_argument("--seed", type=int, default=0, help="combined with the actor id")
+    p.add_argument("--no-edges", dest="edges", action="store_false", help="do not publish state-graph edges")
+    p.add_argument("--metrics-every", type=float, default=2.0, help="seconds between metrics")
+    p.add_argument("--rerun", default="save", help="save | off | connect=<url>")
+    p.add_argument("--run-dir", type=Path, default=None, help="default runs/<run-id>")
+    add_session_arguments(p)
+    env_defaults(p)
+    return p
+
+
+class ActorService:
+    def __init__(self, args, log: EventLog, stop: StopSignal):
+        import torch
+
+        from .rollout import HierarchicalActor  # torch behind it: only the process needs it
+
+        torch.set_num_threads(1)
+        self.args, self.log, self.stop = args, log, stop
+        self.actor_id = args.actor_id or f"actor-{os.environ.get('PC_REPLICA_NUM', os.getpid())}"
+        self.incarnation = incarnation()
+        self.keys = Keys(run_id_from(args))
+        self.env = FourRoomsVectorEnv(num_envs=args.num_envs, size=args.size, mode=args.mode, obs=args.obs,
+                                      layout=args.layout, max_steps=args.max_steps)
+        self.seed = args.seed * 1_000_003 + zlib.crc32(self.actor_id.encode())
+        self._actor_cls = HierarchicalActor
+        self.actor = None
+        self.version = -1
+        self.counts = {"chunks_sent": 0, "steps_sent": 0, "edges_sent": 0, "weights_applied": 0,
+                       "weights_rejected": 0}
+
+    def open(self) -> None:
+        import zenoh
+
+        a, keys = self.args, self.keys
+        self.session = settings_from(a).open()
+        qos = {"congestion_control": zenoh.CongestionControl.BLOCK, "reliability": zenoh.Reliability.RELIABLE}
+        self.traj_pub = self.session.declare_publisher(keys.traj(self.actor_id), **qos)
+        self.edge_pub = self.session.declare_publisher(keys.edges(self.actor_id), **qos)
+        self.inbox = Latest()
+        self.weights_sub = self.session.declare_subscriber(keys.weights(),
+                                                           lambda s: self.inbox.put(s.payload.to_bytes()))
+        self.token = self.session.liveliness().declare_token(keys.alive("actor", self.actor_id))
+        self.health = health_responder(self.session, keys, self.actor_id, "actor", self.incarnation)
+        self.tele = Telemetry(keys.run_id, self.actor_id, f"actors/{self.actor_id}", a.rerun, a.run_dir)
+
+    def close(self) -> None:
+        for thing in ("health", "weights_sub", "traj_pub", "edge_pub", "token"):
+            obj = getattr(self, thing, None)
+            if obj is not None:
+                (obj.close if thing == "health" else obj.undeclare)()
+        if getattr(self, "session", None) is not None:
+            self.session.close()
+        if getattr(self, "tele", None) is not None:
+            self.tele.close()
+
+    # weights ------------------------------------------------------------------
+    def _ask_for_weights(self) -> None:
+        for reply in self.session.get(self.keys.weights_now(), timeout=2.0):
+            try:
+                self.inbox.put(reply.ok.payload.to_bytes())
+            except AttributeError:
+                pass
+
+    def apply_new_weights(self) -> bool:
+        """Load the newest weights if any arrived; True if the policy changed."""
+        frame = self.inbox.take()
+        if frame is None:
+            return False
+        try:
+            w = decode(frame)
+            if not isinstance(w, Weights):
+                raise ProtocolError(f"expected weights, got {type(w).__name__}")
+        except ProtocolError as exc:
+            self.counts["weights_rejected"] += 1
+            self.log("bad_weights", error=str(exc))
+            return False
+        if w.version <= self.version:
+            return False
+        try:
+            self._load(w)
+        except ValueError as exc:
+            self.counts["weights_rejected"] += 1
+            self.log("bad_weights", version=w.version, error=str(exc))
+            return False
+        self.version = w.version
+        self.counts["weights_applied"] += 1
+        self.log("applied", version=w.version)
+        return True
+
+    def _load(self, w: Weights) -> None:
+        from protocol.models import build_model, load_weights
+
+        p = w.model.params
+        if p.get("obs") != self.args.obs or p.get("size") != self.env.room.size:
+            raise ValueError(f"weights are for obs={p.get('obs')} size={p.get('size')}, this actor runs "
+                             f"obs={self.args.obs} size={self.env.room.size}")
+        if self.actor is None or self.actor.model.spec.params != p:
+            model = build_model(w.model)
+            load_weights(model, w)
+            self.actor = self._actor_cls(self.env, model, self.args.option_duration, self.seed)
+        else:
+            load_weights(self.actor.model, w)
+
+    # acting -------------------------------------------------------------------
+    def run(self) -> None:
+        self.log("ready", actor=self.actor_id, incarnation=self.incarnation, num_envs=self.args.num_envs)
+        while self.version < 0 and not self.stop.is_set():
+            self._ask_for_weights()
+            if not self.apply_new_weights():
+                self.log("waiting_for_weights", key=self.keys.weights_now())
+                self.stop.wait(1.0)
+        records, edges = [], []
+        last_metrics, steps_since = time.monotonic(), 0
+        while not self.stop.is_set():
+            if self.apply_new_weights() and records:
+                self.publish(records, edges, self.version_of_records)
+                records, edges = [], []
+            if not records:
+                self.version_of_records = self.version
+            records.append(self._step(edges))
+            steps_since += self.args.num_envs
+            if len(records) == self.args.chunk_steps:
+                self.publish(records, edges, self.version_of_records)
+                records, edges = [], []
+            now = time.monotonic()
+            if now - last_metrics >= self.args.metrics_every:
+                self.tele.scalars({"env_steps_per_s": steps_since / (now - last_metrics),
+                                   "policy_version": self.version, **self.counts}, update=self.version)
+                last_metrics, steps_since = now, 0
+        if records:
+            self.publish(records, edges, self.version_of_records)
+        self.log("stopped", signal=self.stop.received, **self.counts)
+
+    def _step(self, edges: list) -> dict:
+        env = self.env
+        h0, obs0 = env.state_hashes(), self.actor.obs
+        rec = self.actor.step()
+        if self.args.edges:
+            h1, obs1 = env.state_hashes(), self.actor.obs.copy()
+            info = rec["info"]
+            if "final_obs" in info:
+                done = info["_final_obs"]
+                h1[done], obs1[done] = info["final_state_hash"][done], info["final_obs"][done]
+            edges.append((h0, h1, obs0, obs1))
+        return rec
+
+    def publish(self, records: list, edges: list, version: int) -> None:
+        rollout = self.actor.rollout_from(records)
+        chunk = rollout.to_chunk(self.actor_id, self.incarnation, self.counts["chunks_sent"], version)
+        self.traj_pub.put(encode(chunk))
+        self.counts["chunks_sent"] += 1
+        self.counts["steps_sent"] += chunk.num_steps
+        if edges:
+            h0, h1, o0, o1 = (np.concatenate(parts) for parts in zip(*edges))
+            _, first = np.unique(np.stack([h0, h1], axis=1), axis=0, return_index=True)
+            first.sort()
+            msg = StateEdges(actor_id=self.actor_id, seq=self.counts["chunks_sent"] - 1, hash_s=h0[first],
+                             hash_next=h1[first], obs=o0[first], next_obs=o1[first])
+            self.edge_pub.put(encode(msg))
+            self.counts["edges_sent"] += int(first.size)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    stop = StopSignal()
+    try:
+        service = ActorService(args, EventLog(args.actor_id or "actor"), stop)
+    except ValueError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    service.log = EventLog(service.actor_id)
+    try:
+        service.open()
+        service.run()
+    except Exception as exc:
+        service.log("error", error=f"{type(exc).__name__}: {exc}")
+        return 1
+    finally:
+        service.close()
+    return 0

@@ -1,0 +1,312 @@
+"""``python -m learner``: the learner process of the distributed service.
+
+Collects trajectory chunks from the actors into batches, runs the TRHPO (or
+TRPO) update on them, and broadcasts the new weights with a version number
+(latest wins; ``weights/policy/now`` serves the current version to late
+joiners). TRPO is on-policy: a chunk is used only if its policy version is
+within ``--max-lag`` of the current one (default 0, the current version
+only); any other chunk is dropped and counted, with its reason. Missing
+sequence numbers are counted per actor incarnation. Actors joining and
+leaving are noticed through their liveliness tokens; the learner never waits
+for a particular actor.
+
+Checkpoints are atomic (model, values, optimiser, version, RNG, counters)
+under ``<run-dir>/learner/``; on restart it resumes from the newest one and
+the version counter continues.
+"""
+
+from __future__ import annotations
+
+import argparse
+import queue
+import sys
+import threading
+import time
+from collections import Counter
+from pathlib import Path
+
+import numpy as np
+
+from protocol import ProtocolError, TrajectoryChunk, decode, encode
+from protocol.keys import Keys
+from protocol.responder import Responder, health_responder
+from protocol.runtime import EventLog, StopSignal, env_defaults, incarnation
+from protocol.session import add_session_arguments, run_id_from, settings_from
+from protocol.telemetry import Telemetry
+
+from .config import ALGOS, KL_BOUNDS, TrainConfig
+
+LOGGED = ("mi", "h_o", "h_o_given_x", "usage_entropy", "value_loss", "gate.kl", "gate.gain", "kl_hier",
+          "kl_hier_bound", "entropy_option")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    d = TrainConfig()
+    p = argparse.ArgumentParser(prog="python -m learner", description=__doc__.split("\n\n")[0],
+                                formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+                                epilog="Every flag can also be set as EIGENHRL_<FLAG> (e.g. EIGENHRL_MAX_LAG=1).")
+    p.add_argument("--size", type=int, default=16)
+    p.add_argument("--mode", default="stochastic")
+    p.add_argument("--obs", default="onehot")
+    p.add_argument("--layout", default="thesis")
+    p.add_argument("--max-steps", type=int, default=None)
+    p.add_argument("--algo", choices=ALGOS, default=d.algo)
+    p.add_argument("--options", type=int, default=d.options)
+    p.add_argument("--option-duration", type=int, default=d.option_duration)
+    p.add_argument("--mi-weight", type=float, default=d.mi_weight)
+    p.add_argument("--max-kl", type=float, default=d.max_kl)
+    p.add_argument("--kl-bound", choices=KL_BOUNDS, default=d.kl_bound)
+    p.add_argument("--gamma", type=float, default=d.gamma)
+    p.add_argument("--gae-lambda", type=float, default=d.gae_lambda)
+    p.add_argument("--batch-steps", type=int, default=d.batch_steps, help="env steps per update")
+    p.add_argument("--max-lag", type=int, default=0, help="accept chunks this many versions behind")
+    p.add_argument("--total-updates", type=int, default=200, help="stop after this many updates")
+    p.add_argument("--target-success", type=float, default=None, help="stop once evaluation reaches it")
+    p.add_argument("--exit-when-done", action="store_true",
+                   help="exit when done (else keep serving, counting late chunks, until SIGTERM)")
+    p.add_argument("--eval-every", type=int, default=5)
+    p.add_argument("--eval-episodes", type=int, default=128)
+    p.add_argument("--checkpoint-every", type=int, default=10, help="updates between checkpoints")
+    p.add_argument("--queue-size", type=int, default=256, help="bounded input queue, in chunks")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--threads", type=int, default=1, help="torch threads")
+    p.add_argument("--rerun", default="save", help="save | off | connect=<url>")
+    p.add_argument("--run-dir", type=Path, default=None, help="default runs/<run-id>")
+    add_session_arguments(p)
+    env_defaults(p)
+    return p
+
+
+class LearnerService:
+    def __init__(self, args, log: EventLog, stop: StopSignal):
+        from .trainer import Trainer
+
+        self.args, self.log, self.stop = args, log, stop
+        self.keys = Keys(run_id_from(args))
+        self.run_dir = args.run_dir or Path("runs") / self.keys.run_id
+        self.cfg = TrainConfig(size=args.size, mode=args.mode, obs=args.obs, layout=args.layout,
+                               max_steps=args.max_steps, algo=args.algo, options=args.options,
+                               option_duration=args.option_duration, mi_weight=args.mi_weight, max_kl=args.max_kl,
+                               kl_bound=args.kl_bound, gamma=args.gamma, gae_lambda=args.gae_lambda,
+                               batch_steps=args.batch_steps, num_envs=1, total_steps=args.batch_steps,
+                               eval_episodes=args.eval_episodes, seed=args.seed, threads=args.threads)
+        self.trainer = Trainer(self.cfg)  # its env is only used for evaluation and checkpoint state
+        self.counts: Counter = Counter()
+        self.seq_seen: dict[tuple[str, int], int] = {}
+        self.actors: set[str] = set()
+        self.pending: list = []
+        self.pending_steps = 0
+        self.done = False
+        self._frame_lock = threading.Lock()
+        self._frame: bytes | None = None
+        self.ckpt = self.run_dir / "learner" / "checkpoint.pt"
+
+    @property
+    def version(self) -> int:
+        return self.trainer.updates
+
+    # lifecycle ------------------------------------------------------------------
+    def open(self) -> None:
+        import zenoh
+
+        self.inbox: queue.Queue = queue.Queue(maxsize=self.args.queue_size)
+        self.presence: queue.Queue = queue.Queue()
+        self.session = settings_from(self.args).open()
+        keys = self.keys
+        self.traj_sub = self.session.declare_subscriber(keys.all("traj"), self._on_chunk)
+        self.alive_sub = self.session.liveliness().declare_subscriber(
+            keys.alive_all("actor"), lambda s: self.presence.put((str(s.kind), Keys.last_chunk(s.key_expr))),
+            history=True)
+        self.weights_pub = self.session.declare_publisher(
+            keys.weights(), congestion_control=zenoh.CongestionControl.BLOCK, reliability=zenoh.Reliability.RELIABLE)
+        self.now = Responder(self.session, keys.weights_now(), self._current_frame)
+        self.health = health_responder(self.session, keys, "learner", "learner", incarnation())
+        self.token = self.session.liveliness().declare_token(keys.alive("learner", "learner"))
+        self.tele = Telemetry(keys.run_id, "learner", "learner", self.args.rerun, self.run_dir)
+
+    def close(self) -> None:
+        for name in ("now", "health"):
+            if hasattr(self, name):
+                getattr(self, name).close()
+        for name in ("traj_sub", "alive_sub", "weights_pub", "token"):
+            if hasattr(self, name):
+                getattr(self, name).undeclare()
+        if hasattr(self, "session"):
+            self.session.close()
+        if hasattr(self, "tele"):
+            self.tele.close()
+
+    def _on_chunk(self, sample) -> None:  # zenoh thread: enqueue only
+        try:
+            self.inbox.put_nowait(sample.payload.to_bytes())
+        except queue.Full:
+            self.counts["received"] += 1
+            self.counts["dropped_queue_full"] += 1
+
+    def _current_frame(self) -> bytes | None:
+        with self._frame_lock:
+            return self._frame
+
+    # weights and checkpoints ------------------------------------------------------------
+    def broadcast(self) -> None:
+        from protocol.models import to_weights
+
+        frame = encode(to_weights(self.trainer.model, self.trainer.model.spec, self.version))
+        with self._frame_lock:
+            self._frame = frame
+        self.weights_pub.put(frame)
+        self.log("weights", version=self.version, bytes=len(frame))
+
+    def resume(self) -> None:
+        from . import checkpoint
+
+        if self.ckpt.exists():
+            state = checkpoint.load(self.ckpt)
+            self.trainer.load_state_dict(state["trainer"])
+            self.counts.update(state["counts"])
+            self.log("resumed", path=str(self.ckpt), version=self.version)
+
+    def save(self) -> None:
+        from . import checkpoint
+
+        checkpoint.save(self.ckpt, {"trainer": self.trainer.state_dict(), "counts": dict(self.counts)})
+
+    # the loop -----------------------------------------------------------------------------
+    def run(self) -> None:
+        self.resume()
+        self.broadcast()
+        self.log("ready", version=self.version, batch_steps=self.cfg.batch_steps, max_lag=self.args.max_lag)
+        idle_since = time.monotonic()
+        while not self.stop.is_set():
+            self._presence()
+            try:
+                frame = self.inbox.get(timeout=0.5)
+            except queue.Empty:
+                if time.monotonic() - idle_since > 5:
+                    self.log("waiting", actors=sorted(self.actors), pending_steps=self.pending_steps)
+                    idle_since = time.monotonic()
+                continue
+            idle_since = time.monotonic()
+            self.receive(frame)
+            if not self.done and self.pending_steps >= self.cfg.batch_steps:
+                self.train()
+                if self.done and self.args.exit_when_done:
+                    break
+        self._drain()
+        self.counts["dropped_pending_at_exit"] += len(self.pending)
+        self.save()
+        self.log("stopped", signal=self.stop.received, version=self.version, **self.counts)
+
+    def _presence(self) -> None:
+        while True:
+            try:
+                kind, who = self.presence.get_nowait()
+            except queue.Empty:
+                return
+            if kind.upper().endswith("PUT"):
+                self.actors.add(who)
+                self.log("actor_joined", actor=who, actors=len(self.actors))
+            else:
+                self.actors.discard(who)
+                self.log("actor_left", actor=who, actors=len(self.actors))
+
+    def _drain(self, grace: float = 1.0) -> None:
+        """Count what is still arriving, so sent = received + dropped holds at exit."""
+        end = time.monotonic() + grace
+        while time.monotonic() < end:
+            try:
+                self.receive(self.inbox.get(timeout=0.1))
+            except queue.Empty:
+                if not self.actors:
+                    break
+                self._presence()
+
+    def receive(self, frame: bytes) -> None:
+        self.counts["received"] += 1
+        try:
+            chunk = decode(frame)
+            if not isinstance(chunk, TrajectoryChunk):
+                raise ProtocolError(f"expected a trajectory chunk, got {type(chunk).__name__}")
+        except ProtocolError as exc:
+            self.counts["dropped_malformed"] += 1
+            self.log("bad_chunk", error=str(exc), error_type=type(exc).__name__)
+            return
+        key = (chunk.actor_id, chunk.incarnation)
+        expected = self.seq_seen.get(key, -1) + 1
+        if chunk.seq > expected:
+            self.counts["missing_seq"] += chunk.seq - expected
+        self.seq_seen[key] = max(self.seq_seen.get(key, -1), chunk.seq)
+        if self.done:
+            self.counts["dropped_finished"] += 1
+        elif chunk.policy_version > self.version or self.version - chunk.policy_version > self.args.max_lag:
+            self.counts["dropped_stale"] += 1
+        elif chunk.obs.shape[2:] != self.trainer.env.single_observation_space.shape:
+            self.counts["dropped_wrong_shape"] += 1
+            self.log("bad_chunk", error=f"obs shape {chunk.obs.shape[2:]} does not match this run's "
+                     f"{self.trainer.env.single_observation_space.shape}", actor=chunk.actor_id)
+        else:
+            self.pending.append(chunk)
+            self.pending_steps += chunk.num_steps
+
+    def train(self) -> None:
+        from actors.rollout import Rollout
+
+        from .trhpo import update
+
+        chunks, self.pending, self.pending_steps = self.pending, [], 0
+        versions = sorted({c.policy_version for c in chunks})
+        rollouts = [Rollout.from_chunk(c) for c in chunks]
+        t0 = time.perf_counter()
+        stats = update(self.trainer.model, self.trainer.value_optimiser, rollouts, self.cfg, self.trainer.generator)
+        self.trainer.updates += 1
+        steps = sum(c.num_steps for c in chunks)
+        self.trainer.env_steps += steps
+        self.counts["trained"] += len(chunks)
+        stale = [self.version - 1 - v for v in versions]
+        figures = {k: stats[k] for k in LOGGED if k in stats}
+        figures.update({f"usage{o}": stats[f"usage{o}"] for o in range(self.cfg.options) if f"usage{o}" in stats})
+        ep = [c for c in chunks]
+        successes = sum(float(c.rewards.sum()) for c in ep)
+        endings = sum(int((c.terminated | c.truncated).sum()) for c in ep)
+        figures.update(update_s=time.perf_counter() - t0, batch_staleness=float(max(stale)),
+                       train_success=successes / endings if endings else float("nan"),
+                       dropped_stale=self.counts["dropped_stale"], missing_seq=self.counts["missing_seq"])
+        if self.version % self.args.eval_every == 0:
+            ev = self.trainer.evaluate()
+            figures.update(success_rate=ev["success_rate"], ratio_to_optimal=ev["ratio_to_optimal"],
+                           mean_steps=ev["mean_steps"])
+            self.trainer.curve.append({"update": self.version, "env_steps": self.trainer.env_steps, **ev})
+            if self.args.target_success is not None and ev["success_rate"] >= self.args.target_success:
+                self.done = True
+        if self.version >= self.args.total_updates:
+            self.done = True
+        self.tele.scalars(figures, update=self.version)
+        self.log("update", version=self.version, chunks=len(chunks), steps=steps, versions_used=versions,
+                 env_steps=self.trainer.env_steps, **{k: round(v, 5) for k, v in figures.items()
+                                                    if isinstance(v, float) and np.isfinite(v)})
+        self.broadcast()
+        if self.version % self.args.checkpoint_every == 0 or self.done:
+            self.save()
+        if self.done:
+            self.log("finished", version=self.version, env_steps=self.trainer.env_steps,
+                     curve=self.trainer.curve[-1] if self.trainer.curve else None)
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    log = EventLog("learner")
+    stop = StopSignal()
+    try:
+        service = LearnerService(args, log, stop)
+    except ValueError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    try:
+        service.open()
+        service.run()
+    except Exception as exc:
+        log("error", error=f"{type(exc).__name__}: {exc}")
+        return 1
+    finally:
+        service.close()
+    return 0
