@@ -11,8 +11,12 @@ pytestmark = pytest.mark.timeout(120)
 
 
 @pytest.mark.parametrize("module, words", [
-    ("actors", ["--num-envs", "--size", "--mode", "--obs", "--layout", "--seconds"]),
+    ("actors.demo", ["--num-envs", "--size", "--mode", "--obs", "--layout", "--seconds"]),
+    ("actors", ["--num-envs", "--chunk-steps", "--actor-id", "--connect", "--rerun", "EIGENHRL_"]),
+    ("learner", ["--batch-steps", "--max-lag", "--total-updates", "--connect", "--rerun", "EIGENHRL_"]),
+    ("learner.local", ["--algo", "--options", "--mi-weight"]),
     ("protocol.router", ["--listen", "--connect", "--run-id", "--allow-remote"]),
+    ("protocol.probe", ["name", "--timeout"]),
 ])
 def test_help(module, words):
     out = run_python("-m", module, "--help")
@@ -20,14 +24,15 @@ def test_help(module, words):
     assert all(w in out.stdout for w in words)
 
 
-@pytest.mark.parametrize("script", ["eigenhrl-actor", "eigenhrl-router"])
+@pytest.mark.parametrize("script", ["eigenhrl-actor", "eigenhrl-demo", "eigenhrl-learner", "eigenhrl-local",
+                                    "eigenhrl-router", "eigenhrl-probe"])
 def test_console_scripts_are_installed(script):
     path = shutil.which(script) or str(Path(sys.executable).parent / script)
     assert Path(path).exists(), f"{script} not installed next to {sys.executable}"
 
 
 def test_demo_steps_the_batched_env_and_reports():
-    out = run_python("-m", "actors", "--num-envs", "256", "--seconds", "1", "--json", "--seed", "1")
+    out = run_python("-m", "actors.demo", "--num-envs", "256", "--seconds", "1", "--json", "--seed", "1")
     assert out.returncode == 0, out.stderr
     lines = out.stdout.strip().splitlines()
     summary = json.loads(lines[-1])
@@ -38,5 +43,5 @@ def test_demo_steps_the_batched_env_and_reports():
 
 
 def test_demo_bad_config_says_what_is_wrong():
-    out = run_python("-m", "actors", "--size", "9", "--seconds", "0.1")
+    out = run_python("-m", "actors.demo", "--size", "9", "--seconds", "0.1")
     assert out.returncode == 2 and "even integer" in out.stderr
