@@ -1,1 +1,1 @@
-"""Launch files for the service and the runner that executes them (not built yet)."""
+"""Launch files for the service (process-compose format) and a runner that executes them."""

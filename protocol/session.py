@@ -9,7 +9,7 @@ exposed to the network by accident. Flags override environment variables:
     EIGENHRL_RUN_ID             run id (key prefix)
     EIGENHRL_ZENOH_MODE         router | peer | client
     EIGENHRL_ZENOH_CONNECT      comma-separated endpoints to connect to
-    EIGENHRL_ZENOH_LISTEN       comma-separated endpoints to listen on
+    EIGENHRL_ZENOH_LISTEN       comma-separated endpoints to listen on (ignored by clients)
     EIGENHRL_ZENOH_SCOUTING     1 to enable multicast scouting
     EIGENHRL_ALLOW_REMOTE       1 to allow non-loopback endpoints
 """
@@ -129,7 +129,11 @@ def settings_from(args: argparse.Namespace | None = None, env: Mapping[str, str]
     get = (lambda name: getattr(args, name, None)) if args is not None else (lambda name: None)
     mode = get("zenoh_mode") or env.get("EIGENHRL_ZENOH_MODE") or default_mode
     connect = tuple(get("connect") or ()) or _split(env.get("EIGENHRL_ZENOH_CONNECT"))
-    listen = tuple(get("listen") or ()) or _split(env.get("EIGENHRL_ZENOH_LISTEN"))
+    listen = tuple(get("listen") or ())
+    if listen and mode == "client":
+        raise ConfigError("--listen: a client session does not listen; use --zenoh-mode peer or router")
+    if not listen and mode != "client":  # the variable serves the router while clients share the environment
+        listen = _split(env.get("EIGENHRL_ZENOH_LISTEN"))
     if not connect and mode == "client":
         connect = (DEFAULT_ENDPOINT,)
     if not listen and mode == "router":

@@ -91,3 +91,11 @@ def test_to_config_holds_the_settings():
     conf = ZenohSettings(mode="peer", connect=("tcp/127.0.0.1:7000",), listen=("tcp/127.0.0.1:7001",)).to_config()
     text = str(conf)
     assert "tcp/127.0.0.1:7000" in text and "tcp/127.0.0.1:7001" in text
+
+
+def test_clients_ignore_the_listen_variable_and_refuse_the_flag():
+    env = {"EIGENHRL_ZENOH_LISTEN": "tcp/127.0.0.1:7000", "EIGENHRL_ZENOH_CONNECT": "tcp/127.0.0.1:7000"}
+    assert settings_from(_parse([]), env=env).listen == ()
+    assert settings_from(_parse([], "router"), env=env, default_mode="router").listen == ("tcp/127.0.0.1:7000",)
+    with pytest.raises(ConfigError, match="does not listen"):
+        settings_from(_parse(["--listen", "tcp/127.0.0.1:7001"]), env={})

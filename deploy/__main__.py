@@ -1,0 +1,40 @@
+"""``python -m deploy up|check [-f FILE]``: run or check a process-compose file."""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+from pathlib import Path
+
+from protocol.runtime import EventLog, StopSignal
+
+from .compose import ComposeError, load
+from .runner import Runner
+
+DEFAULT_FILE = Path(__file__).resolve().parent / "process-compose.yaml"
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m deploy", description=__doc__.split("\n\n")[0].strip("`"))
+    p.add_argument("command", choices=["up", "check"], help="up: run the file; check: validate it and exit")
+    p.add_argument("-f", "--file", type=Path, default=DEFAULT_FILE, help="process-compose file")
+    p.add_argument("--run-id", default=None, help="sets EIGENHRL_RUN_ID (default: run-<date>-<time>)")
+    args = p.parse_args(argv)
+    env = dict(os.environ)
+    env["EIGENHRL_RUN_ID"] = args.run_id or env.get("EIGENHRL_RUN_ID") or time.strftime("run-%Y%m%d-%H%M%S")
+    try:
+        project = load(args.file, env)
+    except ComposeError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    if args.command == "check":
+        print(f"{args.file}: ok ({', '.join(project.order())})")
+        return 0
+    runner = Runner(project, EventLog("deploy"), StopSignal(), env)
+    return runner.run()
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,83 @@
+# The eigenhrl service on one host: router -> learner -> 2 actors (+ optional Rerun viewer).
+#
+#   EIGENHRL_RUN_ID=myrun process-compose -f deploy/process-compose.yaml up
+#   python -m deploy up -f deploy/process-compose.yaml      # the bundled runner, no process-compose needed
+#
+# Processes take their settings from EIGENHRL_* environment variables (every flag
+# has one: EIGENHRL_SIZE, EIGENHRL_TOTAL_UPDATES, EIGENHRL_ZENOH_CONNECT, ...; see --help).
+version: "0.5"
+name: eigenhrl
+
+environment:
+  - PYTHONUNBUFFERED=1
+
+processes:
+  router:
+    description: embedded Zenoh router (loopback by default)
+    command: python -m protocol.router
+    log_location: runs/${EIGENHRL_RUN_ID}/logs/router.log
+    readiness_probe:
+      exec:
+        command: python -m protocol.probe router --timeout 1
+      initial_delay_seconds: 1
+      period_seconds: 2
+      timeout_seconds: 10
+      success_threshold: 1
+      failure_threshold: 20
+    availability:
+      restart: on_failure
+      backoff_seconds: 2
+      max_restarts: 5
+    shutdown:
+      signal: 15
+      timeout_seconds: 10
+
+  learner:
+    description: TRHPO updates on the actors' chunks; broadcasts versioned weights
+    command: python -m learner
+    environment:
+      - EIGENHRL_EXIT_WHEN_DONE=1
+    log_location: runs/${EIGENHRL_RUN_ID}/logs/learner.log
+    depends_on:
+      router:
+        condition: process_healthy
+    readiness_probe:
+      exec:
+        command: python -m protocol.probe learner --timeout 1
+      initial_delay_seconds: 2
+      period_seconds: 2
+      timeout_seconds: 10
+      success_threshold: 1
+      failure_threshold: 30
+    availability:
+      restart: on_failure
+      backoff_seconds: 3
+      max_restarts: 5
+      exit_on_end: true
+    shutdown:
+      signal: 15
+      timeout_seconds: 20
+
+  actor:
+    description: rollout actors stepping batched four-room envs
+    command: python -m actors
+    replicas: 2
+    log_location: runs/${EIGENHRL_RUN_ID}/logs/actor.log
+    depends_on:
+      learner:
+        condition: process_healthy
+    availability:
+      restart: on_failure
+      backoff_seconds: 2
+      max_restarts: 5
+    shutdown:
+      signal: 15
+      timeout_seconds: 10
+
+  viewer:
+    description: Rerun viewer; enable it and run the others with EIGENHRL_RERUN=connect=rerun+http://127.0.0.1:9876/proxy
+    command: rerun --port 9876
+    disabled: true
+    shutdown:
+      signal: 15
+      timeout_seconds: 5
