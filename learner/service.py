@@ -174,6 +174,8 @@ class LearnerService:
     # the loop -----------------------------------------------------------------------------
     def run(self) -> None:
         self.resume()
+        if not self.trainer.curve:
+            self.evaluate()  # the starting point of the learning curve
         self.broadcast()
         self.log("ready", version=self.version, batch_steps=self.cfg.batch_steps, max_lag=self.args.max_lag)
         idle_since = time.monotonic()
@@ -248,6 +250,13 @@ class LearnerService:
             self.pending.append(chunk)
             self.pending_steps += chunk.num_steps
 
+    def evaluate(self) -> dict:
+        ev = self.trainer.evaluate()
+        self.trainer.curve.append({"update": self.version, "env_steps": self.trainer.env_steps, **ev})
+        self.log("eval", version=self.version, **ev)
+        self.tele.scalars({k: v for k, v in ev.items() if k != "mean_optimal_steps"}, update=self.version)
+        return ev
+
     def train(self) -> None:
         from actors.rollout import Rollout
 
@@ -272,10 +281,9 @@ class LearnerService:
                        train_success=successes / endings if endings else float("nan"),
                        dropped_stale=self.counts["dropped_stale"], missing_seq=self.counts["missing_seq"])
         if self.version % self.args.eval_every == 0:
-            ev = self.trainer.evaluate()
+            ev = self.evaluate()
             figures.update(success_rate=ev["success_rate"], ratio_to_optimal=ev["ratio_to_optimal"],
                            mean_steps=ev["mean_steps"])
-            self.trainer.curve.append({"update": self.version, "env_steps": self.trainer.env_steps, **ev})
             if self.args.target_success is not None and ev["success_rate"] >= self.args.target_success:
                 self.done = True
         if self.version >= self.args.total_updates:

@@ -1,0 +1,121 @@
+"""The whole topology on one host: router, learner and two actors from the deploy file."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import yaml
+
+from protocol.telemetry import read_scalars
+from tests.conftest import ROOT, free_port
+
+pytestmark = pytest.mark.timeout(420)
+
+UPDATES = 8
+
+
+def _events(path: Path) -> list[dict]:
+    out = []
+    if path.exists():
+        for line in path.read_text().splitlines():
+            try:
+                out.append(json.loads(line))
+            except ValueError:
+                pass
+    return out
+
+
+def _tails(logs: Path) -> str:
+    return "\n".join(f"--- {p.name}\n" + "\n".join(p.read_text().splitlines()[-8:]) for p in sorted(logs.glob("*.log")))
+
+
+def _leftovers(run_id: str) -> list[int]:
+    """PIDs of live processes whose environment carries this run id."""
+    found = []
+    for proc in Path("/proc").iterdir():
+        if proc.name.isdigit() and int(proc.name) != os.getpid():
+            try:
+                if f"EIGENHRL_RUN_ID={run_id}".encode() in (proc / "environ").read_bytes().split(b"\0"):
+                    found.append(int(proc.name))
+            except OSError:
+                continue
+    return found
+
+
+def test_full_topology_trains_and_shuts_down_cleanly(tmp_path):
+    deploy = yaml.safe_load((ROOT / "deploy" / "process-compose.yaml").read_text())
+    learner_env = deploy["processes"]["learner"]["environment"]
+    deploy["processes"]["learner"]["environment"] = [e for e in learner_env if "EXIT_WHEN_DONE" not in e]
+    compose = tmp_path / "process-compose.yaml"
+    compose.write_text(yaml.safe_dump(deploy))
+    run_id, port = "itest", free_port()
+    env = {**os.environ, "EIGENHRL_RUN_ID": run_id,
+           "EIGENHRL_ZENOH_CONNECT": f"tcp/127.0.0.1:{port}", "EIGENHRL_ZENOH_LISTEN": f"tcp/127.0.0.1:{port}",
+           "EIGENHRL_SIZE": "8", "EIGENHRL_MODE": "deterministic", "EIGENHRL_OBS": "coords",
+           "EIGENHRL_MAX_STEPS": "60", "EIGENHRL_BATCH_STEPS": "1024", "EIGENHRL_TOTAL_UPDATES": str(UPDATES),
+           "EIGENHRL_EVAL_EVERY": "4", "EIGENHRL_EVAL_EPISODES": "64", "EIGENHRL_NUM_ENVS": "8",
+           "EIGENHRL_CHUNK_STEPS": "32", "EIGENHRL_MAX_KL": "0.05", "EIGENHRL_METRICS_EVERY": "0.5"}
+    runner = subprocess.Popen([sys.executable, "-m", "deploy", "up", "-f", str(compose)], cwd=tmp_path, env=env,
+                              stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True)
+    logs = tmp_path / "runs" / run_id / "logs"
+    try:
+        deadline = time.monotonic() + 300
+        while not any(e["event"] == "finished" for e in _events(logs / "learner.log")):
+            if runner.poll() is not None or time.monotonic() > deadline:
+                pytest.fail(f"the learner did not finish {UPDATES} updates (runner exit {runner.poll()}); "
+                            f"stalled here:\n{_tails(logs)}")
+            time.sleep(0.5)
+        runner.send_signal(signal.SIGTERM)
+        runner.wait(90)
+    finally:
+        if runner.poll() is None:
+            os.killpg(runner.pid, signal.SIGKILL)
+            runner.wait()
+    runner_log = runner.stdout.read()
+    assert runner.returncode == 0, runner_log[-3000:]
+
+    learner = _events(logs / "learner.log")
+    actors = {name: _events(logs / f"actor-{i}.log") for i, name in enumerate(["actor-0", "actor-1"])}
+
+    # weight versions advance, and both actors applied every one of them
+    published = [e["version"] for e in learner if e["event"] == "weights"]
+    assert published == list(range(UPDATES + 1))
+    for name, events in actors.items():
+        applied = [e["version"] for e in events if e["event"] == "applied"]
+        assert applied == sorted(applied) and set(range(1, UPDATES + 1)) <= set(applied), (name, applied)
+
+    # every chunk trained on carried the version current at that update (max lag 0)
+    updates = [e for e in learner if e["event"] == "update"]
+    assert [u["version"] for u in updates] == list(range(1, UPDATES + 1))
+    assert all(u["versions_used"] == [u["version"] - 1] for u in updates)
+
+    # every chunk sent is received, and every received chunk is trained on or dropped with a reason
+    stopped = [e for e in learner if e["event"] == "stopped"][-1]
+    sent = sum([e for e in ev if e["event"] == "stopped"][-1]["chunks_sent"] for ev in actors.values())
+    assert stopped["received"] == sent
+    accounted = stopped.get("trained", 0) + sum(v for k, v in stopped.items() if k.startswith("dropped_"))
+    assert accounted == stopped["received"]
+    assert stopped.get("missing_seq", 0) == 0 and stopped.get("dropped_malformed", 0) == 0
+
+    # the policy got better
+    evals = [e for e in learner if e["event"] == "eval"]
+    assert evals[0]["version"] == 0 and evals[-1]["version"] == UPDATES
+    assert evals[-1]["mean_steps"] < 0.7 * evals[0]["mean_steps"]
+    assert evals[-1]["success_rate"] >= evals[0]["success_rate"]
+
+    # the Rerun recordings on disk hold the learner's and both actors' series
+    run_dir = tmp_path / "runs" / run_id
+    series = read_scalars(run_dir / "learner.rrd")
+    assert len(series["learner/mi"]) == UPDATES and "learner/success_rate" in series
+    assert [u for u, _ in series["learner/value_loss"]] == list(range(1, UPDATES + 1))
+    for name in actors:
+        s = read_scalars(run_dir / f"{name}.rrd")
+        assert len(s[f"actors/{name}/env_steps_per_s"]) >= 2 and f"actors/{name}/chunks_sent" in s
+
+    # nothing is left running
+    assert _leftovers(run_id) == []
