@@ -46,15 +46,18 @@ class Latest:
         self._lock = threading.Lock()
         self._value = None
         self.arrived = 0
+        self.event = threading.Event()
 
     def put(self, value) -> None:
         with self._lock:
             self._value = value
             self.arrived += 1
+        self.event.set()
 
     def take(self):
         with self._lock:
             value, self._value = self._value, None
+            self.event.clear()
             return value
 
 
@@ -72,6 +75,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--max-steps", type=int, default=None)
     p.add_argument("--option-duration", type=int, default=8, help="tau, steps between gate decisions")
     p.add_argument("--seed", type=int, default=0, help="combined with the actor id")
+    p.add_argument("--chunks-per-version", type=int, default=1,
+                   help="chunks to send per policy version before waiting for the next one (0: never wait); "
+                        "on-policy learning drops chunks of superseded versions, so producing more only burns CPU")
+    p.add_argument("--version-wait", type=float, default=5.0,
+                   help="seconds to wait for a new version before sending more chunks of the current one")
     p.add_argument("--no-edges", dest="edges", action="store_false", help="do not publish state-graph edges")
     p.add_argument("--metrics-every", type=float, default=2.0, help="seconds between metrics")
     p.add_argument("--rerun", default="save", help="save | off | connect=<url>")
@@ -184,10 +192,19 @@ class ActorService:
                 self.stop.wait(1.0)
         records, edges = [], []
         last_metrics, steps_since = time.monotonic(), 0
+        sent_this_version = 0
         while not self.stop.is_set():
-            if self.apply_new_weights() and records:
-                self.publish(records, edges, self.version_of_records)
-                records, edges = [], []
+            if self.apply_new_weights():
+                sent_this_version = 0
+                if records:
+                    self.publish(records, edges, self.version_of_records)
+                    records, edges = [], []
+            quota = self.args.chunks_per_version
+            if not records and quota and sent_this_version >= quota:
+                # enough for this version: wait for the next one (or go on after version_wait)
+                if not self._wait_for_weights(self.args.version_wait):
+                    sent_this_version = 0
+                continue
             if not records:
                 self.version_of_records = self.version
             records.append(self._step(edges))
@@ -195,6 +212,7 @@ class ActorService:
             if len(records) == self.args.chunk_steps:
                 self.publish(records, edges, self.version_of_records)
                 records, edges = [], []
+                sent_this_version += 1
             now = time.monotonic()
             if now - last_metrics >= self.args.metrics_every:
                 self.tele.scalars({"env_steps_per_s": steps_since / (now - last_metrics),
@@ -203,6 +221,14 @@ class ActorService:
         if records:
             self.publish(records, edges, self.version_of_records)
         self.log("stopped", signal=self.stop.received, **self.counts)
+
+    def _wait_for_weights(self, seconds: float) -> bool:
+        """Block until new weights arrive (True), ``seconds`` pass or we are stopped (False)."""
+        end = time.monotonic() + seconds
+        while not self.stop.is_set() and (left := end - time.monotonic()) > 0:
+            if self.inbox.event.wait(min(left, 0.25)):
+                return True
+        return False
 
     def _step(self, edges: list) -> dict:
         env = self.env

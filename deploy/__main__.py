@@ -21,6 +21,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("command", choices=["up", "check"], help="up: run the file; check: validate it and exit")
     p.add_argument("-f", "--file", type=Path, default=DEFAULT_FILE, help="process-compose file")
     p.add_argument("--run-id", default=None, help="sets EIGENHRL_RUN_ID (default: run-<date>-<time>)")
+    p.add_argument("--follow", action="append", default=[], metavar="PROCESS",
+                   help="also show this process' log on stdout, summarised (repeatable)")
     args = p.parse_args(argv)
     env = dict(os.environ)
     env["EIGENHRL_RUN_ID"] = args.run_id or env.get("EIGENHRL_RUN_ID") or time.strftime("run-%Y%m%d-%H%M%S")
@@ -32,8 +34,15 @@ def main(argv: list[str] | None = None) -> int:
     if args.command == "check":
         print(f"{args.file}: ok ({', '.join(project.order())})")
         return 0
-    runner = Runner(project, EventLog("deploy"), StopSignal(), env)
-    return runner.run()
+    runner = Runner(project, EventLog("deploy"), StopSignal(), env, tuple(args.follow))
+    code = runner.run()
+    run_dir = Path("runs") / env["EIGENHRL_RUN_ID"]
+    if run_dir.exists():
+        rrds = sorted(str(p) for p in run_dir.glob("*.rrd"))
+        print(f"run {env['EIGENHRL_RUN_ID']}: logs in {run_dir / 'logs'}, checkpoints in {run_dir / 'learner'}")
+        if rrds:
+            print(f"open the Rerun recording with: rerun {' '.join(rrds)}")
+    return code
 
 
 if __name__ == "__main__":

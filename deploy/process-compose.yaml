@@ -37,6 +37,7 @@ processes:
     command: python -m learner
     environment:
       - EIGENHRL_EXIT_WHEN_DONE=1
+      - EIGENHRL_TARGET_SUCCESS=0.95
     log_location: runs/${EIGENHRL_RUN_ID}/logs/learner.log
     depends_on:
       router:

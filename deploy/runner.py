@@ -13,6 +13,7 @@ or, without one, to this runner's stdout prefixed by its name.
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 import subprocess
@@ -25,6 +26,27 @@ from pathlib import Path
 from protocol.runtime import EventLog, StopSignal
 
 from .compose import Process, Project
+
+
+SHOWN = ("version", "env_steps", "success_rate", "ratio_to_optimal", "mi", "usage_entropy", "actors", "actor",
+         "error", "received", "trained", "dropped_stale")
+
+
+def summarise(line: str) -> str | None:
+    """A short human line for a structured log line (None for the chattiest events)."""
+    try:
+        record = json.loads(line)
+    except ValueError:
+        return line.rstrip()
+    event = record.get("event")
+    if event in ("weights",):
+        return None
+    parts = [f"{k}={_short(record[k])}" for k in SHOWN if k in record]
+    return f"{event} " + " ".join(parts)
+
+
+def _short(v) -> str:
+    return f"{v:.3g}" if isinstance(v, float) else str(v)
 
 
 @dataclass
@@ -47,8 +69,10 @@ class Instance:
 
 
 class Runner:
-    def __init__(self, project: Project, log: EventLog, stop: StopSignal, base_env: dict[str, str] | None = None):
+    def __init__(self, project: Project, log: EventLog, stop: StopSignal, base_env: dict[str, str] | None = None,
+                 follow: tuple[str, ...] = ()):
         self.project, self.log, self.stop = project, log, stop
+        self.follow = set(follow)
         self.env = dict(os.environ if base_env is None else base_env)
         self.env.update(project.environment)
         # the venv's python first, so `python -m ...` commands find this installation
@@ -88,8 +112,11 @@ class Runner:
         inst.popen = subprocess.Popen(["bash", "-c", spec.command], env=env, cwd=spec.working_dir,
                                       stdout=out or subprocess.PIPE, stderr=subprocess.STDOUT,
                                       start_new_session=True, text=True)
-        if out is None:
-            threading.Thread(target=self._relay, args=(inst.name, inst.popen), daemon=True).start()
+        if out is None or spec.name in self.follow:
+            if out is not None:  # follow a logged process: tail its file
+                threading.Thread(target=self._tail, args=(inst, Path(out.name)), daemon=True).start()
+            else:
+                threading.Thread(target=self._relay, args=(inst.name, inst.popen), daemon=True).start()
         inst.started, inst.healthy, inst.exit_code = True, False, None
         self.log("started", process=inst.name, pid=inst.popen.pid, restarts=inst.restarts)
         if spec.readiness is not None:
@@ -101,6 +128,19 @@ class Runner:
         for line in popen.stdout:
             sys.stdout.write(f"[{name}] {line}")
             sys.stdout.flush()
+
+    def _tail(self, inst: Instance, path: Path) -> None:
+        with open(path) as f:
+            f.seek(0, 2)
+            while inst.popen is not None and (inst.popen.poll() is None or f.tell() < path.stat().st_size):
+                line = f.readline()
+                if not line:
+                    time.sleep(0.2)
+                    continue
+                summary = summarise(line)
+                if summary:
+                    sys.stdout.write(f"[{inst.name}] {summary}\n")
+                    sys.stdout.flush()
 
     def _probe(self, inst: Instance) -> None:
         probe, env = inst.spec.readiness, {**self.env, **inst.spec.environment, "PC_REPLICA_NUM": str(inst.replica)}

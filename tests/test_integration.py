@@ -50,7 +50,7 @@ def _leftovers(run_id: str) -> list[int]:
 def test_full_topology_trains_and_shuts_down_cleanly(tmp_path):
     deploy = yaml.safe_load((ROOT / "deploy" / "process-compose.yaml").read_text())
     learner_env = deploy["processes"]["learner"]["environment"]
-    deploy["processes"]["learner"]["environment"] = [e for e in learner_env if "EXIT_WHEN_DONE" not in e]
+    deploy["processes"]["learner"]["environment"] = [e for e in learner_env if "EXIT_WHEN_DONE" not in e and "TARGET" not in e]
     compose = tmp_path / "process-compose.yaml"
     compose.write_text(yaml.safe_dump(deploy))
     run_id, port = "itest", free_port()
@@ -59,7 +59,7 @@ def test_full_topology_trains_and_shuts_down_cleanly(tmp_path):
            "EIGENHRL_SIZE": "8", "EIGENHRL_MODE": "deterministic", "EIGENHRL_OBS": "coords",
            "EIGENHRL_MAX_STEPS": "60", "EIGENHRL_BATCH_STEPS": "1024", "EIGENHRL_TOTAL_UPDATES": str(UPDATES),
            "EIGENHRL_EVAL_EVERY": "4", "EIGENHRL_EVAL_EPISODES": "64", "EIGENHRL_NUM_ENVS": "8",
-           "EIGENHRL_CHUNK_STEPS": "32", "EIGENHRL_MAX_KL": "0.05", "EIGENHRL_METRICS_EVERY": "0.5"}
+           "EIGENHRL_CHUNK_STEPS": "64", "EIGENHRL_MAX_KL": "0.05", "EIGENHRL_METRICS_EVERY": "0.5"}
     runner = subprocess.Popen([sys.executable, "-m", "deploy", "up", "-f", str(compose)], cwd=tmp_path, env=env,
                               stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True)
     logs = tmp_path / "runs" / run_id / "logs"
