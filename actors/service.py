@@ -108,6 +108,7 @@ class ActorService:
         self.version = -1
         self.counts = {"chunks_sent": 0, "steps_sent": 0, "edges_sent": 0, "weights_applied": 0,
                        "weights_rejected": 0}
+        self.timers = {"acting_s": 0.0, "publish_s": 0.0, "waiting_s": 0.0}
 
     def open(self) -> None:
         import zenoh
@@ -202,12 +203,16 @@ class ActorService:
             quota = self.args.chunks_per_version
             if not records and quota and sent_this_version >= quota:
                 # enough for this version: wait for the next one (or go on after version_wait)
+                t0 = time.perf_counter()
                 if not self._wait_for_weights(self.args.version_wait):
                     sent_this_version = 0
+                self.timers["waiting_s"] += time.perf_counter() - t0
                 continue
             if not records:
                 self.version_of_records = self.version
+            t0 = time.perf_counter()
             records.append(self._step(edges))
+            self.timers["acting_s"] += time.perf_counter() - t0
             steps_since += self.args.num_envs
             if len(records) == self.args.chunk_steps:
                 self.publish(records, edges, self.version_of_records)
@@ -220,7 +225,8 @@ class ActorService:
                 last_metrics, steps_since = now, 0
         if records:
             self.publish(records, edges, self.version_of_records)
-        self.log("stopped", signal=self.stop.received, **self.counts)
+        self.log("stopped", signal=self.stop.received, **self.counts,
+                 **{k: round(v, 3) for k, v in self.timers.items()})
 
     def _wait_for_weights(self, seconds: float) -> bool:
         """Block until new weights arrive (True), ``seconds`` pass or we are stopped (False)."""
@@ -244,6 +250,11 @@ class ActorService:
         return rec
 
     def publish(self, records: list, edges: list, version: int) -> None:
+        t0 = time.perf_counter()
+        self._publish(records, edges, version)
+        self.timers["publish_s"] += time.perf_counter() - t0
+
+    def _publish(self, records: list, edges: list, version: int) -> None:
         rollout = self.actor.rollout_from(records)
         chunk = rollout.to_chunk(self.actor_id, self.incarnation, self.counts["chunks_sent"], version)
         self.traj_pub.put(encode(chunk))

@@ -100,6 +100,7 @@ class LearnerService:
         self._frame_lock = threading.Lock()
         self._frame: bytes | None = None
         self.ckpt = self.run_dir / "learner" / "checkpoint.pt"
+        self.timers = {"decode_s": 0.0, "waiting_s": 0.0, "updating_s": 0.0, "evaluating_s": 0.0}
 
     @property
     def version(self) -> int:
@@ -181,15 +182,20 @@ class LearnerService:
         idle_since = time.monotonic()
         while not self.stop.is_set():
             self._presence()
+            t0 = time.perf_counter()
             try:
                 frame = self.inbox.get(timeout=0.5)
             except queue.Empty:
+                self.timers["waiting_s"] += time.perf_counter() - t0
                 if time.monotonic() - idle_since > 5:
                     self.log("waiting", actors=sorted(self.actors), pending_steps=self.pending_steps)
                     idle_since = time.monotonic()
                 continue
             idle_since = time.monotonic()
+            t1 = time.perf_counter()
+            self.timers["waiting_s"] += t1 - t0
             self.receive(frame)
+            self.timers["decode_s"] += time.perf_counter() - t1
             if not self.done and self.pending_steps >= self.cfg.batch_steps:
                 self.train()
                 if self.done and self.args.exit_when_done:
@@ -197,7 +203,8 @@ class LearnerService:
         self._drain()
         self.counts["dropped_pending_at_exit"] += len(self.pending)
         self.save()
-        self.log("stopped", signal=self.stop.received, version=self.version, **self.counts)
+        self.log("stopped", signal=self.stop.received, version=self.version, env_steps=self.trainer.env_steps,
+                 **self.counts, **{k: round(v, 3) for k, v in self.timers.items()})
 
     def _presence(self) -> None:
         while True:
@@ -251,7 +258,9 @@ class LearnerService:
             self.pending_steps += chunk.num_steps
 
     def evaluate(self) -> dict:
+        t0 = time.perf_counter()
         ev = self.trainer.evaluate()
+        self.timers["evaluating_s"] += time.perf_counter() - t0
         self.trainer.curve.append({"update": self.version, "env_steps": self.trainer.env_steps, **ev})
         self.log("eval", version=self.version, **ev)
         self.tele.scalars({k: v for k, v in ev.items() if k != "mean_optimal_steps"}, update=self.version)
@@ -267,6 +276,7 @@ class LearnerService:
         rollouts = [Rollout.from_chunk(c) for c in chunks]
         t0 = time.perf_counter()
         stats = update(self.trainer.model, self.trainer.value_optimiser, rollouts, self.cfg, self.trainer.generator)
+        self.timers["updating_s"] += time.perf_counter() - t0
         self.trainer.updates += 1
         steps = sum(c.num_steps for c in chunks)
         self.trainer.env_steps += steps

@@ -1,0 +1,96 @@
+"""Env-steps/s consumed by the learner: distributed service vs the in-process trainer.
+
+Same config for both (n=16 stochastic, onehot, TRHPO k=4, 4096-step batches):
+the in-process trainer (one process, 64 envs, 2 torch threads) against router
++ learner + 2 actors (32 envs × 64-step chunks each, one chunk per version)
+launched from deploy/process-compose.yaml by the bundled runner, on this
+machine, in one run. The first update of each is a warm-up and not counted.
+The distributed time is split into acting and publishing (actors), waiting,
+decoding and updating (learner).
+
+    python bench/e2e_throughput.py [--updates 30]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+from bench.report import target, write  # noqa: E402
+from learner.config import TrainConfig  # noqa: E402
+from learner.trainer import Trainer  # noqa: E402
+from tests.conftest import free_port  # noqa: E402
+
+CONFIG = dict(size=16, mode="stochastic", obs="onehot", algo="trhpo", options=4, batch_steps=4096)
+
+
+def in_process(updates: int) -> dict:
+    trainer = Trainer(TrainConfig(num_envs=64, threads=2, seed=0, **CONFIG))
+    trainer.train_update()
+    t0 = time.perf_counter()
+    for _ in range(updates):
+        trainer.train_update()
+    wall = time.perf_counter() - t0
+    return {"steps_per_s": updates * CONFIG["batch_steps"] / wall, "wall_s": wall,
+            "acting_s": trainer.timers.acting, "updating_s": trainer.timers.updating}
+
+
+def _events(path: Path) -> list[dict]:
+    return [json.loads(l) for l in path.read_text().splitlines() if l.startswith("{")]
+
+
+def distributed(updates: int) -> dict:
+    port = free_port()
+    env = {**os.environ, "EIGENHRL_RUN_ID": "e2e", "EIGENHRL_ZENOH_CONNECT": f"tcp/127.0.0.1:{port}",
+           "EIGENHRL_ZENOH_LISTEN": f"tcp/127.0.0.1:{port}", "EIGENHRL_SIZE": "16", "EIGENHRL_MODE": "stochastic",
+           "EIGENHRL_OBS": "onehot", "EIGENHRL_ALGO": "trhpo", "EIGENHRL_BATCH_STEPS": "4096",
+           "EIGENHRL_TOTAL_UPDATES": str(updates + 1), "EIGENHRL_EVAL_EVERY": "1000000", "EIGENHRL_NUM_ENVS": "32",
+           "EIGENHRL_CHUNK_STEPS": "64", "EIGENHRL_RERUN": "off", "EIGENHRL_EVAL_EPISODES": "16"}
+    with tempfile.TemporaryDirectory() as tmp:
+        subprocess.run([sys.executable, "-m", "deploy", "up", "-f", str(ROOT / "deploy" / "process-compose.yaml")],
+                       cwd=tmp, env=env, check=True, timeout=1800, stdout=subprocess.DEVNULL)
+        logs = Path(tmp) / "runs" / "e2e" / "logs"
+        learner = _events(logs / "learner.log")
+        actors = [_events(logs / f"actor-{i}.log") for i in range(2)]
+    ups = [e for e in learner if e["event"] == "update"]
+    wall = ups[-1]["ts"] - ups[0]["ts"]
+    stopped = [e for e in learner if e["event"] == "stopped"][-1]
+    a_stop = [[e for e in a if e["event"] == "stopped"][-1] for a in actors]
+    return {"steps_per_s": (ups[-1]["env_steps"] - ups[0]["env_steps"]) / wall, "wall_s": wall,
+            "learner_updating_s": stopped["updating_s"], "learner_waiting_s": stopped["waiting_s"],
+            "learner_decode_s": stopped["decode_s"],
+            "actors_acting_s": sum(a["acting_s"] for a in a_stop), "actors_publish_s": sum(a["publish_s"] for a in a_stop),
+            "actors_waiting_s": sum(a["waiting_s"] for a in a_stop),
+            "chunks_received": stopped["received"], "chunks_trained": stopped.get("trained", 0),
+            "chunks_stale": stopped.get("dropped_stale", 0)}
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--updates", type=int, default=30)
+    args = p.parse_args()
+    local = in_process(args.updates)
+    dist = distributed(args.updates)
+    figures = {**{f"inprocess_{k}": v for k, v in local.items()}, **{f"distributed_{k}": v for k, v in dist.items()},
+               "distributed_over_inprocess": dist["steps_per_s"] / local["steps_per_s"]}
+    rows = [["in-process", local["steps_per_s"], local["wall_s"], f"acting {local['acting_s']:.1f}s, "
+             f"updating {local['updating_s']:.1f}s"],
+            ["distributed", dist["steps_per_s"], dist["wall_s"],
+             f"actors acting {dist['actors_acting_s']:.1f}s publish {dist['actors_publish_s']:.1f}s "
+             f"wait {dist['actors_waiting_s']:.1f}s; learner update {dist['learner_updating_s']:.1f}s "
+             f"wait {dist['learner_waiting_s']:.1f}s decode {dist['learner_decode_s']:.2f}s"]]
+    print(f"{args.updates} updates of 4096 steps, n=16 stochastic onehot TRHPO k=4")
+    write("e2e_throughput", figures, [target("distributed_over_inprocess", ">=", 0.9)], rows,
+          ["setup", "env-steps/s consumed", "wall s", "time split"])
+
+
+if __name__ == "__main__":
+    main()
