@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 import operator
 import os
 import platform
@@ -31,9 +32,11 @@ def write(name: str, figures: dict[str, float], targets: list[dict], rows: list[
     print("  ".join(str(h).rjust(w) for h, w in zip(header, widths)))
     for r in rows:
         print("  ".join(_fmt(v).rjust(w) for v, w in zip(r, widths)))
+    figures = {k: _finite_or_none(v) for k, v in figures.items()}
     checked = []
     for t in targets:
-        met = bool(_OPS[t["op"]](figures[t["figure"]], t["value"]))
+        value = figures[t["figure"]]
+        met = value is not None and bool(_OPS[t["op"]](value, t["value"]))
         checked.append({**t, "met": met})
         print(f"target {t['figure']} {t['op']} {t['value']:,}: {_fmt(figures[t['figure']])} "
               f"{'met' if met else 'NOT MET'}")
@@ -50,7 +53,16 @@ def write(name: str, figures: dict[str, float], targets: list[dict], rows: list[
     return result
 
 
+def _finite_or_none(v):
+    """JSON has no infinity or NaN: a figure that never happened is null."""
+    if isinstance(v, float) and not math.isfinite(v):
+        return None
+    return v
+
+
 def _fmt(v) -> str:
+    if v is None:
+        return "n/a"
     if isinstance(v, float):
         return f"{v:,.3f}" if abs(v) < 100 else f"{v:,.0f}"
     return f"{v:,}" if isinstance(v, int) else str(v)

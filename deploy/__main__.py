@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 import os
+import shutil
+import subprocess
 import sys
 import time
 from pathlib import Path
@@ -21,6 +23,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("command", choices=["up", "check"], help="up: run the file; check: validate it and exit")
     p.add_argument("-f", "--file", type=Path, default=DEFAULT_FILE, help="process-compose file")
     p.add_argument("--run-id", default=None, help="sets EIGENHRL_RUN_ID (default: run-<date>-<time>)")
+    p.add_argument("--engine", choices=["auto", "builtin", "process-compose"], default="auto",
+                   help="auto: process-compose when it is on the PATH, else this runner")
     p.add_argument("--follow", action="append", default=[], metavar="PROCESS",
                    help="also show this process' log on stdout, summarised (repeatable)")
     args = p.parse_args(argv)
@@ -34,6 +38,13 @@ def main(argv: list[str] | None = None) -> int:
     if args.command == "check":
         print(f"{args.file}: ok ({', '.join(project.order())})")
         return 0
+    external = shutil.which("process-compose")
+    if args.engine == "process-compose" and not external:
+        print("error: --engine process-compose: process-compose is not on the PATH", file=sys.stderr)
+        return 2
+    if args.engine != "builtin" and external:
+        print(f"running {args.file} with {external}", flush=True)
+        return subprocess.call([external, "-f", str(args.file), "up"], env=env)
     runner = Runner(project, EventLog("deploy"), StopSignal(), env, tuple(args.follow))
     code = runner.run()
     run_dir = Path("runs") / env["EIGENHRL_RUN_ID"]

@@ -1,8 +1,10 @@
 """``python -m learner.local``: train TRPO or TRHPO in one process.
 
-Writes to ``--out``: config.json, curve.csv / curve.json (one row per
-evaluation), curve.png and checkpoint.pt (atomic, after every evaluation);
-``--resume`` continues from that checkpoint.
+Writes to ``--out``: config.json, updates.jsonl (every update's figures:
+surrogate gain, KL and line-search outcome of the gate and each option, Î,
+Ĥ(O), Ĥ(O|X), option usage, value loss, entropies), curve.csv / curve.json
+(one row per evaluation), curve.png and checkpoint.pt (atomic, after every
+evaluation); ``--resume`` continues from that checkpoint.
 """
 
 from __future__ import annotations
@@ -111,8 +113,10 @@ def train(cfg: TrainConfig, out: Path, resume: bool = False, target_success: flo
     (out / "config.json").write_text(json.dumps(cfg.to_dict(), indent=1) + "\n")
     progress = Progress(cfg.total_steps, stream)
     start_steps = trainer.env_steps
+    per_update = open(out / "updates.jsonl", "a" if resume else "w")
     while trainer.env_steps + cfg.batch_steps <= cfg.total_steps:
         stats = trainer.train_update()
+        per_update.write(json.dumps({k: v for k, v in stats.items() if math.isfinite(v)}) + "\n")
         stats["env_steps_run"] = trainer.env_steps - start_steps
         last = trainer.env_steps + cfg.batch_steps > cfg.total_steps
         if trainer.updates % cfg.eval_every == 0 or last:
@@ -128,6 +132,7 @@ def train(cfg: TrainConfig, out: Path, resume: bool = False, target_success: flo
                 break
         progress.show(stats)
     progress.close()
+    per_update.close()
     if trainer.curve:
         plot_curves(out / "curve.png", {cfg.algo: trainer.curve},
                     f"{cfg.algo} on {cfg.layout} n={cfg.size} {cfg.mode} ({cfg.obs})")

@@ -69,7 +69,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--checkpoint-every", type=int, default=10, help="updates between checkpoints")
     p.add_argument("--queue-size", type=int, default=256, help="bounded input queue, in chunks")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--threads", type=int, default=1, help="torch threads")
+    p.add_argument("--threads", type=int, default=2,
+                   help="torch threads; 2, since with on-policy batches the actors wait while the learner updates")
     p.add_argument("--rerun", default="save", help="save | off | connect=<url>")
     p.add_argument("--run-dir", type=Path, default=None, help="default runs/<run-id>")
     add_session_arguments(p)
@@ -283,12 +284,14 @@ class LearnerService:
         self.counts["trained"] += len(chunks)
         stale = [self.version - 1 - v for v in versions]
         figures = {k: stats[k] for k in LOGGED if k in stats}
-        figures.update({f"usage{o}": stats[f"usage{o}"] for o in range(self.cfg.options) if f"usage{o}" in stats})
-        ep = [c for c in chunks]
-        successes = sum(float(c.rewards.sum()) for c in ep)
-        endings = sum(int((c.terminated | c.truncated).sum()) for c in ep)
+        for o in range(self.cfg.options):
+            figures.update({k: stats[k] for k in (f"usage{o}", f"option{o}.kl", f"option{o}.gain", f"option{o}.accepted")
+                            if k in stats})
+        figures["gate.accepted"] = stats.get("gate.accepted", float("nan"))
+        successes = sum(float(c.rewards.sum()) for c in chunks)
+        endings = sum(int((c.terminated | c.truncated).sum()) for c in chunks)
         figures.update(update_s=time.perf_counter() - t0, batch_staleness=float(max(stale)),
-                       train_success=successes / endings if endings else float("nan"),
+                       mean_return=successes / endings if endings else float("nan"),
                        dropped_stale=self.counts["dropped_stale"], missing_seq=self.counts["missing_seq"])
         if self.version % self.args.eval_every == 0:
             ev = self.evaluate()

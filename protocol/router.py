@@ -3,19 +3,22 @@
 Runs a Zenoh session in router mode (loopback by default), so a run needs no
 separate zenohd binary. Actors, learner and spectral worker connect to it as
 clients. It answers the health query ``eigenhrl/<run>/health/router`` with a
-Heartbeat, which is what readiness probes ask, and stops cleanly on SIGTERM or
-SIGINT.
+Heartbeat, which is what readiness probes ask, logs the number of connected
+sessions (stdout and Rerun, ``router/sessions_connected``), and stops cleanly
+on SIGTERM or SIGINT.
 """
 
 from __future__ import annotations
 
 import argparse
 import sys
+from pathlib import Path
 
 from .keys import Keys
 from .responder import health_responder
-from .runtime import EventLog, StopSignal, incarnation
+from .runtime import EventLog, StopSignal, env_defaults, incarnation
 from .session import ConfigError, add_session_arguments, run_id_from, settings_from
+from .telemetry import Telemetry
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -23,19 +26,37 @@ def build_parser() -> argparse.ArgumentParser:
         prog="python -m protocol.router",
         description="Embedded Zenoh router for an eigenhrl run (listens on loopback by default).",
     )
+    p.add_argument("--rerun", default="save", help="save | off | connect=<url>")
+    p.add_argument("--run-dir", type=Path, default=None, help="default runs/<run-id>")
+    p.add_argument("--metrics-every", type=float, default=2.0, help="seconds between session counts")
     add_session_arguments(p, default_mode="router")
+    env_defaults(p)
     return p
 
 
-def serve(settings, keys: Keys, stop: StopSignal, log: EventLog) -> None:
+def connected_sessions(session) -> int:
+    """Client and peer sessions attached to this router, from its admin space."""
+    key = f"@/{session.zid()}/session/transport/unicast/*"
+    return sum(1 for reply in session.get(key, timeout=1.0) if getattr(reply, "ok", None) is not None)
+
+
+def serve(settings, keys: Keys, stop: StopSignal, log: EventLog, args) -> None:
     session = settings.open()
     health = health_responder(session, keys, "router", "router", incarnation())
+    tele = Telemetry(keys.run_id, "router", "router", args.rerun, args.run_dir)
     log("ready", zid=str(session.zid()), listen=list(settings.listen), run_id=keys.run_id)
+    last = -1
     try:
-        stop.wait()
+        while not stop.wait(args.metrics_every):
+            count = connected_sessions(session)
+            tele.scalars({"sessions_connected": count})
+            if count != last:
+                log("sessions", connected=count)
+                last = count
     finally:
         health.close()
         session.close()
+        tele.close()
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -51,7 +72,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     stop = StopSignal()
     try:
-        serve(settings, keys, stop, log)
+        serve(settings, keys, stop, log, args)
     except Exception as exc:  # zenoh raises its own error type, e.g. when the port is taken
         log("error", error=f"{type(exc).__name__}: {exc}")
         return 1

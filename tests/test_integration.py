@@ -82,6 +82,10 @@ def test_full_topology_trains_and_shuts_down_cleanly(tmp_path):
     learner = _events(logs / "learner.log")
     actors = {name: _events(logs / f"actor-{i}.log") for i, name in enumerate(["actor-0", "actor-1"])}
 
+    # the learner saw both actors join through their liveliness tokens
+    joined = {e["actor"] for e in learner if e["event"] == "actor_joined"}
+    assert joined == {"actor-0", "actor-1"}
+
     # weight versions advance, and both actors applied every one of them
     published = [e["version"] for e in learner if e["event"] == "weights"]
     assert published == list(range(UPDATES + 1))

@@ -17,7 +17,8 @@ pytestmark = pytest.mark.timeout(90)
 
 @pytest.fixture
 def router(port):
-    proc = Proc("-m", "protocol.router", "--listen", f"tcp/127.0.0.1:{port}", "--run-id", "test")
+    proc = Proc("-m", "protocol.router", "--listen", f"tcp/127.0.0.1:{port}", "--run-id", "test", "--rerun", "off",
+                "--metrics-every", "0.2")
     try:
         ready = proc.wait_event("ready", timeout=30)
         assert ready["listen"] == [f"tcp/127.0.0.1:{port}"]
@@ -56,6 +57,9 @@ def test_chunk_round_trip_through_the_router_and_clean_shutdown(router):
         assert key == keys.traj("actor-0")
         assert_same(message, chunk)
 
+        while proc.wait_event("sessions", timeout=10)["connected"] != 2:
+            pass  # the count goes up as the two clients attach
+
         replies = list(sender.get(keys.health("router"), timeout=5.0))
         assert len(replies) == 1 and isinstance(decode(replies[0].ok.payload.to_bytes()), Heartbeat)
     finally:
@@ -75,7 +79,7 @@ def test_router_refuses_a_non_loopback_listen_endpoint():
 
 def test_router_reports_a_taken_port(router):
     _, port = router
-    other = Proc("-m", "protocol.router", "--listen", f"tcp/127.0.0.1:{port}", "--run-id", "test")
+    other = Proc("-m", "protocol.router", "--listen", f"tcp/127.0.0.1:{port}", "--run-id", "test", "--rerun", "off")
     try:
         record = other.wait_event("error", timeout=30)
         assert other.popen.wait(10) == 1 and record["error"]

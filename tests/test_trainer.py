@@ -73,7 +73,7 @@ def test_cli_writes_curve_plot_and_checkpoint_and_resumes(tmp_path, capsys):
     args = ["--size", "8", "--mode", "deterministic", "--obs", "coords", "--num-envs", "8", "--batch-steps", "256",
             "--eval-every", "2", "--eval-episodes", "8", "--threads", "1", "--max-steps", "100", "--out", str(tmp_path)]
     assert local_main(args + ["--total-steps", "1024"]) == 0
-    for name in ("curve.csv", "curve.json", "curve.png", "checkpoint.pt", "config.json"):
+    for name in ("curve.csv", "curve.json", "curve.png", "checkpoint.pt", "config.json", "updates.jsonl"):
         assert (tmp_path / name).exists(), name
     rows = json.loads((tmp_path / "curve.json").read_text())
     assert [r["update"] for r in rows] == [2, 4]

@@ -1,0 +1,126 @@
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import yaml
+
+from deploy.compose import ComposeError, load
+from tests.conftest import ROOT
+
+pytestmark = pytest.mark.timeout(120)
+
+
+def _write(tmp_path, doc) -> Path:
+    path = tmp_path / "pc.yaml"
+    path.write_text(yaml.safe_dump(doc))
+    return path
+
+
+def test_the_shipped_file_is_accepted():
+    project = load(ROOT / "deploy" / "process-compose.yaml", {"EIGENHRL_RUN_ID": "x"})
+    assert project.order() == ["router", "learner", "actor"]
+    assert project.processes["actor"].replicas == 2
+    assert project.processes["learner"].depends_on == {"router": "process_healthy"}
+    assert project.processes["viewer"].disabled
+    assert project.processes["router"].log_location == "runs/x/logs/router.log"
+
+
+@pytest.mark.parametrize("doc, message", [
+    ({"processes": {"a": {"command": "true", "watch": []}}}, "processes.a: watch not supported"),
+    ({"processes": {"a": {"command": "true"}}, "shell": {}}, "shell not supported"),
+    ({"processes": {"a": {"command": "true", "readiness_probe": {"http_get": {}}}}}, "http_get not supported"),
+    ({"processes": {"a": {"command": "true", "depends_on": {"b": {"condition": "process_started"}}}}}, "unknown process 'b'"),
+    ({"processes": {"a": {"command": "true", "depends_on": {"a": {}}}}}, "cycle"),
+    ({"processes": {"a": {"command": "true", "availability": {"restart": "sometimes"}}}}, "restart"),
+    ({"processes": {"a": {"command": "true"}, "b": {"command": "true", "depends_on": {"a": {"condition": "process_healthy"}}}}},
+     "no readiness_probe"),
+    ({"processes": {}}, "no processes"),
+])
+def test_unsupported_or_inconsistent_files_are_refused(tmp_path, doc, message):
+    with pytest.raises(ComposeError, match=message):
+        load(_write(tmp_path, doc), {})
+
+
+def test_env_expansion_like_process_compose(tmp_path):
+    doc = {"processes": {"a": {"command": "echo $$HOME ${NAME} $NAME $MISSING."}}}
+    assert load(_write(tmp_path, doc), {"NAME": "n"}).processes["a"].command == "echo $HOME n n ."
+
+
+def _up(tmp_path, doc, timeout=60, signal_after=None):
+    path = _write(tmp_path, doc)
+    proc = subprocess.Popen([sys.executable, "-m", "deploy", "up", "-f", str(path)], cwd=tmp_path,
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True,
+                            env={**os.environ, "EIGENHRL_RUN_ID": "t"})
+    try:
+        if signal_after is not None:
+            signal_after(proc)
+        out, _ = proc.communicate(timeout=timeout)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+    events = [json.loads(line) for line in out.splitlines() if line.startswith('{"ts"')]
+    return proc.returncode, events, out
+
+
+def test_order_health_replicas_and_exit_on_end(tmp_path):
+    doc = {"processes": {
+        "first": {"command": "sleep 0.5; touch ready; sleep 30",
+                  "readiness_probe": {"exec": {"command": "test -f ready"}, "period_seconds": 0.2}},
+        "second": {"command": "echo replica=$$PC_REPLICA_NUM >> seen; sleep 30", "replicas": 2,
+                   "depends_on": {"first": {"condition": "process_healthy"}}},
+        "last": {"command": "sleep 1", "depends_on": {"second": {"condition": "process_started"}},
+                 "availability": {"exit_on_end": True}},
+    }}
+    code, events, out = _up(tmp_path, doc)
+    assert code == 0, out
+    started = [e["process"] for e in events if e["event"] == "started"]
+    assert started[0] == "first" and set(started[1:3]) == {"second-0", "second-1"} and started[3] == "last"
+    healthy_at = next(e["ts"] for e in events if e["event"] == "healthy")
+    assert all(e["ts"] >= healthy_at for e in events if e["event"] == "started" and e["process"] != "first")
+    assert sorted((tmp_path / "seen").read_text().split()) == ["replica=0", "replica=1"]
+    stopped = [e["process"] for e in events if e["event"] == "stopped"]
+    assert stopped.index("second-0") < stopped.index("first")  # dependents stop first
+
+
+def test_restart_on_failure_with_backoff_then_give_up(tmp_path):
+    doc = {"processes": {"flaky": {"command": "echo run >> runs.txt; exit 3",
+                                   "availability": {"restart": "on_failure", "backoff_seconds": 0.3,
+                                                    "max_restarts": 2}}}}
+    code, events, out = _up(tmp_path, doc)
+    assert code == 1
+    assert (tmp_path / "runs.txt").read_text().split() == ["run"] * 3
+    assert [e["event"] for e in events].count("restarting") == 2
+
+
+def test_sigterm_stops_everything_including_grandchildren(tmp_path):
+    doc = {"processes": {"parent": {"command": "trap '' TERM; sleep 300 & echo $$! > child.pid; wait",
+                                    "shutdown": {"signal": 15, "timeout_seconds": 1}}}}
+
+    def stop_soon(proc):
+        deadline = time.monotonic() + 20
+        while not (tmp_path / "child.pid").exists():
+            assert time.monotonic() < deadline
+            time.sleep(0.1)
+        time.sleep(0.3)
+        proc.send_signal(signal.SIGTERM)
+    code, events, _ = _up(tmp_path, doc, signal_after=stop_soon)
+    child = int((tmp_path / "child.pid").read_text())
+    time.sleep(0.2)
+    assert not Path(f"/proc/{child}").exists() or "zombie" in Path(f"/proc/{child}/status").read_text().lower()
+    assert any(e["event"] == "kill" for e in events)  # both ignore SIGTERM, so the group was killed after 1 s
+
+
+def test_check_command(tmp_path):
+    out = subprocess.run([sys.executable, "-m", "deploy", "check", "-f", str(ROOT / "deploy" / "process-compose.yaml")],
+                         capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0 and "router, learner, actor" in out.stdout
+    bad = _write(tmp_path, {"processes": {"a": {"command": "x", "is_daemon": True}}})
+    out = subprocess.run([sys.executable, "-m", "deploy", "check", "-f", str(bad)], capture_output=True, text=True,
+                         timeout=60)
+    assert out.returncode == 2 and "is_daemon not supported" in out.stderr

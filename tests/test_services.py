@@ -1,0 +1,129 @@
+"""The actor's and learner's handling of what arrives, without a network."""
+
+import numpy as np
+import pytest
+
+from actors.fourrooms import FourRoomsVectorEnv
+from actors.rollout import HierarchicalActor
+from actors.service import ActorService, Latest
+from actors.service import build_parser as actor_parser
+from learner.service import LearnerService
+from learner.service import build_parser as learner_parser
+from protocol import encode
+from protocol.models import build_model, policy_spec, to_weights
+from protocol.runtime import EventLog, StopSignal
+
+SMALL = ["--size", "8", "--mode", "deterministic", "--obs", "coords", "--rerun", "off"]
+
+
+class Lines:
+    def __init__(self):
+        self.lines = []
+
+    def write(self, s):
+        self.lines.append(s)
+
+    def flush(self):
+        pass
+
+
+def _chunk(version, seq=0, obs_shape=(4,), t=16, b=4, actor="a0"):
+    env = FourRoomsVectorEnv(num_envs=b, size=8, mode="deterministic", obs="coords")
+    model = build_model(policy_spec("coords", (4,), 8, 4))
+    chunk = HierarchicalActor(env, model, 8, 0).collect(t).to_chunk(actor, 7, seq, version)
+    if obs_shape != (4,):
+        from protocol.schema import to_map
+        fields = to_map(chunk)
+        fields["obs"] = np.zeros((t, b, *obs_shape), np.int64)
+        fields["bootstrap_obs"] = np.zeros((b, *obs_shape), np.int64)
+        chunk = type(chunk)(**fields)
+    return encode(chunk)
+
+
+@pytest.fixture
+def learner(tmp_path):
+    args = learner_parser().parse_args(SMALL + ["--batch-steps", "128", "--run-dir", str(tmp_path)])
+    return LearnerService(args, EventLog("learner", Lines()), StopSignal())
+
+
+def test_learner_sorts_what_arrives(learner):
+    learner.receive(b"not a frame at all")
+    learner.receive(_chunk(0, seq=0))
+    learner.receive(_chunk(0, seq=3))  # seq 1 and 2 went missing
+    learner.receive(_chunk(5, seq=4))  # from the future
+    learner.receive(_chunk(0, seq=5, obs_shape=(6,)))
+    learner.receive(encode(to_weights(learner.trainer.model, learner.trainer.model.spec, 0)))
+    c = learner.counts
+    assert c["received"] == 6 and c["dropped_malformed"] == 2 and c["dropped_stale"] == 1
+    assert c["missing_seq"] == 2 and c["dropped_wrong_shape"] == 1
+    assert len(learner.pending) == 2 and learner.pending_steps == 2 * 16 * 4
+    assert any('"bad_chunk"' in line for line in learner.log._stream.lines)
+
+
+def test_learner_drops_stale_chunks_unless_within_the_lag(tmp_path):
+    args = learner_parser().parse_args(SMALL + ["--max-lag", "1", "--run-dir", str(tmp_path)])
+    svc = LearnerService(args, EventLog("learner", Lines()), StopSignal())
+    svc.trainer.updates = 3
+    for seq, version in enumerate([3, 2, 1, 0]):
+        svc.receive(_chunk(version, seq=seq))
+    assert svc.counts["dropped_stale"] == 2 and [c.policy_version for c in svc.pending] == [3, 2]
+
+
+@pytest.fixture
+def actor():
+    args = actor_parser().parse_args(SMALL + ["--actor-id", "a0", "--num-envs", "4"])
+    svc = ActorService(args, EventLog("a0", Lines()), StopSignal())
+    svc.inbox = Latest()
+    return svc
+
+
+def test_actor_applies_only_newer_fitting_weights(actor):
+    spec = policy_spec("coords", (4,), 8, 4)
+    model = build_model(spec)
+    actor.inbox.put(b"garbage")
+    assert not actor.apply_new_weights() and actor.counts["weights_rejected"] == 1
+    actor.inbox.put(encode(to_weights(model, spec, 2)))
+    assert actor.apply_new_weights() and actor.version == 2
+    actor.inbox.put(encode(to_weights(model, spec, 1)))  # older: ignored
+    assert not actor.apply_new_weights() and actor.version == 2
+    wrong = policy_spec("onehot", (2, 8, 8), 8, 4)
+    actor.inbox.put(encode(to_weights(build_model(wrong), wrong, 3)))
+    assert not actor.apply_new_weights() and actor.counts["weights_rejected"] == 2 and actor.version == 2
+    assert actor.inbox.take() is None
+
+
+def test_latest_wins_mailbox():
+    box = Latest()
+    box.put(1)
+    box.put(2)
+    assert box.event.is_set() and box.take() == 2 and box.take() is None and not box.event.is_set()
+    assert box.arrived == 2
+
+
+def test_environment_variables_configure_the_processes(monkeypatch):
+    monkeypatch.setenv("EIGENHRL_NUM_ENVS", "12")
+    monkeypatch.setenv("EIGENHRL_EDGES", "0")
+    args = actor_parser().parse_args([])
+    assert args.num_envs == 12 and args.edges is False
+    assert actor_parser().parse_args(["--num-envs", "3"]).num_envs == 3  # flags win
+    monkeypatch.setenv("EIGENHRL_MAX_LAG", "two")
+    with pytest.raises(SystemExit):
+        learner_parser()
+
+
+def test_learner_resumes_from_its_checkpoint_and_the_version_continues(tmp_path):
+    args = learner_parser().parse_args(SMALL + ["--batch-steps", "128", "--run-dir", str(tmp_path)])
+    first = LearnerService(args, EventLog("learner", Lines()), StopSignal())
+    for seq in range(2):
+        first.receive(_chunk(0, seq=seq))
+    first.tele = type("NoTelemetry", (), {"scalars": lambda *a, **k: None})()
+    first.weights_pub = type("NoPub", (), {"put": lambda *a: None})()
+    first.train()
+    assert first.version == 1
+    first.save()
+    again = LearnerService(args, EventLog("learner", Lines()), StopSignal())
+    again.resume()
+    assert again.version == 1 and again.counts["trained"] == 2
+    import torch
+    for a, b in zip(first.trainer.model.parameters(), again.trainer.model.parameters()):
+        assert torch.equal(a, b)
