@@ -66,8 +66,8 @@ def build_parser() -> argparse.ArgumentParser:
                                 formatter_class=argparse.ArgumentDefaultsHelpFormatter,
                                 epilog="Every flag can also be set as EIGENHRL_<FLAG> (e.g. EIGENHRL_NUM_ENVS=64).")
     p.add_argument("--actor-id", default=None, help="default actor-<PC_REPLICA_NUM or pid>")
-    p.add_argument("--num-envs", type=int, default=32, help="B, batched environments")
-    p.add_argument("--chunk-steps", type=int, default=64, help="T, steps per trajectory chunk")
+    p.add_argument("--num-envs", type=int, default=64, help="B, batched environments")
+    p.add_argument("--chunk-steps", type=int, default=32, help="T, steps per trajectory chunk")
     p.add_argument("--size", type=int, default=16)
     p.add_argument("--mode", choices=MODES, default="stochastic")
     p.add_argument("--obs", choices=OBS_KINDS, default="onehot")

@@ -2,7 +2,7 @@
 
 Same config for both (n=16 stochastic, onehot, TRHPO k=4, 4096-step batches):
 the in-process trainer (one process, 64 envs, 2 torch threads) against router
-+ learner + 2 actors (32 envs × 64-step chunks each, one chunk per version)
++ learner + 2 actors (64 envs × 32-step chunks each, one chunk per version)
 launched from deploy/process-compose.yaml by the bundled runner, on this
 machine, in one run. The first update of each is a warm-up and not counted.
 The distributed time is split into acting and publishing (actors), waiting,
@@ -52,8 +52,8 @@ def distributed(updates: int) -> dict:
     env = {**os.environ, "EIGENHRL_RUN_ID": "e2e", "EIGENHRL_ZENOH_CONNECT": f"tcp/127.0.0.1:{port}",
            "EIGENHRL_ZENOH_LISTEN": f"tcp/127.0.0.1:{port}", "EIGENHRL_SIZE": "16", "EIGENHRL_MODE": "stochastic",
            "EIGENHRL_OBS": "onehot", "EIGENHRL_ALGO": "trhpo", "EIGENHRL_BATCH_STEPS": "4096",
-           "EIGENHRL_TOTAL_UPDATES": str(updates + 1), "EIGENHRL_EVAL_EVERY": "1000000", "EIGENHRL_NUM_ENVS": "32",
-           "EIGENHRL_CHUNK_STEPS": "64", "EIGENHRL_RERUN": "off", "EIGENHRL_EVAL_EPISODES": "16"}
+           "EIGENHRL_TOTAL_UPDATES": str(updates + 1), "EIGENHRL_EVAL_EVERY": "1000000", "EIGENHRL_NUM_ENVS": "64",
+           "EIGENHRL_CHUNK_STEPS": "32", "EIGENHRL_RERUN": "off", "EIGENHRL_EVAL_EPISODES": "16"}
     with tempfile.TemporaryDirectory() as tmp:
         subprocess.run([sys.executable, "-m", "deploy", "up", "-f", str(ROOT / "deploy" / "process-compose.yaml")],
                        cwd=tmp, env=env, check=True, timeout=1800, stdout=subprocess.DEVNULL)
