@@ -42,9 +42,17 @@ def runs(args) -> dict[str, list[str]]:
     return out
 
 
-def run_one(name: str, flags: list[str], folder: Path) -> list[dict]:
+def run_one(name: str, flags: list[str], folder: Path, reuse: bool = False) -> list[dict]:
     out = folder / name
     log = folder / f"{name}.log"
+    done = out / "curve.json"
+    if reuse and done.exists() and (out / "config.json").exists():
+        same = json.loads((out / "config.json").read_text())
+        rows = json.loads(done.read_text())
+        want = int(flags[flags.index("--total-steps") + 1])
+        if rows and same.get("total_steps") == want and rows[-1]["env_steps"] + same["batch_steps"] > want:
+            print(f"reuse {name}: {done}", flush=True)
+            return rows
     print(f"start {name}: python -m learner.local {' '.join(flags)}", flush=True)
     with open(log, "w") as f:
         proc = subprocess.run([sys.executable, "-m", "learner.local", *flags, "--out", str(out)], cwd=ROOT,
@@ -71,6 +79,7 @@ def main() -> None:
     p.add_argument("--n36-steps", type=int, default=30_000_000)
     p.add_argument("--only", default=None, help="comma-separated run names")
     p.add_argument("--workers", type=int, default=2)
+    p.add_argument("--reuse", action="store_true", help="reuse finished runs found under bench/results/learning")
     args = p.parse_args()
     plan = runs(args)
     if args.only:
@@ -81,7 +90,7 @@ def main() -> None:
     folder = RESULTS / "learning"
     folder.mkdir(parents=True, exist_ok=True)
     with ThreadPoolExecutor(args.workers) as pool:
-        curves = dict(zip(plan, pool.map(lambda kv: run_one(kv[0], kv[1], folder), plan.items())))
+        curves = dict(zip(plan, pool.map(lambda kv: run_one(kv[0], kv[1], folder, args.reuse), plan.items())))
     figures, rows = {}, []
     for name, curve in curves.items():
         last = curve[-1]
