@@ -1,0 +1,153 @@
+"""The state graph seen so far, built from hashed edge messages.
+
+States are identified by their 64-bit hash, as the thesis' graph builder
+does, so that sampling is uniform over distinct states rather than over
+visits. Each state's observation is kept once; edges are kept once per
+unordered pair {s, s'} (the Laplacian's graph is undirected) and self-loops
+(bumping into a wall) are left out, since they do not enter L = D - W.
+
+Memory is bounded by ``max_states`` and ``max_edges``. Eviction policy:
+when a batch would overflow either bound, the oldest 10% of states (by first
+sight) are dropped together with every edge that touches them, or, for the
+edge bound alone, the oldest 10% of edges; both are counted. Overhead per
+state, beside its observation: the 8-byte hash, the state index (16 bytes
+at load ≤ 1/2) and, per stored edge, 8 bytes of endpoints plus 16 of index.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from protocol import FieldError, StateEdges
+
+from .hash_index import HashIndex
+
+EVICT_FRACTION = 0.1
+
+
+@dataclass
+class AddResult:
+    new_states: int
+    new_edges: int
+    duplicate_edges: int
+    self_loops: int
+    evicted_states: int
+    evicted_edges: int
+
+
+class GraphStore:
+    def __init__(self, obs_shape: tuple[int, ...], obs_dtype, max_states: int = 1_500_000,
+                 max_edges: int | None = None):
+        if max_states < 10:
+            raise ValueError(f"max_states must be >= 10, got {max_states}")
+        self.obs_shape, self.obs_dtype = tuple(obs_shape), np.dtype(obs_dtype)
+        self.max_states = int(max_states)
+        self.max_edges = int(max_edges if max_edges is not None else 3 * max_states)
+        self.hashes = np.zeros(self.max_states, dtype=np.uint64)
+        self.obs = np.zeros((self.max_states, *self.obs_shape), dtype=self.obs_dtype)
+        self.src = np.zeros(self.max_edges, dtype=np.int32)
+        self.dst = np.zeros(self.max_edges, dtype=np.int32)
+        self._states = HashIndex(self.max_states)
+        self._edges = HashIndex(self.max_edges)
+        self.num_states = self.num_edges = 0
+        self.evicted_states = self.evicted_edges = 0
+
+    # ingest --------------------------------------------------------------------
+    def add(self, msg: StateEdges) -> AddResult:
+        """Ingest one edge message; returns what it added, skipped and evicted."""
+        if tuple(msg.obs.shape[1:]) != self.obs_shape:
+            raise FieldError(f"obs: shape {msg.obs.shape[1:]} per state does not match this store's {self.obs_shape}")
+        if msg.obs.dtype != self.obs_dtype:
+            raise FieldError(f"obs: dtype {msg.obs.dtype} does not match this store's {self.obs_dtype}")
+        total = AddResult(0, 0, 0, 0, 0, 0)
+        piece = max(1, min(self.max_states, self.max_edges) // 4)  # a piece always fits after eviction
+        for i in range(0, msg.hash_s.size, piece):
+            part = self._add(msg.hash_s[i:i + piece], msg.hash_next[i:i + piece], msg.obs[i:i + piece],
+                             msg.next_obs[i:i + piece])
+            for f in total.__dataclass_fields__:
+                setattr(total, f, getattr(total, f) + getattr(part, f))
+        return total
+
+    def _add(self, hs, hn, obs, next_obs) -> AddResult:
+        loops = hs == hn
+        evicted_s = evicted_e = 0
+        both = np.concatenate([hs, hn])
+        fresh = np.unique(both)
+        while (unseen := int((self._states.lookup(fresh) < 0).sum())) + self.num_states > self.max_states:
+            # evicting may drop states of this very batch, so count again afterwards
+            over = self.num_states + unseen - self.max_states
+            s, e = self._evict_states(max(over, int(EVICT_FRACTION * self.max_states)))
+            evicted_s, evicted_e = evicted_s + s, evicted_e + e
+        ids, new = self._states.insert(both)
+        obs_both = np.concatenate([obs, next_obs])
+        new_ids = ids[new]
+        self.hashes[new_ids] = both[new]
+        self.obs[new_ids] = obs_both[new]
+        self.num_states = self._states.size
+        u, v = ids[: hs.size], ids[hs.size:]
+        keep = ~loops
+        u, v = np.minimum(u[keep], v[keep]), np.maximum(u[keep], v[keep])
+        keys = self._edge_keys(u, v)
+        uniq_keys, first = np.unique(keys, return_index=True)
+        while (n_new := int((self._edges.lookup(uniq_keys) < 0).sum())) + self.num_edges > self.max_edges:
+            over = self.num_edges + n_new - self.max_edges
+            evicted_e += self._evict_edges(max(over, int(EVICT_FRACTION * self.max_edges)))
+        eids, enew = self._edges.insert(uniq_keys)
+        self.src[eids[enew]] = u[first[enew]]
+        self.dst[eids[enew]] = v[first[enew]]
+        self.num_edges = self._edges.size
+        self.evicted_states += evicted_s
+        self.evicted_edges += evicted_e
+        return AddResult(int(new.sum()), int(enew.sum()), int(keep.sum()) - int(enew.sum()), int(loops.sum()),
+                         evicted_s, evicted_e)
+
+    @staticmethod
+    def _edge_keys(u: np.ndarray, v: np.ndarray) -> np.ndarray:
+        return (u.astype(np.uint64) << np.uint64(32)) | v.astype(np.uint64)
+
+    def _evict_states(self, count: int) -> tuple[int, int]:
+        """Drop the ``count`` oldest states and the edges touching them; renumber the rest."""
+        count = min(count, self.num_states)
+        keep = slice(count, self.num_states)
+        n = self.num_states - count
+        self.hashes[:n] = self.hashes[keep]
+        self.obs[:n] = self.obs[keep]
+        self.num_states = n
+        self._states.rebuild(self.hashes[:n])
+        alive = (self.src[: self.num_edges] >= count) & (self.dst[: self.num_edges] >= count)
+        dropped = int(self.num_edges - alive.sum())
+        src, dst = self.src[: self.num_edges][alive] - count, self.dst[: self.num_edges][alive] - count
+        self._set_edges(src, dst)
+        return count, dropped
+
+    def _evict_edges(self, count: int) -> int:
+        count = min(count, self.num_edges)
+        self._set_edges(self.src[count: self.num_edges].copy(), self.dst[count: self.num_edges].copy())
+        return count
+
+    def _set_edges(self, src: np.ndarray, dst: np.ndarray) -> None:
+        m = src.size
+        self.src[:m], self.dst[:m] = src, dst
+        self.num_edges = m
+        self._edges.rebuild(self._edge_keys(src, dst))
+
+    # sampling --------------------------------------------------------------------
+    def sample_edges(self, n: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+        """Observations of both ends of ``n`` edges, uniform over the distinct edges."""
+        if self.num_edges == 0:
+            raise ValueError("no edges yet")
+        e = rng.integers(self.num_edges, size=n)
+        return self.obs[self.src[e]], self.obs[self.dst[e]]
+
+    def sample_states(self, n: int, rng: np.random.Generator) -> np.ndarray:
+        """Observations of ``n`` states, uniform over the distinct states."""
+        if self.num_states == 0:
+            raise ValueError("no states yet")
+        return self.obs[rng.integers(self.num_states, size=n)]
+
+    # accounting --------------------------------------------------------------------
+    def overhead_bytes(self) -> int:
+        """Bytes held beside the observations (hashes, indexes, edge endpoints)."""
+        return self.hashes.nbytes + self._states.nbytes + self.src.nbytes + self.dst.nbytes + self._edges.nbytes
