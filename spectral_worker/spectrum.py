@@ -57,6 +57,17 @@ def _subspace_similarity(a: np.ndarray, b: np.ndarray) -> float:
     return float(np.mean(np.clip(s, 0, 1) ** 2))
 
 
+def whiten(f: np.ndarray) -> np.ndarray:
+    """Gram-Schmidt of the columns in order, under the covariance over all N states.
+
+    This is what the Cholesky layer converges to once its running covariance
+    has caught up; scoring both tells the representation's quality apart
+    from the layer's lag.
+    """
+    c = np.linalg.cholesky(f.T @ f / f.shape[0] + 1e-12 * np.eye(f.shape[1]))
+    return np.linalg.solve(c, f.T).T
+
+
 def score(f: np.ndarray, spectrum: Spectrum, lap: np.ndarray | None = None) -> dict:
     """Scores of learned vectors ``f`` (N × d, columns in order) against the exact spectrum."""
     n, d = f.shape

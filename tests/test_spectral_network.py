@@ -1,0 +1,85 @@
+import numpy as np
+import pytest
+import torch
+
+from spectral_worker.network import CholeskyLayer, SpectralNetwork, eigenoption_reward, safe_cholesky, sequential_quotient
+from spectral_worker.train import SpectralConfig, SpectralTrainer
+
+
+def test_cholesky_layer_orthonormalises():
+    g = torch.Generator().manual_seed(0)
+    raw = torch.cat([torch.ones(500, 1), torch.randn(500, 4, generator=g) @ torch.randn(4, 4, generator=g)], 1)
+    layer = CholeskyLayer(5, alpha=1.0)
+    layer.update(raw)
+    y = layer(raw)
+    assert torch.allclose(y.T @ y / 500, torch.eye(5), atol=1e-4)
+    slow = CholeskyLayer(5, alpha=0.2)
+    for _ in range(60):
+        slow.update(raw)
+    y = slow(raw)
+    assert torch.allclose(y.T @ y / 500, torch.eye(5), atol=1e-3)
+    assert torch.allclose(y[:, 0], y[0, 0].expand(500))  # the constant column stays constant
+
+
+def test_rank_deficient_batches_give_no_nans():
+    raw = torch.ones(64, 4)  # every column constant: covariance of rank 1
+    layer = CholeskyLayer(4, alpha=1.0)
+    layer.update(raw)
+    assert torch.isfinite(layer.factor).all() and torch.isfinite(layer(raw)).all()
+    assert torch.isfinite(safe_cholesky(torch.zeros(3, 3))).all()
+    y = layer(raw)
+    loss, diag = sequential_quotient(y, y[:10], y[10:20])
+    assert torch.isfinite(loss) and torch.isfinite(diag).all()
+    nan_batch = torch.full((8, 4), float("nan"))
+    layer.update(nan_batch)  # ignored, not absorbed into the running covariance
+    assert torch.isfinite(layer.sigma).all()
+
+
+class FullPath:
+    """All states and all edges of a path graph, every time: an exact, noiseless sampler."""
+
+    def __init__(self, n):
+        self.obs = np.eye(n, dtype=np.uint8)
+        self.src, self.dst = np.arange(n - 1), np.arange(1, n)
+        self.edges_per_state = (n - 1) / n
+
+    def sample_states(self, m, rng):
+        return self.obs
+
+    def sample_edges(self, m, rng):
+        return self.obs[self.src], self.obs[self.dst]
+
+
+def test_sequential_quotient_orders_the_eigenvectors_of_a_path():
+    torch.set_num_threads(1)
+    n, k = 8, 4
+    lap = np.diag(np.r_[1, 2 * np.ones(n - 2), 1]) - np.eye(n, k=1) - np.eye(n, k=-1)
+    values, vectors = np.linalg.eigh(lap)  # distinct eigenvalues: each vector is determined up to sign
+    trainer = SpectralTrainer("onehot", (n,), n, SpectralConfig(k=k, lr=3e-3, alpha=1.0, hidden=(32,),
+                                                                objective="quotient", seed=1))
+    for _ in range(800):
+        stats = trainer.step(FullPath(n))
+    f = trainer.evaluate_on(np.eye(n, dtype=np.uint8))
+    cos = np.abs((f / np.linalg.norm(f, axis=0)).T @ vectors[:, :k]).diagonal()
+    assert (cos > 0.99).all(), cos
+    assert stats["loss"] == pytest.approx(np.cumsum(values[:k]).sum(), rel=0.02)
+    assert np.allclose(stats["rayleigh"], values[:k], atol=0.02)
+
+
+def test_network_shapes_and_constant_column():
+    for obs, shape in [("coords", (4,)), ("onehot", (2, 8, 8)), ("rgb", (8, 8, 3))]:
+        net = SpectralNetwork(obs, shape, 8, k=5, hidden=(16,))
+        x = net.preprocess(np.zeros((3, *shape), np.uint8 if obs != "coords" else np.int64))
+        out = net(x)
+        assert out.shape == (3, 5) and torch.equal(out[:, 0], torch.ones(3))
+    with pytest.raises(ValueError, match="k must be"):
+        SpectralNetwork("coords", (4,), 8, k=1)
+
+
+def test_eigenoption_reward():
+    phi_s = torch.tensor([[1.0, 0.2, 0.0], [1.0, 0.5, 1.0]])
+    phi_n = torch.tensor([[1.0, 0.7, 0.0], [1.0, 0.1, 3.0]])
+    assert torch.allclose(eigenoption_reward(phi_s, phi_n, 1), torch.tensor([0.5, -0.4]))
+    assert torch.allclose(eigenoption_reward(phi_s, phi_n, 2, sign=-1), torch.tensor([0.0, -2.0]))
+    with pytest.raises(ValueError):
+        eigenoption_reward(phi_s, phi_n, 1, sign=0)
