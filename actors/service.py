@@ -47,11 +47,13 @@ class Latest:
         self._value = None
         self.arrived = 0
         self.event = threading.Event()
+        self.arrived_at = 0.0
 
     def put(self, value) -> None:
         with self._lock:
             self._value = value
             self.arrived += 1
+            self.arrived_at = time.monotonic()
         self.event.set()
 
     def take(self):
@@ -59,6 +61,13 @@ class Latest:
             value, self._value = self._value, None
             self.event.clear()
             return value
+
+    def take_timed(self):
+        """(value, seconds since it arrived), or (None, 0.0)."""
+        with self._lock:
+            value, self._value = self._value, None
+            self.event.clear()
+            return value, (time.monotonic() - self.arrived_at if value is not None else 0.0)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -106,6 +115,7 @@ class ActorService:
         self._actor_cls = HierarchicalActor
         self.actor = None
         self.version = -1
+        self.policy_lag_ms = 0.0
         self.counts = {"chunks_sent": 0, "steps_sent": 0, "edges_sent": 0, "weights_applied": 0,
                        "weights_rejected": 0}
         self.timers = {"acting_s": 0.0, "publish_s": 0.0, "waiting_s": 0.0}
@@ -145,7 +155,7 @@ class ActorService:
 
     def apply_new_weights(self) -> bool:
         """Load the newest weights if any arrived; True if the policy changed."""
-        frame = self.inbox.take()
+        frame, waited = self.inbox.take_timed()
         if frame is None:
             return False
         try:
@@ -165,6 +175,7 @@ class ActorService:
             self.log("bad_weights", version=w.version, error=str(exc))
             return False
         self.version = w.version
+        self.policy_lag_ms = 1e3 * waited  # from arrival to the first step with them
         self.counts["weights_applied"] += 1
         self.log("applied", version=w.version)
         return True
@@ -221,7 +232,8 @@ class ActorService:
             now = time.monotonic()
             if now - last_metrics >= self.args.metrics_every:
                 self.tele.scalars({"env_steps_per_s": steps_since / (now - last_metrics),
-                                   "policy_version": self.version, **self.counts}, update=self.version)
+                                   "policy_version": self.version, "policy_lag_ms": self.policy_lag_ms,
+                                   **self.counts}, update=self.version)
                 last_metrics, steps_since = now, 0
         if records:
             self.publish(records, edges, self.version_of_records)

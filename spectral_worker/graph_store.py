@@ -27,6 +27,10 @@ from .hash_index import HashIndex
 EVICT_FRACTION = 0.1
 
 
+def _count_missing(ids: np.ndarray) -> int:
+    return int((ids < 0).sum())
+
+
 @dataclass
 class AddResult:
     new_states: int
@@ -74,33 +78,30 @@ class GraphStore:
         loops = hs == hn
         evicted_s = evicted_e = 0
         both = np.concatenate([hs, hn])
-        fresh = np.unique(both)
-        while (unseen := int((self._states.lookup(fresh) < 0).sum())) + self.num_states > self.max_states:
-            # evicting may drop states of this very batch, so count again afterwards
-            over = self.num_states + unseen - self.max_states
+        uniq, first, inverse = np.unique(both, return_index=True, return_inverse=True)
+        while (over := self.num_states + _count_missing(known := self._states.lookup(uniq)) - self.max_states) > 0:
+            # evicting may drop states of this very batch, so look them up again afterwards
             s, e = self._evict_states(max(over, int(EVICT_FRACTION * self.max_states)))
             evicted_s, evicted_e = evicted_s + s, evicted_e + e
-        ids, new = self._states.insert(both)
+        ids_u, new_u = self._states.insert_distinct(uniq, known)
         obs_both = np.concatenate([obs, next_obs])
-        new_ids = ids[new]
-        self.hashes[new_ids] = both[new]
-        self.obs[new_ids] = obs_both[new]
+        self.hashes[ids_u[new_u]] = uniq[new_u]
+        self.obs[ids_u[new_u]] = obs_both[first[new_u]]
         self.num_states = self._states.size
+        ids = ids_u[inverse]
         u, v = ids[: hs.size], ids[hs.size:]
         keep = ~loops
         u, v = np.minimum(u[keep], v[keep]), np.maximum(u[keep], v[keep])
-        keys = self._edge_keys(u, v)
-        uniq_keys, first = np.unique(keys, return_index=True)
-        while (n_new := int((self._edges.lookup(uniq_keys) < 0).sum())) + self.num_edges > self.max_edges:
-            over = self.num_edges + n_new - self.max_edges
+        ukeys, efirst = np.unique(self._edge_keys(u, v), return_index=True)
+        while (over := self.num_edges + _count_missing(eknown := self._edges.lookup(ukeys)) - self.max_edges) > 0:
             evicted_e += self._evict_edges(max(over, int(EVICT_FRACTION * self.max_edges)))
-        eids, enew = self._edges.insert(uniq_keys)
-        self.src[eids[enew]] = u[first[enew]]
-        self.dst[eids[enew]] = v[first[enew]]
+        eids, enew = self._edges.insert_distinct(ukeys, eknown)
+        self.src[eids[enew]] = u[efirst[enew]]
+        self.dst[eids[enew]] = v[efirst[enew]]
         self.num_edges = self._edges.size
         self.evicted_states += evicted_s
         self.evicted_edges += evicted_e
-        return AddResult(int(new.sum()), int(enew.sum()), int(keep.sum()) - int(enew.sum()), int(loops.sum()),
+        return AddResult(int(new_u.sum()), int(enew.sum()), int(keep.sum()) - int(enew.sum()), int(loops.sum()),
                          evicted_s, evicted_e)
 
     @staticmethod

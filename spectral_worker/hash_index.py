@@ -59,26 +59,28 @@ class HashIndex:
     def insert(self, keys: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """ids of ``keys``, adding the new ones with consecutive ids.
 
-        Returns (ids, new) where ``new`` marks the keys added by this call.
-        Raises OverflowError if the new keys do not fit: evict first.
+        Returns (ids, new) where ``new`` marks, for each key added by this
+        call, its first position in ``keys``. Raises OverflowError if the new
+        keys do not fit: evict first.
         """
         keys = np.asarray(keys, dtype=np.uint64)
-        uniq, inverse = np.unique(keys, return_inverse=True)
-        ids = self.lookup(uniq)
-        missing = np.flatnonzero(ids < 0)
+        uniq, first, inverse = np.unique(keys, return_index=True, return_inverse=True)
+        ids_u, new_u = self.insert_distinct(uniq, self.lookup(uniq))
+        new = np.zeros(keys.size, dtype=bool)
+        new[first[new_u]] = True
+        return ids_u[inverse], new
+
+    def insert_distinct(self, keys: np.ndarray, known: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Add the distinct ``keys`` whose ``known`` id (from ``lookup``) is -1; returns (ids, new)."""
+        new = known < 0
+        missing = np.flatnonzero(new)
         if self.size + missing.size > self.capacity:
             raise OverflowError(f"{missing.size} new keys do not fit ({self.size} of {self.capacity} used)")
-        new_ids = self.size + np.arange(missing.size)
-        self._place(uniq[missing], new_ids)
+        ids = known.copy()
+        ids[missing] = self.size + np.arange(missing.size)
+        self._place(keys[missing], ids[missing])
         self.size += missing.size
-        ids[missing] = new_ids
-        new_first = np.zeros(uniq.size, dtype=bool)
-        new_first[missing] = True
-        # report "new" once per key, at its first position in the batch
-        _, first_pos = np.unique(inverse, return_index=True)
-        new = np.zeros(keys.size, dtype=bool)
-        new[first_pos[new_first]] = True
-        return ids[inverse], new
+        return ids, new
 
     def _place(self, keys: np.ndarray, ids: np.ndarray) -> None:
         """Put absent, distinct ``keys`` into empty slots."""
@@ -88,12 +90,12 @@ class HashIndex:
             s = slots[pending]
             empty = self._ids[s] < 0
             cand, cslots = pending[empty], s[empty]
-            taken, first = np.unique(cslots, return_index=True)
-            winners = cand[first]
-            self._keys[taken] = keys[winners]
-            self._ids[taken] = ids[winners]
+            # several keys may aim at one empty slot: write them all, the last write stays
+            self._keys[cslots] = keys[cand]
+            won = self._keys[cslots] == keys[cand]
+            self._ids[cslots[won]] = ids[cand[won]]
             placed = np.zeros(keys.size, dtype=bool)
-            placed[winners] = True
+            placed[cand[won]] = True
             pending = pending[~placed[pending]]
             slots[pending] = (slots[pending] + np.uint64(1)) & self._mask
 
