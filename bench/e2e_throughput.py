@@ -4,7 +4,9 @@ Same config for both (n=16 stochastic, onehot, TRHPO k=4, 4096-step batches):
 the in-process trainer (one process, 64 envs, 2 torch threads) against router
 + learner + 2 actors (64 envs × 32-step chunks each, one chunk per version)
 launched from deploy/process-compose.yaml by the bundled runner, on this
-machine, in one run. The first update of each is a warm-up and not counted.
+machine, in one run; the in-process baseline runs before and after the
+distributed one and their mean is the reference (this machine drifts). The
+first update of each is a warm-up and not counted.
 The distributed time is split into acting and publishing (actors), waiting,
 decoding and updating (learner).
 
@@ -77,8 +79,10 @@ def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--updates", type=int, default=30)
     args = p.parse_args()
-    local = in_process(args.updates)
+    before = in_process(args.updates)
     dist = distributed(args.updates)
+    after = in_process(args.updates)  # the baseline again: this machine drifts
+    local = {k: (before[k] + after[k]) / 2 for k in before}
     figures = {**{f"inprocess_{k}": v for k, v in local.items()}, **{f"distributed_{k}": v for k, v in dist.items()},
                "distributed_over_inprocess": dist["steps_per_s"] / local["steps_per_s"]}
     rows = [["in-process", local["steps_per_s"], local["wall_s"], f"acting {local['acting_s']:.1f}s, "

@@ -255,7 +255,12 @@ class LearnerService:
             self.log("bad_chunk", error=f"obs shape {chunk.obs.shape[2:]} does not match this run's "
                      f"{self.trainer.env.single_observation_space.shape}", actor=chunk.actor_id)
         else:
-            self.pending.append(chunk)
+            from actors.rollout import Rollout
+
+            from .trhpo import advantage_part
+
+            # advantages now, while the other actors are still acting: the values cannot change before the update
+            self.pending.append((chunk, advantage_part(self.trainer.model, Rollout.from_chunk(chunk), self.cfg)))
             self.pending_steps += chunk.num_steps
 
     def evaluate(self) -> dict:
@@ -268,15 +273,14 @@ class LearnerService:
         return ev
 
     def train(self) -> None:
-        from actors.rollout import Rollout
+        from .trhpo import join_parts, update_batch
 
-        from .trhpo import update
-
-        chunks, self.pending, self.pending_steps = self.pending, [], 0
+        pending, self.pending, self.pending_steps = self.pending, [], 0
+        chunks = [c for c, _ in pending]
         versions = sorted({c.policy_version for c in chunks})
-        rollouts = [Rollout.from_chunk(c) for c in chunks]
         t0 = time.perf_counter()
-        stats = update(self.trainer.model, self.trainer.value_optimiser, rollouts, self.cfg, self.trainer.generator)
+        stats = update_batch(self.trainer.model, self.trainer.value_optimiser, join_parts([p for _, p in pending]),
+                             self.cfg, self.trainer.generator)
         self.timers["updating_s"] += time.perf_counter() - t0
         self.trainer.updates += 1
         steps = sum(c.num_steps for c in chunks)

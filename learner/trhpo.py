@@ -43,8 +43,12 @@ class Batch:
     ret_gate: torch.Tensor  # (N,)
 
 
-def _advantages(model, rollout, cfg: TrainConfig) -> dict[str, np.ndarray]:
-    """GAE of one rollout (T, B), flattened to T·B steps."""
+def advantage_part(model, rollout, cfg: TrainConfig) -> dict[str, np.ndarray]:
+    """GAE of one rollout (T, B) under the current values, flattened to T·B steps.
+
+    Parts of several rollouts of the same policy version can be computed as
+    they arrive and joined by :func:`join_parts` into the update's batch.
+    """
     t_len, b = rollout.actions.shape
     x = model.preprocess(rollout.obs.reshape(t_len * b, *rollout.obs.shape[2:]))
     with torch.no_grad():
@@ -68,7 +72,10 @@ def _advantages(model, rollout, cfg: TrainConfig) -> dict[str, np.ndarray]:
 
 def make_batch(model, rollouts, cfg: TrainConfig) -> Batch:
     """One Batch from one rollout or a list of them (each with its own bootstrap)."""
-    parts = [_advantages(model, r, cfg) for r in (rollouts if isinstance(rollouts, list) else [rollouts])]
+    return join_parts([advantage_part(model, r, cfg) for r in (rollouts if isinstance(rollouts, list) else [rollouts])])
+
+
+def join_parts(parts: list[dict]) -> Batch:
     cat = {k: (torch.cat([p[k] for p in parts]) if k == "x" else np.concatenate([p[k] for p in parts]))
            for k in parts[0]}
     t = lambda k, dtype=torch.float32: torch.as_tensor(cat[k]).to(dtype)  # noqa: E731
@@ -113,15 +120,17 @@ def gate_step(model, batch: Batch, opt_taken: torch.Tensor, gate_old: torch.Tens
     return _step_stats("gate", result, int(dec.sum()))
 
 
-def option_step(model, o: int, batch: Batch, gate_now: torch.Tensor, opt_old: torch.Tensor, cfg, tr) -> dict:
+def option_step(model, o: int, batch: Batch, gate_now: torch.Tensor, opt_old: torch.Tensor, taken: torch.Tensor,
+                cfg, tr) -> dict:
+    """Trust-region step of option ``o``; ``taken`` (N, k), log π(a_t | s_t, o') under the current
+    options, is read for the MI term and its column ``o`` refreshed after the step."""
     mine = batch.options == o
     n = int(mine.sum())
     if n == 0:
         return _step_stats(f"option{o}", StepResult(False, 0.0, 0.0, 0.0, 0, 0.0), 0)
     adv = torch.as_tensor(normalise(batch.adv_option[mine].numpy()))
     acts = batch.actions
-    with torch.no_grad():
-        others = _taken(model.option_logp(batch.x), acts)  # after the previous options' steps
+    others = taken
     column = torch.arange(others.shape[1]) == o
     x_mine, old_mine = batch.x[mine], opt_old[mine, o]
     use_mi = cfg.mi_weight > 0 and model.k > 1
@@ -149,6 +158,9 @@ def option_step(model, o: int, batch: Batch, gate_now: torch.Tensor, opt_old: to
 
     result = trust_region_step(slices_of(model.options.member_parameters(o)), surrogate, kl, tr,
                                lambda: kl(slice(None, None, every)))
+    if result.accepted and use_mi:
+        with torch.no_grad():
+            taken[:, o] = model.option_logp(batch.x, o).gather(1, acts[:, None]).squeeze(1)
     return _step_stats(f"option{o}", result, n)
 
 
@@ -174,18 +186,23 @@ def fit_values(model, optimiser, batch: Batch, cfg: TrainConfig, generator: torc
 
 def update(model, value_optimiser, rollouts, cfg: TrainConfig, generator: torch.Generator) -> dict:
     """One full update from a rollout or a list of rollouts; returns the logged figures."""
-    batch = make_batch(model, rollouts, cfg)
+    return update_batch(model, value_optimiser, make_batch(model, rollouts, cfg), cfg, generator)
+
+
+def update_batch(model, value_optimiser, batch: Batch, cfg: TrainConfig, generator: torch.Generator) -> dict:
+    """The trust-region steps and the value fit on a prepared batch."""
     tr = TrustRegionConfig(cfg.max_kl, cfg.damping, cfg.cg_iters, 0.5, cfg.max_backtracks)
     with torch.no_grad():
         gate_old = model.gate_logp(batch.x)
         opt_old = model.option_logp(batch.x)
     stats: dict = {}
+    taken = _taken(opt_old, batch.actions)  # the gate step leaves the options as they are
     if cfg.algo == "trhpo" and model.k > 1:
-        stats.update(gate_step(model, batch, _taken(opt_old, batch.actions), gate_old, cfg))
+        stats.update(gate_step(model, batch, taken, gate_old, cfg))
     with torch.no_grad():
         gate_now = model.gate_logp(batch.x)
     for o in range(model.k):
-        stats.update(option_step(model, o, batch, gate_now, opt_old, cfg, tr))
+        stats.update(option_step(model, o, batch, gate_now, opt_old, taken, cfg, tr))
     stats["value_loss"] = fit_values(model, value_optimiser, batch, cfg, generator)
     stats.update(diagnostics(model, batch, gate_old, opt_old))
     return stats

@@ -10,8 +10,8 @@ Memory is bounded by ``max_states`` and ``max_edges``. Eviction policy:
 when a batch would overflow either bound, the oldest 10% of states (by first
 sight) are dropped together with every edge that touches them, or, for the
 edge bound alone, the oldest 10% of edges; both are counted. Overhead per
-state, beside its observation: the 8-byte hash, the state index (16 bytes
-at load ≤ 1/2) and, per stored edge, 8 bytes of endpoints plus 16 of index.
+state, beside its observation: the 8-byte hash, the state index (12 bytes a
+slot at load ≤ 0.7) and, per stored edge, 8 bytes of endpoints plus its index slot.
 """
 
 from __future__ import annotations

@@ -9,28 +9,16 @@ from __future__ import annotations
 
 import numpy as np
 
-_GOLDEN = np.uint64(0x9E3779B97F4A7C15)
-_M1 = np.uint64(0xBF58476D1CE4E5B9)
-_M2 = np.uint64(0x94D049BB133111EB)
-
-
-def mix64(x: np.ndarray) -> np.ndarray:
-    """splitmix64's finaliser: spreads structured keys over the table."""
-    with np.errstate(over="ignore"):
-        z = x.astype(np.uint64) + _GOLDEN
-        z = (z ^ (z >> np.uint64(30))) * _M1
-        z = (z ^ (z >> np.uint64(27))) * _M2
-        return z ^ (z >> np.uint64(31))
-
+from protocol.hashing import mix64
 
 class HashIndex:
-    """uint64 key → id in [0, len). Holds at most ``capacity`` keys at load ≤ 1/2."""
+    """uint64 key → id in [0, len). Holds at most ``capacity`` keys at load ≤ 0.7."""
 
     def __init__(self, capacity: int):
         if capacity < 1:
             raise ValueError(f"capacity must be >= 1, got {capacity}")
         self.capacity = int(capacity)
-        size = 1 << max(4, int(2 * capacity - 1).bit_length())
+        size = 1 << max(4, int(-(-capacity * 10 // 7) - 1).bit_length())
         self._mask = np.uint64(size - 1)
         self._keys = np.zeros(size, dtype=np.uint64)
         self._ids = np.full(size, -1, dtype=np.int32)  # -1: empty slot

@@ -66,7 +66,7 @@ def test_learner_drops_stale_chunks_unless_within_the_lag(tmp_path):
     svc.trainer.updates = 3
     for seq, version in enumerate([3, 2, 1, 0]):
         svc.receive(_chunk(version, seq=seq))
-    assert svc.counts["dropped_stale"] == 2 and [c.policy_version for c in svc.pending] == [3, 2]
+    assert svc.counts["dropped_stale"] == 2 and [c.policy_version for c, _ in svc.pending] == [3, 2]
 
 
 @pytest.fixture

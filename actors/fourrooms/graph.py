@@ -14,6 +14,8 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse import csgraph
 
+from protocol.hashing import mix64
+
 from .layout import Layout
 
 # Action order shared by the environments: up, down, left, right.
@@ -75,20 +77,9 @@ def optimal_steps(layout: Layout, agent_flat: np.ndarray, goals_flat: np.ndarray
 
 
 # --- state hashing ---------------------------------------------------------
-# splitmix64's finaliser is a bijection of uint64, so chaining it over the
-# state's integers gives a hash that is stable across processes, platforms and
-# Python's hash randomisation, and cheap to compute for a whole batch at once.
-_GOLDEN = np.uint64(0x9E3779B97F4A7C15)
-_M1 = np.uint64(0xBF58476D1CE4E5B9)
-_M2 = np.uint64(0x94D049BB133111EB)
-
-
-def _mix(x: np.ndarray) -> np.ndarray:
-    with np.errstate(over="ignore"):
-        z = x + _GOLDEN
-        z = (z ^ (z >> np.uint64(30))) * _M1
-        z = (z ^ (z >> np.uint64(27))) * _M2
-        return z ^ (z >> np.uint64(31))
+# Chaining splitmix64 over the state's integers gives a hash that is stable
+# across processes, platforms and Python's hash randomisation, and cheap to
+# compute for a whole batch at once.
 
 
 def state_hash(size: int, agent_flat, goals_flat) -> np.ndarray:
@@ -99,8 +90,8 @@ def state_hash(size: int, agent_flat, goals_flat) -> np.ndarray:
     """
     agent = np.asarray(agent_flat, dtype=np.uint64).reshape(-1)
     goals = np.sort(np.asarray(goals_flat, dtype=np.uint64).reshape(agent.size, -1), axis=1)
-    h = _mix(np.full(agent.shape, size, dtype=np.uint64))
-    h = _mix(h ^ agent)
+    h = mix64(np.full(agent.shape, size, dtype=np.uint64))
+    h = mix64(h ^ agent)
     for j in range(goals.shape[1]):
-        h = _mix(h ^ goals[:, j])
+        h = mix64(h ^ goals[:, j])
     return h
