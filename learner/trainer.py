@@ -9,7 +9,6 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass, field
 
-import numpy as np
 import torch
 
 from actors.fourrooms import FourRoomsVectorEnv
@@ -100,6 +99,3 @@ class Trainer:
         self.generator.set_state(state["generator"])
         torch.set_rng_state(state["torch_rng"])
 
-
-def mean_or_nan(values) -> float:
-    return float(np.mean(values)) if len(values) else float("nan")
