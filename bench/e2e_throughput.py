@@ -4,13 +4,13 @@ Same config for both (n=16 stochastic, onehot, TRHPO k=4, 4096-step batches):
 the in-process trainer (one process, 64 envs, 2 torch threads) against router
 + learner + 2 actors (64 envs × 32-step chunks each, one chunk per version)
 launched from deploy/process-compose.yaml by the bundled runner, on this
-machine, in one run; the in-process baseline runs before and after the
-distributed one and their mean is the reference (this machine drifts). The
-first update of each is a warm-up and not counted.
+machine, in one run: ``--rounds`` alternating pairs of runs, compared by their
+medians, since this machine drifts. The first update of each run is a
+warm-up and not counted.
 The distributed time is split into acting and publishing (actors), waiting,
 decoding and updating (learner).
 
-    python bench/e2e_throughput.py [--updates 30]
+    python bench/e2e_throughput.py [--updates 30] [--rounds 3]
 """
 
 from __future__ import annotations
@@ -75,14 +75,24 @@ def distributed(updates: int) -> dict:
             "chunks_stale": stopped.get("dropped_stale", 0)}
 
 
+def _median_run(runs: list[dict]) -> dict:
+    """The run with the median throughput (its time split comes with it)."""
+    return sorted(runs, key=lambda r: r["steps_per_s"])[len(runs) // 2]
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--updates", type=int, default=30)
+    p.add_argument("--rounds", type=int, default=3, help="alternating in-process / distributed runs")
     args = p.parse_args()
-    before = in_process(args.updates)
-    dist = distributed(args.updates)
-    after = in_process(args.updates)  # the baseline again: this machine drifts
-    local = {k: (before[k] + after[k]) / 2 for k in before}
+    locals_, dists = [], []
+    for r in range(args.rounds):  # alternate, since this machine drifts; compare medians
+        locals_.append(in_process(args.updates))
+        dists.append(distributed(args.updates))
+        print(f"round {r + 1}: in-process {locals_[-1]['steps_per_s']:,.0f}, "
+              f"distributed {dists[-1]['steps_per_s']:,.0f} env-steps/s", flush=True)
+    local = _median_run(locals_)
+    dist = _median_run(dists)
     figures = {**{f"inprocess_{k}": v for k, v in local.items()}, **{f"distributed_{k}": v for k, v in dist.items()},
                "distributed_over_inprocess": dist["steps_per_s"] / local["steps_per_s"]}
     rows = [["in-process", local["steps_per_s"], local["wall_s"], f"acting {local['acting_s']:.1f}s, "
@@ -91,7 +101,7 @@ def main() -> None:
              f"actors acting {dist['actors_acting_s']:.1f}s publish {dist['actors_publish_s']:.1f}s "
              f"wait {dist['actors_waiting_s']:.1f}s; learner update {dist['learner_updating_s']:.1f}s "
              f"wait {dist['learner_waiting_s']:.1f}s decode {dist['learner_decode_s']:.2f}s"]]
-    print(f"{args.updates} updates of 4096 steps, n=16 stochastic onehot TRHPO k=4")
+    print(f"{args.updates} updates of 4096 steps, n=16 stochastic onehot TRHPO k=4; median of {args.rounds} rounds")
     write("e2e_throughput", figures, [target("distributed_over_inprocess", ">=", 0.9)], rows,
           ["setup", "env-steps/s consumed", "wall s", "time split"])
 
