@@ -88,9 +88,14 @@ class Project:
         return done
 
 
+def _mapping(where: str, value) -> dict:
+    if not isinstance(value, dict):
+        raise ComposeError(f"{where}: expected a mapping, got {type(value).__name__}")
+    return value
+
+
 def _check_keys(where: str, mapping, allowed: set[str]) -> dict:
-    if not isinstance(mapping, dict):
-        raise ComposeError(f"{where}: expected a mapping, got {type(mapping).__name__}")
+    _mapping(where, mapping)
     unknown = set(mapping) - allowed
     if unknown:
         raise ComposeError(f"{where}: {', '.join(sorted(map(str, unknown)))} not supported by this runner "
@@ -138,7 +143,7 @@ def _process(where: str, name: str, raw) -> Process:
     if not isinstance(raw.get("command"), str) or not raw["command"].strip():
         raise ComposeError(f"{where}.command: expected a non-empty string")
     deps = {}
-    for dep, cond in _check_keys(f"{where}.depends_on", raw.get("depends_on") or {}, set(raw.get("depends_on") or {})).items():
+    for dep, cond in _mapping(f"{where}.depends_on", raw.get("depends_on") or {}).items():
         cond = _check_keys(f"{where}.depends_on.{dep}", cond, {"condition"}).get("condition", "process_started")
         if cond not in CONDITIONS:
             raise ComposeError(f"{where}.depends_on.{dep}.condition: {cond!r} is not one of {', '.join(CONDITIONS)}")
@@ -176,7 +181,7 @@ def load(path: Path, environ: dict[str, str] | None = None) -> Project:
     if not raw.get("disable_env_expansion"):
         env = dict(os.environ if environ is None else environ)
         raw = _expand(raw, env)
-    procs = _check_keys(f"{path}: processes", raw.get("processes"), set(raw.get("processes") or {}))
+    procs = _mapping(f"{path}: processes", raw.get("processes"))
     if not procs:
         raise ComposeError(f"{path}: no processes")
     processes = {name: _process(f"{path}: processes.{name}", name, p) for name, p in procs.items()}
