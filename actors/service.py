@@ -25,15 +25,14 @@ import sys
 import threading
 import time
 import zlib
-from pathlib import Path
 
 import numpy as np
 
 from protocol import ProtocolError, StateEdges, Weights, decode, encode
 from protocol.keys import Keys
 from protocol.responder import health_responder
-from protocol.runtime import EventLog, StopSignal, env_defaults, incarnation
-from protocol.session import add_session_arguments, run_id_from, settings_from
+from protocol.runtime import EventLog, StopSignal, incarnation
+from protocol.session import add_process_arguments, run_id_from, settings_from
 from protocol.telemetry import Telemetry
 
 from .fourrooms import LAYOUTS, MODES, OBS_KINDS, FourRoomsVectorEnv
@@ -91,10 +90,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="seconds to wait for a new version before sending more chunks of the current one")
     p.add_argument("--no-edges", dest="edges", action="store_false", help="do not publish state-graph edges")
     p.add_argument("--metrics-every", type=float, default=2.0, help="seconds between metrics")
-    p.add_argument("--rerun", default="save", help="save | off | connect=<url>")
-    p.add_argument("--run-dir", type=Path, default=None, help="default runs/<run-id>")
-    add_session_arguments(p)
-    env_defaults(p)
+    add_process_arguments(p)
     return p
 
 

@@ -30,8 +30,8 @@ import numpy as np
 from protocol import ProtocolError, TrajectoryChunk, decode, encode
 from protocol.keys import Keys
 from protocol.responder import Responder, health_responder
-from protocol.runtime import EventLog, StopSignal, env_defaults, incarnation
-from protocol.session import add_session_arguments, run_id_from, settings_from
+from protocol.runtime import EventLog, StopSignal, incarnation
+from protocol.session import add_process_arguments, run_id_from, settings_from
 from protocol.telemetry import Telemetry
 
 from .config import ALGOS, KL_BOUNDS, TrainConfig
@@ -71,10 +71,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--threads", type=int, default=2,
                    help="torch threads; 2, since with on-policy batches the actors wait while the learner updates")
-    p.add_argument("--rerun", default="save", help="save | off | connect=<url>")
-    p.add_argument("--run-dir", type=Path, default=None, help="default runs/<run-id>")
-    add_session_arguments(p)
-    env_defaults(p)
+    add_process_arguments(p)
     return p
 
 

@@ -12,12 +12,11 @@ from __future__ import annotations
 
 import argparse
 import sys
-from pathlib import Path
 
 from .keys import Keys
 from .responder import health_responder
-from .runtime import EventLog, StopSignal, env_defaults, incarnation
-from .session import ConfigError, add_session_arguments, run_id_from, settings_from
+from .runtime import EventLog, StopSignal, incarnation
+from .session import ConfigError, add_process_arguments, run_id_from, settings_from
 from .telemetry import Telemetry
 
 
@@ -26,11 +25,8 @@ def build_parser() -> argparse.ArgumentParser:
         prog="python -m protocol.router",
         description="Embedded Zenoh router for an eigenhrl run (listens on loopback by default).",
     )
-    p.add_argument("--rerun", default="save", help="save | off | connect=<url>")
-    p.add_argument("--run-dir", type=Path, default=None, help="default runs/<run-id>")
     p.add_argument("--metrics-every", type=float, default=2.0, help="seconds between session counts")
-    add_session_arguments(p, default_mode="router")
-    env_defaults(p)
+    add_process_arguments(p, default_mode="router")
     return p
 
 
