@@ -21,6 +21,7 @@ class TrainConfig:
     options: int = 4  # k; TRPO uses one
     option_duration: int = 8  # τ: the gate decides every τ steps
     mi_weight: float = 0.01  # λ on Î(O; X)
+    mi_over: str = "state_action"  # X = (s, a) as in the thesis; "state": Î(O; S) of the gate alone
     max_kl: float = 0.02  # δ of each option (and of TRPO's policy)
     gate_max_kl: float | None = None  # δ_g; None: same as max_kl
     kl_bound: str = "plain"  # plain: mean KL_o over o's states; adaptive: E_s[π_g(o|s) KL_o(s)]
@@ -47,6 +48,8 @@ class TrainConfig:
     def __post_init__(self) -> None:
         if self.algo not in ALGOS:
             raise ValueError(f"algo must be one of {', '.join(ALGOS)}; got {self.algo!r}")
+        if self.mi_over not in ("state_action", "state"):
+            raise ValueError(f"mi_over must be state_action or state; got {self.mi_over!r}")
         if self.kl_bound not in KL_BOUNDS:
             raise ValueError(f"kl_bound must be one of {', '.join(KL_BOUNDS)}; got {self.kl_bound!r}")
         if self.algo == "trpo":

@@ -41,6 +41,8 @@ def build_parser() -> argparse.ArgumentParser:
     alg.add_argument("--options", type=int, default=d.options, help="k, number of options (TRHPO)")
     alg.add_argument("--option-duration", type=int, default=d.option_duration, help="tau, steps between gate decisions")
     alg.add_argument("--mi-weight", type=float, default=d.mi_weight, help="lambda, weight of the mutual information")
+    alg.add_argument("--mi-over", choices=["state_action", "state"], default=d.mi_over,
+                     help="X of the mutual information: (s, a) as in the thesis, or s alone (the gate's I(O; S))")
     alg.add_argument("--max-kl", type=float, default=d.max_kl, help="delta, KL bound of each option / TRPO's policy")
     alg.add_argument("--gate-max-kl", type=float, default=d.gate_max_kl, help="delta_g (default: --max-kl)")
     alg.add_argument("--kl-bound", choices=KL_BOUNDS, default=d.kl_bound)

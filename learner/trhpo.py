@@ -104,7 +104,8 @@ def gate_step(model, batch: Batch, opt_taken: torch.Tensor, gate_old: torch.Tens
     def surrogate():
         g = model.gate_logp(batch.x)
         ratio = torch.exp(g[dec].gather(1, od[:, None]).squeeze(1) - batch.logp_option[dec])
-        return (ratio * adv).mean() + cfg.mi_weight * mutual_information(g, opt_taken).mi
+        taken = opt_taken if cfg.mi_over == "state_action" else torch.zeros_like(opt_taken)
+        return (ratio * adv).mean() + cfg.mi_weight * mutual_information(g, taken).mi
 
     def kl():
         return categorical_kl(old_d, model.gate_logp(xd)).mean()
@@ -133,7 +134,7 @@ def option_step(model, o: int, batch: Batch, gate_now: torch.Tensor, opt_old: to
     others = taken
     column = torch.arange(others.shape[1]) == o
     x_mine, old_mine = batch.x[mine], opt_old[mine, o]
-    use_mi = cfg.mi_weight > 0 and model.k > 1
+    use_mi = cfg.mi_weight > 0 and model.k > 1 and cfg.mi_over == "state_action"  # Î(O; S) ignores the options
 
     def surrogate():
         if use_mi:

@@ -93,3 +93,12 @@ def test_cli_help_and_bad_config():
         assert flag in out.stdout
     bad = run_python("-m", "learner.local", "--batch-steps", "100", "--num-envs", "64")
     assert bad.returncode == 2 and "batch_steps" in bad.stderr
+
+
+def test_gate_only_mutual_information_variant_trains_and_bad_choice_is_refused():
+    t = Trainer(TrainConfig(algo="trhpo", seed=0, mi_over="state", mi_weight=0.1, **SMALL))
+    for _ in range(3):
+        stats = t.train_update()
+    assert stats["gate.samples"] > 0 and np.isfinite(stats["mi"])
+    with pytest.raises(ValueError, match="mi_over"):
+        TrainConfig(mi_over="actions")
