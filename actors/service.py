@@ -56,10 +56,7 @@ class Latest:
         self.event.set()
 
     def take(self):
-        with self._lock:
-            value, self._value = self._value, None
-            self.event.clear()
-            return value
+        return self.take_timed()[0]
 
     def take_timed(self):
         """(value, seconds since it arrived), or (None, 0.0)."""
@@ -155,9 +152,7 @@ class ActorService:
         if frame is None:
             return False
         try:
-            w = decode(frame)
-            if not isinstance(w, Weights):
-                raise ProtocolError(f"expected weights, got {type(w).__name__}")
+            w = decode(frame, expect=Weights)
         except ProtocolError as exc:
             self.counts["weights_rejected"] += 1
             self.log("bad_weights", error=str(exc))

@@ -231,9 +231,7 @@ class LearnerService:
     def receive(self, frame: bytes) -> None:
         self.counts["received"] += 1
         try:
-            chunk = decode(frame)
-            if not isinstance(chunk, TrajectoryChunk):
-                raise ProtocolError(f"expected a trajectory chunk, got {type(chunk).__name__}")
+            chunk = decode(frame, expect=TrajectoryChunk)
         except ProtocolError as exc:
             self.counts["dropped_malformed"] += 1
             self.log("bad_chunk", error=str(exc), error_type=type(exc).__name__)

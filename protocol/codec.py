@@ -85,14 +85,22 @@ def encode(message: Message) -> bytes:
     return b"".join(parts)
 
 
-def decode(data: bytes | bytearray | memoryview, *, max_bytes: int = MAX_MESSAGE_BYTES) -> Message:
-    """The message in one frame. Raises only ProtocolError subclasses."""
+def decode(data: bytes | bytearray | memoryview, *, max_bytes: int = MAX_MESSAGE_BYTES,
+           expect: type[Message] | None = None) -> Message:
+    """The message in one frame. Raises only ProtocolError subclasses.
+
+    ``expect``: the message type a topic carries; any other valid message is
+    refused with UnknownMessageType.
+    """
     try:
-        return _decode(data, max_bytes)
+        message = _decode(data, max_bytes)
     except ProtocolError:
         raise
     except Exception as exc:  # defensive: nothing but ProtocolError may escape
         raise MalformedMessage(f"undecodable frame: {type(exc).__name__}: {exc}") from exc
+    if expect is not None and not isinstance(message, expect):
+        raise UnknownMessageType(f"expected a {expect.TYPE} message, got {message.TYPE}")
+    return message
 
 
 def _decode(data, max_bytes: int) -> Message:

@@ -32,9 +32,9 @@ def main(argv: list[str] | None = None) -> int:
     try:
         for reply in session.get(key, timeout=args.timeout):
             try:
-                if isinstance(decode(reply.ok.payload.to_bytes()), Heartbeat):
-                    print(f"{args.name} is serving")
-                    return 0
+                decode(reply.ok.payload.to_bytes(), expect=Heartbeat)
+                print(f"{args.name} is serving")
+                return 0
             except (ProtocolError, AttributeError):
                 continue
         print(f"probe: no answer from {args.name} on {key}", file=sys.stderr)

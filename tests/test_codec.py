@@ -233,3 +233,10 @@ def test_every_error_is_a_protocol_error_and_a_value_error():
 def test_encode_refuses_non_messages():
     with pytest.raises(UnknownMessageType):
         encode({"seq": 1})
+
+
+def test_decode_can_insist_on_one_message_type():
+    frame = encode(factories.heartbeat())
+    assert isinstance(decode(frame, expect=type(factories.heartbeat())), type(factories.heartbeat()))
+    with pytest.raises(UnknownMessageType, match="expected a weights message, got heartbeat"):
+        decode(frame, expect=Weights)
