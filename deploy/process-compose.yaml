@@ -1,4 +1,5 @@
-# The eigenhrl service on one host: router -> learner -> 2 actors (+ optional Rerun viewer).
+# The eigenhrl service on one host: router -> learner -> 2 actors, router -> spectral worker
+# (+ optional Rerun viewer).
 #
 #   EIGENHRL_RUN_ID=myrun process-compose -f deploy/process-compose.yaml up
 #   python -m deploy up -f deploy/process-compose.yaml      # the bundled runner, no process-compose needed
@@ -74,6 +75,29 @@ processes:
     shutdown:
       signal: 15
       timeout_seconds: 10
+
+  spectral:
+    description: learns Laplacian eigenfunctions from the actors' state-graph edges; broadcasts versioned weights
+    command: python -m spectral_worker
+    log_location: runs/${EIGENHRL_RUN_ID}/logs/spectral.log
+    depends_on:
+      router:
+        condition: process_healthy
+    readiness_probe:
+      exec:
+        command: python -m protocol.probe spectral --timeout 1
+      initial_delay_seconds: 2
+      period_seconds: 2
+      timeout_seconds: 10
+      success_threshold: 1
+      failure_threshold: 30
+    availability:
+      restart: on_failure
+      backoff_seconds: 3
+      max_restarts: 5
+    shutdown:
+      signal: 15
+      timeout_seconds: 15
 
   viewer:
     description: Rerun viewer; enable it and run the others with EIGENHRL_RERUN=connect=rerun+http://127.0.0.1:9876/proxy

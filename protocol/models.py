@@ -10,6 +10,10 @@ Importing this module imports torch; ``import protocol`` alone does not.
   in one batched call and a trust-region step can update exactly one member;
 - values: one network with k + 1 outputs, V_g(s) then V(s, o) for each o.
 
+``spectral`` is the spectral worker's eigenfunction network (its class lives
+in ``spectral_worker.network``) together with its Cholesky output layer, whose
+factor is part of the published state: Y = [1, F_θ(x)] C⁻ᵀ.
+
 Encoders: an MLP over ``coords`` (scaled to [0, 1]) or flattened ``onehot``
 planes, a small CNN over ``rgb`` frames (grouped convolutions, one group per
 member). Hidden layers use tanh, as TRPO's reference networks do.
@@ -32,6 +36,29 @@ def policy_spec(obs: str, obs_shape, size: int, options: int = 4, hidden=(64, 64
     return ModelSpec(arch="hierarchical", params={
         "obs": obs, "obs_shape": [int(d) for d in obs_shape], "size": int(size), "options": int(options),
         "actions": NUM_ACTIONS, "hidden": [int(h) for h in hidden], "channels": int(channels)})
+
+
+def spectral_spec(obs: str, obs_shape, size: int, k: int, hidden=(256, 256, 256), channels: int = 16,
+                  whiten: bool = True) -> ModelSpec:
+    """``whiten``: whether outputs go through the Cholesky layer (False for methods that do not use it)."""
+    return ModelSpec(arch="spectral", params={
+        "obs": obs, "obs_shape": [int(d) for d in obs_shape], "size": int(size), "k": int(k),
+        "hidden": [int(h) for h in hidden], "channels": int(channels), "whiten": bool(whiten)})
+
+
+def build_spectral(spec: ModelSpec) -> nn.ModuleDict:
+    """``net`` (SpectralNetwork) and ``chol`` (CholeskyLayer): the modules whose state a spectral Weights carries."""
+    if spec.arch != "spectral":
+        raise ValueError(f"model arch {spec.arch!r} is not 'spectral'")
+    p = spec.params
+    missing = {"obs", "obs_shape", "size", "k", "hidden", "channels"} - p.keys()
+    if missing:
+        raise ValueError(f"spectral model spec is missing {', '.join(sorted(missing))}")
+    # imported here: the network belongs to the spectral worker, and this module must not need it for policies
+    from spectral_worker.network import CholeskyLayer, SpectralNetwork
+
+    net = SpectralNetwork(p["obs"], p["obs_shape"], int(p["size"]), int(p["k"]), list(p["hidden"]), int(p["channels"]))
+    return nn.ModuleDict({"net": net, "chol": CholeskyLayer(int(p["k"]))})
 
 
 class EnsembleLinear(nn.Module):

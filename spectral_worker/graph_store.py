@@ -135,6 +135,11 @@ class GraphStore:
         self._edges.rebuild(self._edge_keys(src, dst))
 
     # sampling --------------------------------------------------------------------
+    @property
+    def edges_per_state(self) -> float:
+        """|E| / |S| of the stored graph (0 while empty): scales edge means to YᵀLY / |S|."""
+        return self.num_edges / self.num_states if self.num_states else 0.0
+
     def sample_edges(self, n: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
         """Observations of both ends of ``n`` edges, uniform over the distinct edges."""
         if self.num_edges == 0:

@@ -23,7 +23,8 @@ def _write(tmp_path, doc) -> Path:
 
 def test_the_shipped_file_is_accepted():
     project = load(ROOT / "deploy" / "process-compose.yaml", {"EIGENHRL_RUN_ID": "x"})
-    assert project.order() == ["router", "learner", "actor"]
+    assert project.order() == ["router", "learner", "actor", "spectral"]
+    assert project.processes["spectral"].depends_on == {"router": "process_healthy"}
     assert project.processes["actor"].replicas == 2
     assert project.processes["learner"].depends_on == {"router": "process_healthy"}
     assert project.processes["viewer"].disabled

@@ -102,3 +102,13 @@ def test_wrong_observation_shape_is_refused():
                      obs=np.zeros((3, 5), np.int64), next_obs=np.zeros((3, 5), np.int64))
     with pytest.raises(FieldError, match="obs"):
         store.add(msg)
+
+
+def test_edges_per_state_matches_the_exact_graph_once_it_is_seen():
+    room = make_layout("thesis", 16)
+    store = GraphStore((4,), np.int64, max_states=1000)
+    assert store.edges_per_state == 0.0  # empty: no division by zero
+    rng = np.random.default_rng(5)
+    for _ in range(40):
+        store.add(_message(room, *_walk_edges(room, 500, rng), int(room.free_flat[-1])))
+    assert store.edges_per_state == pytest.approx(adjacency(room).nnz / 2 / room.num_free)

@@ -17,6 +17,11 @@ from tests.conftest import ROOT, free_port
 pytestmark = pytest.mark.timeout(420)
 
 UPDATES = 8
+SPECTRAL_ITERATIONS = 100
+# the worker's own settings: a small network, and its EVAL_EVERY apart from the learner's
+SPECTRAL_ENV = ["EIGENHRL_K=4", "EIGENHRL_HIDDEN=64 64", "EIGENHRL_STATE_BATCH=256", "EIGENHRL_EDGE_BATCH=256",
+                "EIGENHRL_EVAL_EVERY=20", "EIGENHRL_PUBLISH_EVERY=10", "EIGENHRL_CHECKPOINT_EVERY=50",
+                f"EIGENHRL_TOTAL_ITERATIONS={SPECTRAL_ITERATIONS}"]
 
 
 def _events(path: Path) -> list[dict]:
@@ -51,6 +56,7 @@ def test_full_topology_trains_and_shuts_down_cleanly(tmp_path):
     deploy = yaml.safe_load((ROOT / "deploy" / "process-compose.yaml").read_text())
     learner_env = deploy["processes"]["learner"]["environment"]
     deploy["processes"]["learner"]["environment"] = [e for e in learner_env if "EXIT_WHEN_DONE" not in e and "TARGET" not in e]
+    deploy["processes"]["spectral"]["environment"] = SPECTRAL_ENV
     compose = tmp_path / "process-compose.yaml"
     compose.write_text(yaml.safe_dump(deploy))
     run_id, port = "itest", free_port()
@@ -65,9 +71,11 @@ def test_full_topology_trains_and_shuts_down_cleanly(tmp_path):
     logs = tmp_path / "runs" / run_id / "logs"
     try:
         deadline = time.monotonic() + 300
-        while not any(e["event"] == "finished" for e in _events(logs / "learner.log")):
+        while not all(any(e["event"] == "finished" for e in _events(logs / f"{name}.log"))
+                      for name in ("learner", "spectral")):
             if runner.poll() is not None or time.monotonic() > deadline:
-                pytest.fail(f"the learner did not finish {UPDATES} updates (runner exit {runner.poll()}); "
+                pytest.fail(f"the learner did not finish {UPDATES} updates or the spectral worker "
+                            f"{SPECTRAL_ITERATIONS} iterations (runner exit {runner.poll()}); "
                             f"stalled here:\n{_tails(logs)}")
             time.sleep(0.5)
         runner.send_signal(signal.SIGTERM)
@@ -120,6 +128,19 @@ def test_full_topology_trains_and_shuts_down_cleanly(tmp_path):
     for name in actors:
         s = read_scalars(run_dir / f"{name}.rrd")
         assert len(s[f"actors/{name}/env_steps_per_s"]) >= 2 and f"actors/{name}/chunks_sent" in s
+
+    # the spectral worker learned from both actors' edges and its score against the exact spectrum rose
+    spectral = _events(logs / "spectral.log")
+    done = [e for e in spectral if e["event"] == "stopped"][-1]
+    assert done["signal"] == "SIGTERM" and done["dropped_malformed"] == 0 and done["iterations"] == SPECTRAL_ITERATIONS
+    for name, events in actors.items():
+        assert 0 < done["by_actor"].get(name, 0) <= [e for e in events if e["event"] == "stopped"][-1]["edges_sent"]
+    evals = [e for e in spectral if e["event"] == "eval"]
+    assert evals[0]["iteration"] == 0 and evals[-1]["iteration"] == SPECTRAL_ITERATIONS
+    assert evals[-1]["mean_score"] > evals[0]["mean_score"], [e["mean_score"] for e in evals]
+    versions = [e["version"] for e in spectral if e["event"] == "weights"]
+    assert versions == list(range(10, SPECTRAL_ITERATIONS + 1, 10))
+    assert len(read_scalars(run_dir / "spectral.rrd")["spectral/mean_score"]) == len(evals)
 
     # nothing is left running
     assert _leftovers(run_id) == []

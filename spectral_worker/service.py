@@ -1,0 +1,399 @@
+"""``python -m spectral_worker``: learns Laplacian eigenfunctions from the actors' state-graph edges.
+
+Subscribes to every actor's ``edges/<actor>`` stream, keeps the distinct
+states and edges in a bounded graph store (``--max-states``, ``--max-edges``;
+oldest evicted first, counted), and once ``--min-states`` states are in,
+trains the spectral network continuously on uniform state and edge batches
+(SpectralTrainer: every SpectralConfig field is a flag). Every
+``--publish-every`` iterations it broadcasts versioned weights (version = the
+iteration count; network and Cholesky factor, described by a ``spectral``
+ModelSpec) on ``weights/spectral`` and serves the latest on
+``weights/spectral/now``. Every ``--eval-every`` iterations it scores the
+network against the exact spectrum of the room named by the env flags
+(``--size``, ``--layout``, ``--mode``, ``--obs``: the same as the actors').
+
+Checkpoints are atomic, under ``<run-dir>/spectral/``; a restart resumes the
+trainer from there (the graph store refills from the stream). It announces
+itself with a liveliness token, answers ``health/spectral`` (``python -m
+protocol.probe spectral``), logs to Rerun under ``spectral`` and stops
+cleanly on SIGTERM/SIGINT with a final ``stopped`` event.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import os
+import queue
+import sys
+import threading
+import time
+from collections import Counter
+from pathlib import Path
+
+import numpy as np
+
+from protocol import ProtocolError, StateEdges, decode, encode
+from protocol.keys import Keys
+from protocol.responder import Responder, health_responder
+from protocol.runtime import EventLog, StopSignal, incarnation
+from protocol.session import add_process_arguments, run_id_from, settings_from
+
+NAME = "spectral"
+_TYPES = {"int": int, "float": float, "str": str}
+
+
+def _bool(raw: str) -> bool:
+    return str(raw).strip().lower() in ("1", "true", "yes", "on")
+
+
+def add_spectral_arguments(p: argparse.ArgumentParser) -> None:
+    """One flag per SpectralConfig field, so fields added there appear here without an edit."""
+    from . import train
+
+    g = p.add_argument_group("spectral network and optimiser (SpectralConfig)")
+    for f in dataclasses.fields(train.SpectralConfig):
+        default = f.default if f.default is not dataclasses.MISSING else f.default_factory()
+        flag, doc = "--" + f.name.replace("_", "-"), f"SpectralConfig.{f.name}"
+        if isinstance(default, bool):
+            g.add_argument(flag, type=_bool, default=default, metavar="0|1", help=doc)
+        elif isinstance(default, tuple):
+            g.add_argument(flag, type=type(default[0]) if default else int, nargs="+", default=list(default), help=doc)
+        else:
+            choices = getattr(train, "METHODS", None) if f.name == "method" else None
+            g.add_argument(flag, type=_TYPES.get(str(f.type), type(default)), default=default, choices=choices,
+                           help=doc)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from actors.fourrooms import LAYOUTS, MODES, OBS_KINDS
+
+    p = argparse.ArgumentParser(prog="python -m spectral_worker", description=__doc__.split("\n\n")[0],
+                                formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+                                epilog="Every flag can also be set as EIGENHRL_<FLAG> (e.g. EIGENHRL_MIN_STATES=64); "
+                                       "names shared with other processes (EIGENHRL_SIZE, EIGENHRL_EVAL_EVERY, ...) "
+                                       "reach them too.")
+    g = p.add_argument_group("the world the actors run (the network's input; the exact spectrum for evaluation)")
+    g.add_argument("--size", type=int, default=16, help="as the actors'")
+    g.add_argument("--mode", choices=MODES, default="stochastic", help="as the actors'")
+    g.add_argument("--obs", choices=OBS_KINDS, default="onehot", help="as the actors'")
+    g.add_argument("--layout", choices=LAYOUTS, default="thesis", help="as the actors'")
+    w = p.add_argument_group("worker")
+    w.add_argument("--max-states", type=int, default=200_000, help="graph store bound, in distinct states")
+    w.add_argument("--max-edges", type=int, default=None, help="graph store bound, in distinct edges (default 3x states)")
+    w.add_argument("--min-states", type=int, default=500,
+                   help="states to collect before training (capped at half the states the world has)")
+    w.add_argument("--publish-every", type=int, default=50, help="iterations between weight broadcasts")
+    w.add_argument("--eval-every", type=int, default=200, help="iterations between exact evaluations (0: never)")
+    w.add_argument("--eval-goals", type=int, default=4, help="stochastic mode: fixed goals to evaluate over")
+    w.add_argument("--checkpoint-every", type=int, default=500, help="iterations between checkpoints")
+    w.add_argument("--total-iterations", type=int, default=0,
+                   help="stop training after this many (0: never); it keeps ingesting and serving until stopped")
+    w.add_argument("--queue-size", type=int, default=256, help="bounded input queue, in edge messages")
+    w.add_argument("--metrics-every", type=float, default=2.0, help="seconds between telemetry points")
+    w.add_argument("--threads", type=int, default=1, help="torch threads; 1, so the learner and actors keep their cores")
+    w.add_argument("--nice", type=int, default=10,
+                   help="added to the process' niceness: it trains all the time, so it yields the CPU to the "
+                        "learner and actors whenever they want it")
+    add_spectral_arguments(p)
+    add_process_arguments(p)
+    return p
+
+
+def config_from(args: argparse.Namespace):
+    """(RoomConfig, SpectralConfig) from parsed flags; ValueError naming any bad setting."""
+    from actors.fourrooms import RoomConfig
+
+    from .train import SpectralConfig
+
+    for name in ("max_states", "min_states", "publish_every", "checkpoint_every", "queue_size", "threads", "eval_goals"):
+        if getattr(args, name) < 1:
+            raise ValueError(f"--{name.replace('_', '-')} must be >= 1, got {getattr(args, name)}")
+    for name in ("eval_every", "total_iterations", "nice"):
+        if getattr(args, name) < 0:
+            raise ValueError(f"--{name.replace('_', '-')} must be >= 0, got {getattr(args, name)}")
+    if args.max_edges is not None and args.max_edges < 1:
+        raise ValueError(f"--max-edges must be >= 1, got {args.max_edges}")
+    room = RoomConfig(size=args.size, mode=args.mode, obs=args.obs, layout=args.layout)
+    values = {f.name: getattr(args, f.name) for f in dataclasses.fields(SpectralConfig)}
+    values = {k: tuple(v) if isinstance(v, list) else v for k, v in values.items()}
+    return room, SpectralConfig(**values)
+
+
+class SpectralService:
+    def __init__(self, args, log: EventLog, stop: StopSignal):
+        import torch
+
+        from actors.fourrooms.observe import observation_space
+        from protocol.models import spectral_spec
+
+        from .exact_eval import ExactEvaluation
+        from .graph_store import GraphStore
+        from .train import SpectralTrainer
+
+        self.args, self.log, self.stop = args, log, stop
+        self.room_cfg, self.cfg = config_from(args)
+        torch.set_num_threads(args.threads)
+        if args.nice:
+            os.nice(args.nice)
+        self.keys = Keys(run_id_from(args))
+        self.run_dir = args.run_dir or Path("runs") / self.keys.run_id
+        self.ckpt = self.run_dir / NAME / "checkpoint.pt"
+        room = self.room_cfg.room()
+        space = observation_space(args.obs, room, self.room_cfg.num_goals)
+        self.obs_shape = tuple(space.shape)
+        self.store = GraphStore(self.obs_shape, space.dtype, args.max_states, args.max_edges)
+        world = room.num_free if args.mode == "deterministic" else room.num_free ** 2
+        # half the world at most: a policy need not visit every state, and then training would never begin
+        self.min_states = max(1, min(args.min_states, world // 2, args.max_states))
+        self.trainer = SpectralTrainer(args.obs, self.obs_shape, room.size, self.cfg)
+        self.counts: Counter = Counter()
+        self.by_actor: Counter = Counter()  # edges received per actor id
+        self.evaluation = ExactEvaluation(self.room_cfg, args.eval_goals) if args.eval_every else None
+        self.evals: list[dict] = []
+        whitens = getattr(getattr(self.trainer, "method", None), "whitens", True)
+        self.spec = spectral_spec(args.obs, self.obs_shape, room.size, self.cfg.k, self.cfg.hidden, whiten=bool(whitens))
+        self._frame_lock = threading.Lock()
+        self._frame: bytes | None = None
+        self.timers = {"ingest_s": 0.0, "train_s": 0.0, "eval_s": 0.0, "waiting_s": 0.0}
+        self.resume()
+
+    @property
+    def iterations(self) -> int:
+        return self.trainer.iterations
+
+    @property
+    def finished(self) -> bool:
+        return bool(self.args.total_iterations) and self.iterations >= self.args.total_iterations
+
+    # lifecycle ------------------------------------------------------------------
+    def open(self) -> None:
+        import zenoh
+
+        from protocol.telemetry import Telemetry
+
+        keys = self.keys
+        self.inbox: queue.Queue = queue.Queue(maxsize=self.args.queue_size)
+        self.session = settings_from(self.args).open()
+        self.edges_sub = self.session.declare_subscriber(keys.all("edges"), self._on_edges)
+        self.weights_pub = self.session.declare_publisher(
+            keys.weights(NAME), congestion_control=zenoh.CongestionControl.BLOCK,
+            reliability=zenoh.Reliability.RELIABLE)
+        self.now = Responder(self.session, keys.weights_now(NAME), self._current_frame)
+        self.health = health_responder(self.session, keys, NAME, "spectral", incarnation())
+        self.token = self.session.liveliness().declare_token(keys.alive("spectral", NAME))
+        self.tele = Telemetry(keys.run_id, NAME, NAME, self.args.rerun, self.run_dir)
+
+    def close(self) -> None:
+        for name in ("now", "health"):
+            if hasattr(self, name):
+                getattr(self, name).close()
+        for name in ("edges_sub", "weights_pub", "token"):
+            if hasattr(self, name):
+                getattr(self, name).undeclare()
+        if hasattr(self, "session"):
+            self.session.close()
+        if hasattr(self, "tele"):
+            self.tele.close()
+
+    def _on_edges(self, sample) -> None:  # zenoh thread: enqueue only
+        try:
+            self.inbox.put_nowait(sample.payload.to_bytes())
+        except queue.Full:
+            self.counts["received"] += 1
+            self.counts["dropped_queue_full"] += 1
+
+    def _current_frame(self) -> bytes | None:
+        with self._frame_lock:
+            return self._frame
+
+    # input ------------------------------------------------------------------------
+    def receive(self, frame: bytes) -> None:
+        self.counts["received"] += 1
+        try:
+            msg = decode(frame, expect=StateEdges)
+        except ProtocolError as exc:
+            self.counts["dropped_malformed"] += 1
+            self.log("bad_edges", error=str(exc), error_type=type(exc).__name__)
+            return
+        try:
+            added = self.store.add(msg)
+        except ProtocolError as exc:  # a well-formed message of another world (obs shape or dtype)
+            self.counts["dropped_wrong_shape"] += 1
+            self.log("bad_edges", error=str(exc), error_type=type(exc).__name__, actor=msg.actor_id)
+            return
+        self.counts["accepted"] += 1
+        self.by_actor[msg.actor_id] += int(msg.hash_s.size)
+        self.counts["self_loops"] += added.self_loops
+
+    def ingest(self, timeout: float = 0.0) -> int:
+        """Take what is queued (waiting up to ``timeout`` for the first message); returns how many."""
+        t0 = time.perf_counter()
+        try:
+            frame = self.inbox.get(timeout=timeout) if timeout > 0 else self.inbox.get_nowait()
+        except queue.Empty:
+            self.timers["waiting_s"] += time.perf_counter() - t0
+            return 0
+        t1 = time.perf_counter()
+        self.timers["waiting_s"] += t1 - t0
+        taken = 0
+        while True:
+            self.receive(frame)
+            taken += 1
+            if taken >= self.args.queue_size:  # bounded, so a flood cannot starve training
+                break
+            try:
+                frame = self.inbox.get_nowait()
+            except queue.Empty:
+                break
+        self.timers["ingest_s"] += time.perf_counter() - t1
+        return taken
+
+    def ready_to_train(self) -> bool:
+        return not self.finished and self.store.num_states >= self.min_states and self.store.num_edges > 0
+
+    # weights, evaluation, checkpoints ---------------------------------------------------
+    def published_modules(self):
+        from torch import nn
+
+        return nn.ModuleDict({"net": self.trainer.net, "chol": self.trainer.chol})
+
+    def publish(self) -> None:
+        from protocol.models import to_weights
+
+        try:
+            frame = encode(to_weights(self.published_modules(), self.spec, self.iterations))
+        except ProtocolError as exc:  # e.g. a diverged network: non-finite weights never go on the wire
+            self.counts["publish_refused"] += 1
+            self.log("bad_weights", version=self.iterations, error=str(exc))
+            return
+        with self._frame_lock:
+            self._frame = frame
+        self.weights_pub.put(frame)
+        self.counts["published"] += 1
+        self.log("weights", version=self.iterations, bytes=len(frame))
+
+    def evaluate(self) -> dict | None:
+        if self.evaluation is None:
+            return None
+        t0 = time.perf_counter()
+        ev = self.evaluation(self.trainer)
+        self.timers["eval_s"] += time.perf_counter() - t0
+        ev = {k: round(v, 5) if isinstance(v, float) else v for k, v in ev.items()}
+        self.evals.append({"iteration": self.iterations, **ev})
+        self.log("eval", iteration=self.iterations, states=self.store.num_states, edges=self.store.num_edges,
+                 by_actor=dict(self.by_actor), **ev)
+        self.tele.scalars({k: v for k, v in ev.items() if isinstance(v, float)}, update=self.iterations)
+        return ev
+
+    def save(self) -> None:
+        from learner import checkpoint
+
+        # the trainer whole: each method keeps its own optimiser state (Adam moments, duals, step sizes)
+        checkpoint.save(self.ckpt, {"spec": self.spec.params, "trainer": self.trainer, "counts": dict(self.counts),
+                                    "by_actor": dict(self.by_actor), "evals": self.evals})
+
+    def resume(self) -> None:
+        from learner import checkpoint
+
+        if not self.ckpt.exists():
+            return
+        try:
+            state = checkpoint.load(self.ckpt)
+        except Exception as exc:  # e.g. written by a version whose trainer classes have changed since
+            raise ValueError(f"cannot load checkpoint {self.ckpt}: {type(exc).__name__}: {exc}; "
+                             "use another --run-id or remove it") from exc
+        if state["spec"] != self.spec.params:
+            raise ValueError(f"checkpoint {self.ckpt} holds a spectral network {state['spec']}, but these flags "
+                             f"build {self.spec.params}; use another --run-id or remove the checkpoint")
+        wanted = dataclasses.asdict(self.trainer.cfg)
+        self.trainer = state["trainer"]
+        changed = sorted(k for k, v in dataclasses.asdict(self.trainer.cfg).items() if wanted.get(k) != v)
+        self.counts.update(state["counts"])
+        self.by_actor.update(state.get("by_actor", {}))
+        self.evals = state.get("evals", [])
+        self.log("resumed", path=str(self.ckpt), iteration=self.iterations,
+                 **({"kept_checkpoint_settings": changed} if changed else {}))
+
+    # the loop -----------------------------------------------------------------------------
+    def run(self) -> None:
+        a = self.args
+        if self.iterations:
+            self.publish()  # late joiners get the resumed weights at once
+        self.log("ready", iteration=self.iterations, min_states=self.min_states, obs=a.obs, obs_shape=self.obs_shape,
+                 k=self.cfg.k, method=getattr(self.cfg, "method", None), key=self.keys.all("edges"))
+        last_metrics, last_iter, idle_since = time.monotonic(), self.iterations, time.monotonic()
+        began = False
+        while not self.stop.is_set():
+            if not self.ready_to_train():
+                if self.ingest(timeout=0.5) == 0 and time.monotonic() - idle_since > 5:
+                    self.log("waiting", states=self.store.num_states, edges=self.store.num_edges,
+                             min_states=self.min_states, finished=self.finished)
+                    idle_since = time.monotonic()
+                continue
+            idle_since = time.monotonic()
+            self.ingest()
+            if not began and (not self.evals or self.evals[-1]["iteration"] != self.iterations):
+                self.evaluate()  # the starting point of the curve
+            began = True
+            self.step()
+            now = time.monotonic()
+            if now - last_metrics >= a.metrics_every:
+                self.telemetry(self.last_stats, (self.iterations - last_iter) / (now - last_metrics))
+                last_metrics, last_iter = now, self.iterations
+        self.ingest()  # count what arrived before the stop
+        self.save()
+        counts = {"received": 0, "dropped_malformed": 0, "published": 0, **self.counts}
+        self.log("stopped", signal=self.stop.received, iterations=self.iterations, states=self.store.num_states,
+                 edges=self.store.num_edges, evicted_states=self.store.evicted_states,
+                 evicted_edges=self.store.evicted_edges, by_actor=dict(self.by_actor), **counts,
+                 **{k: round(v, 3) for k, v in self.timers.items()})
+
+    def step(self) -> None:
+        a = self.args
+        t0 = time.perf_counter()
+        self.last_stats = self.trainer.step(self.store)
+        self.timers["train_s"] += time.perf_counter() - t0
+        it = self.iterations
+        if not np.isfinite(self.last_stats["loss"]):
+            self.counts["nonfinite_loss"] += 1
+        if a.eval_every and it % a.eval_every == 0:
+            self.evaluate()
+        if it % a.publish_every == 0 or self.finished:
+            self.publish()
+        if it % a.checkpoint_every == 0 or self.finished:
+            self.save()
+        if self.finished:
+            if not self.evals or self.evals[-1]["iteration"] != it:
+                self.evaluate()
+            self.log("finished", iteration=it, eval=self.evals[-1] if self.evals else None)
+
+    def telemetry(self, stats: dict, iterations_per_s: float) -> None:
+        s = self.store
+        values = {"loss": stats["loss"], "states": s.num_states, "edges": s.num_edges,
+                  "evicted_states": s.evicted_states, "evicted_edges": s.evicted_edges,
+                  "iterations_per_s": iterations_per_s, "dropped_malformed": 0, "dropped_queue_full": 0,
+                  "dropped_wrong_shape": 0, **self.counts}
+        for j, r in enumerate(np.asarray(stats.get("rayleigh", []), dtype=float).ravel()):
+            values[f"rayleigh/{j}"] = r
+        self.tele.scalars(values, update=self.iterations)
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    log = EventLog(NAME)
+    stop = StopSignal()
+    try:
+        service = SpectralService(args, log, stop)
+    except ValueError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    try:
+        service.open()
+        service.run()
+    except Exception as exc:
+        log("error", error=f"{type(exc).__name__}: {exc}")
+        return 1
+    finally:
+        service.close()
+    return 0

@@ -1,0 +1,232 @@
+"""The spectral worker: its input handling in process, then the process itself behind a router."""
+
+import json
+import queue
+import threading
+import time
+
+import numpy as np
+import pytest
+import torch
+import zenoh
+
+from actors.fourrooms import FourRoomsVectorEnv, RoomConfig, make_layout
+from protocol import StateEdges, Weights, decode, encode
+from protocol.keys import Keys
+from protocol.models import build_spectral, load_weights, to_weights
+from protocol.runtime import EventLog, StopSignal
+from protocol.session import ZenohSettings
+from protocol.telemetry import Telemetry
+from spectral_worker.exact_eval import ExactEvaluation
+from spectral_worker.service import SpectralService, build_parser, main
+from spectral_worker.spectrum import exact_spectrum, score
+from tests.conftest import run_python
+from tests.procs import Proc
+
+pytestmark = pytest.mark.timeout(180)
+
+ROOM = make_layout("thesis", 8)
+SMALL = ["--size", "8", "--mode", "deterministic", "--obs", "coords", "--k", "4", "--hidden", "64", "64",
+         "--state-batch", "256", "--edge-batch", "256", "--min-states", str(ROOM.num_free), "--rerun", "off"]
+
+
+class Lines:
+    def __init__(self):
+        self.lines = []
+
+    def write(self, s):
+        self.lines.append(s)
+
+    def flush(self):
+        pass
+
+
+def walk(num_envs=16, steps=64, seed=0, actor="walker-0"):
+    """StateEdges of a uniform random walk in the size-8 deterministic room, built as an actor builds them."""
+    env = FourRoomsVectorEnv(num_envs=num_envs, size=8, mode="deterministic", obs="coords")
+    obs, _ = env.reset(seed=seed)
+    rng = np.random.default_rng(seed)
+    seq = 0
+    while True:
+        parts = []
+        for _ in range(steps):
+            h0, o0 = env.state_hashes(), obs
+            obs, _, _, _, info = env.step(rng.integers(4, size=num_envs))
+            h1, o1 = env.state_hashes(), obs.copy()
+            if "final_obs" in info:
+                done = info["_final_obs"]
+                h1[done], o1[done] = info["final_state_hash"][done], info["final_obs"][done]
+            parts.append((h0, h1, o0, o1))
+        h0, h1, o0, o1 = (np.concatenate(p) for p in zip(*parts))
+        yield StateEdges(actor_id=actor, seq=seq, hash_s=h0, hash_next=h1, obs=o0, next_obs=o1)
+        seq += 1
+
+
+def service(tmp_path, *extra):
+    args = build_parser().parse_args(SMALL + ["--run-dir", str(tmp_path), "--nice", "0", *extra])  # not this process
+    svc = SpectralService(args, EventLog("spectral", Lines()), StopSignal())
+    svc.tele = Telemetry("t", "spectral", "spectral", "off")
+    svc.weights_pub = type("NoPub", (), {"put": lambda *a: None})()
+    return svc
+
+
+def test_flags_come_from_the_config_and_the_environment(monkeypatch):
+    monkeypatch.setenv("EIGENHRL_K", "5")
+    monkeypatch.setenv("EIGENHRL_HIDDEN", "32 16")
+    args = build_parser().parse_args([])
+    assert args.k == 5 and args.hidden == [32, 16] and args.threads == 1 and args.method == "thesis"
+    monkeypatch.setenv("EIGENHRL_METHOD", "annealing")
+    with pytest.raises(SystemExit):
+        build_parser()
+
+
+def test_bad_settings_are_named(capsys, tmp_path):
+    assert main(["--min-states", "0", "--rerun", "off", "--run-dir", str(tmp_path)]) == 2
+    assert "--min-states" in capsys.readouterr().err
+    assert main(["--k", "1", "--rerun", "off", "--run-dir", str(tmp_path)]) == 2
+    assert "k=1" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as exit_:
+        main(["--help"])
+    out = capsys.readouterr().out
+    assert exit_.value.code == 0 and "--publish-every" in out and "EIGENHRL_" in out
+
+
+def test_input_is_decoded_strictly_and_counted(tmp_path):
+    svc = service(tmp_path)
+    svc.receive(b"not a frame")
+    wrong = StateEdges(actor_id="x", seq=0, hash_s=np.arange(3, dtype=np.uint64), hash_next=np.arange(3, dtype=np.uint64),
+                       obs=np.zeros((3, 6), np.int64), next_obs=np.zeros((3, 6), np.int64))
+    svc.receive(encode(wrong))
+    svc.receive(encode(to_weights(svc.published_modules(), svc.spec, 0)))  # a valid frame of another type
+    msgs = walk()
+    for _ in range(6):
+        svc.receive(encode(next(msgs)))
+    c = svc.counts
+    assert c["received"] == 9 and c["dropped_malformed"] == 2 and c["dropped_wrong_shape"] == 1 and c["accepted"] == 6
+    assert svc.by_actor == {"walker-0": 6 * 16 * 64}
+    assert svc.store.num_states == ROOM.num_free and svc.ready_to_train()
+    assert sum('"bad_edges"' in line for line in svc.log._stream.lines) == 3
+
+
+def test_published_weights_rebuild_the_worker_outputs_and_a_restart_resumes(tmp_path):
+    svc = service(tmp_path, "--publish-every", "5", "--eval-every", "5")
+    for msg, _ in zip(walk(), range(6)):
+        svc.receive(encode(msg))
+    for _ in range(10):
+        svc.step()
+    assert [e["iteration"] for e in svc.evals] == [5, 10] and svc.counts["published"] == 2
+    w = decode(svc._current_frame(), expect=Weights)
+    assert w.version == 10 and w.model.arch == "spectral" and {"chol.factor", "chol.sigma"} <= set(w.tensors)
+    fresh = build_spectral(w.model)
+    load_weights(fresh, w)
+    obs = svc.evaluation.observations[0]
+    with torch.no_grad():
+        y = fresh["chol"](fresh["net"](fresh["net"].preprocess(obs))).double().numpy()
+    assert np.allclose(y, svc.trainer.evaluate_on(obs), atol=1e-5)
+
+    svc.save()
+    again = service(tmp_path, "--publish-every", "5")
+    assert again.iterations == 10 and again.counts["published"] == 2
+    for a, b in zip(svc.trainer.net.parameters(), again.trainer.net.parameters()):
+        assert torch.equal(a, b)
+    assert torch.equal(svc.trainer.chol.factor, again.trainer.chol.factor)
+    with pytest.raises(ValueError, match="checkpoint"):
+        service(tmp_path, "--k", "3")  # another network: refused, not silently replaced
+
+
+# the process ----------------------------------------------------------------------------------------
+class Feeder:
+    """Publishes the walk's edge messages every ``period`` seconds from a thread until stopped."""
+
+    def __init__(self, session, keys: Keys, period: float = 0.05):
+        self.pub = session.declare_publisher(keys.edges("walker-0"), congestion_control=zenoh.CongestionControl.BLOCK,
+                                             reliability=zenoh.Reliability.RELIABLE)
+        self.sent, self.period = 0, period
+        self.halt = threading.Event()
+        self.thread = threading.Thread(target=self._run, daemon=True)
+        self.thread.start()
+
+    def _run(self):
+        for msg in walk(steps=16):
+            if self.halt.wait(self.period):
+                return
+            self.pub.put(encode(msg))
+            self.sent += 1
+
+    def close(self):
+        self.halt.set()
+        self.thread.join(5)
+        self.pub.undeclare()
+
+
+def test_worker_learns_from_the_stream_publishes_and_stops_cleanly(tmp_path, port):
+    run_id, ep = "sptest", f"tcp/127.0.0.1:{port}"
+    router = Proc("-m", "protocol.router", "--listen", ep, "--run-id", run_id, "--rerun", "off")
+    worker = None
+    session = feeder = None
+    try:
+        router.wait_event("ready", timeout=30)
+        worker = Proc("-m", "spectral_worker", *SMALL, "--connect", ep, "--run-id", run_id, "--run-dir", str(tmp_path),
+                      "--eval-every", "20", "--publish-every", "10", "--total-iterations", "120")
+        worker.wait_event("ready", timeout=60)
+        session = ZenohSettings(connect=(ep,)).open()
+        keys = Keys(run_id)
+        frames: queue.Queue = queue.Queue()
+        sub = session.declare_subscriber(keys.weights("spectral"), lambda s: frames.put(s.payload.to_bytes()))
+        feeder = Feeder(session, keys)
+        worker.wait_event("eval", timeout=60)  # data arrived: training has begun
+        feeder.pub.put(b"\x00 not an edge message")
+        finished = worker.wait_event("finished", timeout=90)
+        probe = run_python("-m", "protocol.probe", "spectral", "--connect", ep, "--run-id", run_id, timeout=30)
+        assert probe.returncode == 0, probe.stderr
+        replies = list(session.get(keys.weights_now("spectral"), timeout=5.0))
+        assert len(replies) == 1 and decode(replies[0].ok.payload.to_bytes(), expect=Weights).version == 120
+        feeder.close()
+        sub.undeclare()
+        assert worker.stop(timeout=10) == 0
+        stopped = worker.wait_event("stopped", timeout=5)
+    finally:
+        if feeder is not None:
+            feeder.halt.set()
+        if session is not None:
+            session.close()
+        for proc in (worker, router):
+            if proc is not None:
+                proc.kill()
+
+    # it kept serving after the malformed message, and its graph is the room's
+    assert stopped["signal"] == "SIGTERM" and stopped["dropped_malformed"] == 1
+    assert stopped["states"] == ROOM.num_free and stopped["iterations"] == 120
+    assert stopped["by_actor"]["walker-0"] > 0 and stopped["received"] >= stopped["accepted"] > 0
+    # versions increase and every broadcast loads into a fresh network
+    weights = [decode(f, expect=Weights) for f in _drain(frames)]
+    versions = [w.version for w in weights]
+    assert versions == sorted(set(versions)) and versions[-1] == 120 and len(versions) >= 6
+    model = build_spectral(weights[-1].model)
+    load_weights(model, weights[-1])
+    # the evaluation score rose, and the last broadcast is what the last evaluation scored
+    evals = [e for e in map(_json, worker.seen) if e.get("event") == "eval"]
+    assert evals[0]["iteration"] == 0 and evals[-1]["iteration"] == 120
+    assert evals[-1]["mean_score"] > evals[0]["mean_score"], [e["mean_score"] for e in evals]
+    assert finished["eval"]["mean_score"] == evals[-1]["mean_score"]
+    obs = ExactEvaluation(RoomConfig(size=8, mode="deterministic", obs="coords")).observations[0]
+    with torch.no_grad():
+        y = model["chol"](model["net"](model["net"].preprocess(obs))).double().numpy()
+    assert score(y, exact_spectrum(ROOM))["mean_score"] == pytest.approx(evals[-1]["mean_score"], abs=1e-3)
+    assert (tmp_path / "spectral" / "checkpoint.pt").exists()
+
+
+def _json(line):
+    try:
+        return json.loads(line)
+    except ValueError:
+        return {}
+
+
+def _drain(q):
+    out = []
+    while True:
+        try:
+            out.append(q.get_nowait())
+        except queue.Empty:
+            return out
