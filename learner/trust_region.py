@@ -2,10 +2,19 @@
 
 The step maximises a surrogate L(θ) subject to a mean KL ≤ δ: the direction
 is the natural gradient s = A⁻¹ g from conjugate gradient on Fisher-vector
-products (A the Hessian of the KL at the old parameters, plus damping), the
-maximal step is β = sqrt(2δ / sᵀAs), and a backtracking line search accepts
+products (A = F + damping·I, F the Hessian of the KL at the old parameters),
+the maximal step is β = sqrt(2δ / sᵀAs), and a backtracking line search accepts
 the first shrunken step that improves the surrogate and keeps KL ≤ δ. If none
 does, the parameters are left exactly as they were.
+
+By default (``damped_step=True``, as OpenAI baselines' TRPO) the step
+length comes from the damped curvature sᵀAs, so the full step's KL is only
+sᵀFs / sᵀAs of δ: with one-hot inputs many of F's eigenvalues are below a
+damping of 0.1, and the full steps measured on the n=16 onehot task reached
+10–20 % of δ. ``damped_step=False`` scales by the undamped sᵀFs, the
+quadratic model of the KL itself, and so uses the whole trust region (the
+line search still enforces KL ≤ δ); on that task it did not learn faster
+(notes in the learner's README section), so it is not the default.
 
 Parameters are given as :class:`ParamSlice`, so the same code updates a
 whole network or one member of an ensemble (one option's weights).
@@ -18,7 +27,7 @@ from typing import Callable, Sequence
 
 import torch
 
-from .cg import conjugate_gradient
+from protocol.linalg import conjugate_gradient
 
 
 @dataclass
@@ -85,13 +94,15 @@ class StepResult:
 @dataclass
 class TrustRegionConfig:
     """max_kl: δ; damping: added to the Fisher diagonal; cg_iters: CG iterations;
-    backtrack_ratio and max_backtracks: the line search's shrink factor and tries."""
+    backtrack_ratio and max_backtracks: the line search's shrink factor and tries;
+    damped_step: scale the step by the damped curvature sᵀ(F + damping·I)s instead of sᵀFs."""
 
     max_kl: float = 0.01
     damping: float = 0.1
     cg_iters: int = 10
     backtrack_ratio: float = 0.5
     max_backtracks: int = 10
+    damped_step: bool = True
 
 
 def trust_region_step(slices: Sequence[ParamSlice], surrogate_fn: Callable[[], torch.Tensor],
@@ -113,6 +124,9 @@ def trust_region_step(slices: Sequence[ParamSlice], surrogate_fn: Callable[[], t
     fvp = fisher_vector_product(fisher_kl_fn or kl_fn, slices, cfg.damping)
     direction = conjugate_gradient(fvp, g, iters=cfg.cg_iters)
     shs = direction.dot(fvp(direction)).item()
+    if not cfg.damped_step:
+        undamped = shs - cfg.damping * direction.dot(direction).item()
+        shs = undamped if undamped > 1e-12 * shs else shs  # F can be numerically flat along s: keep the damped length
     if not (shs > 0 and torch.isfinite(direction).all()):
         return StepResult(False, 0.0, 0.0, 0.0, 0, 0.0)
     full = direction * (2 * cfg.max_kl / shs) ** 0.5

@@ -27,7 +27,7 @@ def mlp(d_in: int, hidden: list[int], d_out: int) -> nn.Sequential:
 
 
 class SpectralNetwork(nn.Module):
-    """k outputs, the first constant; ``obs`` is coords, onehot or rgb."""
+    """k outputs, the first constant; ``obs`` is coords, onehot, rgb or vector (float features as given)."""
 
     def __init__(self, obs: str, obs_shape, size: int, k: int, hidden=(256, 256, 256), channels: int = 16):
         super().__init__()
@@ -48,7 +48,7 @@ class SpectralNetwork(nn.Module):
         x = torch.as_tensor(obs)
         if self.obs == "coords":
             return x.float() / (self.size - 1)
-        if self.obs == "onehot":
+        if self.obs in ("onehot", "vector"):
             return x.float()
         return x.permute(0, 3, 1, 2).float() / 255.0
 
@@ -101,15 +101,22 @@ def sequential_quotient(y_states: torch.Tensor, y_u: torch.Tensor, y_v: torch.Te
     (the objective, the per-column Rayleigh estimates diag(M) under A = I).
     """
     k = y_states.shape[1]
-    a = y_states.T @ y_states / y_states.shape[0]
-    d = y_u - y_v
+    # In float64 and through one Cholesky factor of A: Tr(A_j⁻¹ M_j) is then the sum
+    # of the first j diagonal entries of L_A⁻¹ M L_A⁻ᵀ. k separate float32 solves let
+    # a network drive nearly collinear columns into round-off and "beat" Σ λ_i.
+    a = (y_states.T @ y_states).double() / y_states.shape[0]
+    d = (y_u - y_v).double()
     m = edges_per_state * d.T @ d / d.shape[0]
     # relative jitter only: an absolute one would let the network win by shrinking its outputs
-    a = a + 1e-6 * a.diagonal().mean().detach() * torch.eye(k, dtype=a.dtype)
-    total = y_states.new_zeros(())
-    for j in range(1, k + 1):
-        total = total + torch.trace(torch.linalg.solve(a[:j, :j], m[:j, :j]))
-    return total, m.diagonal().detach()
+    a = a + 1e-9 * a.diagonal().mean().detach() * torch.eye(k, dtype=a.dtype)
+    chol, info = torch.linalg.cholesky_ex(a)
+    if int(info) != 0:
+        chol = safe_cholesky(a)
+    half = torch.linalg.solve_triangular(chol, m, upper=False)
+    whitened = torch.linalg.solve_triangular(chol, half.T, upper=False)  # L_A⁻¹ M L_A⁻ᵀ (symmetric)
+    weights = torch.arange(k, 0, -1, dtype=a.dtype)
+    total = (weights * whitened.diagonal()).sum().to(y_states.dtype)
+    return total, m.diagonal().detach().to(y_states.dtype)
 
 
 def eigenoption_reward(phi_s: torch.Tensor, phi_next: torch.Tensor, i: int, sign: int = 1) -> torch.Tensor:

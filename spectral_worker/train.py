@@ -1,9 +1,9 @@
 """Training the spectral network from samples: the step shared by every sampler.
 
 A sampler gives uniform state batches and uniform edge batches (the graph
-store, or the exact graph of a room for tests and benchmarks). One step:
-update the Cholesky layer on a state batch, then lower the sequential
-Rayleigh quotient by one optimiser step on the network.
+store, or the exact graph of a room for tests and benchmarks) and knows
+|E|/|S|. One step hands a batch to the configured method: the thesis' update
+(thesis_step.py) or a baseline (baselines.py).
 """
 
 from __future__ import annotations
@@ -16,20 +16,45 @@ import torch
 from actors.fourrooms import Layout, adjacency
 from actors.fourrooms.observe import Observer
 
+from .baselines import AdamStep, AlloStep, Batch, SpectralNetStep, edge_form
 from .network import CholeskyLayer, SpectralNetwork, sequential_quotient
+from .thesis_step import ThesisStep, ThesisStepConfig
+
+
+METHODS = ("thesis", "spectralnet", "allo", "adam")
 
 
 @dataclass
 class SpectralConfig:
+    method: str = "thesis"  # thesis: CG + Armijo + Grassmann correction; or a baseline (see baselines.py)
     k: int = 8
-    alpha: float = 0.05  # rate of the running covariance
-    lr: float = 1e-3
+    alpha: float = 0.05  # rate of the running covariance (the Cholesky layer)
+    lr: float = 1e-3  # Adam's, for the baselines
     state_batch: int = 1024
     edge_batch: int = 1024
     hidden: tuple[int, ...] = (256, 256, 256)
     seed: int = 0
-    objective: str = "weighted"  # weighted: Σ (k−i+1) M_ii + β‖A − I‖² (C fixed); quotient: Σ_j Tr(A_j⁻¹ M_j)
+    # thesis method (ThesisStepConfig)
+    max_change: float = 1e-2  # δ on ‖A_θ − A_t‖²_F per step
+    cg_iters: int = 10
+    patience: int = 10
+    # adam: weighted = Σ (k−i+1) M_ii + beta ‖A − I‖²; quotient = Σ_j Tr(A_j⁻¹ M_j)
+    objective: str = "weighted"
     beta: float = 1.0
+    # allo
+    barrier: float = 2.0
+    dual_lr: float = 0.01
+
+    def __post_init__(self) -> None:
+        if self.method not in METHODS:
+            raise ValueError(f"method must be one of {', '.join(METHODS)}; got {self.method!r}")
+        if self.objective not in ("weighted", "quotient"):
+            raise ValueError(f"objective must be weighted or quotient; got {self.objective!r}")
+        bad = [n for n, ok in {"k": self.k >= 2, "alpha": 0 < self.alpha <= 1, "lr": self.lr > 0,
+                               "state_batch": self.state_batch >= 2, "edge_batch": self.edge_batch >= 1,
+                               "max_change": self.max_change > 0, "cg_iters": self.cg_iters >= 1}.items() if not ok]
+        if bad:
+            raise ValueError(f"invalid spectral setting(s): {', '.join(f'{b}={getattr(self, b)!r}' for b in bad)}")
 
 
 class ExactSampler:
@@ -53,42 +78,71 @@ class ExactSampler:
         return self.obs[self.src[e]], self.obs[self.dst[e]]
 
 
+class ThesisMethod:
+    """Cholesky layer at rate α, then one :class:`ThesisStep` on the batch."""
+
+    whitens = True
+
+    def __init__(self, net, chol, cfg: SpectralConfig):
+        self.net, self.chol, self.first = net, chol, True
+        self.step = ThesisStep(list(net.parameters()), ThesisStepConfig(
+            max_change=cfg.max_change, cg_iters=cfg.cg_iters, patience=cfg.patience))
+
+    def __call__(self, b: Batch) -> dict:
+        net, chol = self.net, self.chol
+        chol.update(net(b.states).detach(), alpha=1.0 if self.first else None)
+        self.first = False
+
+        def quotient():
+            return sequential_quotient(chol(net(b.states)), chol(net(b.u)), chol(net(b.v)), b.edges_per_state)[0]
+
+        # The constraint and the Grassmann distance act on the network's own outputs Ŷ:
+        # the quotient cannot see their scale, and without d_g(Ŷ) pulling them towards
+        # orthonormal they drift to a covariance conditioned like 1e10, where float32
+        # round-off is larger than the gains (measured on n=16). The layer then only
+        # corrects what is left.
+        info = self.step.step(quotient, lambda: net(b.states))
+        with torch.no_grad():
+            m = edge_form(chol(net(b.u)), chol(net(b.v)), b.edges_per_state)
+        return {**info, "loss": info.get("quotient_after", info["quotient"]), "rayleigh": m.diagonal().numpy()}
+
+
+def make_method(cfg: SpectralConfig, net: SpectralNetwork, chol: CholeskyLayer):
+    if cfg.method == "thesis":
+        return ThesisMethod(net, chol, cfg)
+    if cfg.method == "spectralnet":
+        return SpectralNetStep(net, chol, cfg.lr)
+    if cfg.method == "allo":
+        return AlloStep(net, cfg.k, cfg.lr, cfg.barrier, cfg.dual_lr)
+    return AdamStep(net, chol, cfg.lr, cfg.objective, cfg.beta)
+
+
 class SpectralTrainer:
+    """Samples a batch, runs the configured method's step, counts samples."""
+
     def __init__(self, obs: str, obs_shape, size: int, cfg: SpectralConfig):
         torch.manual_seed(cfg.seed)
         self.cfg = cfg
         self.net = SpectralNetwork(obs, obs_shape, size, cfg.k, cfg.hidden)
         self.chol = CholeskyLayer(cfg.k, cfg.alpha)
-        self.opt = torch.optim.Adam(self.net.parameters(), lr=cfg.lr)
+        self.method = make_method(cfg, self.net, self.chol)
         self.rng = np.random.default_rng(cfg.seed)
         self.iterations = 0
+        self.samples = 0  # states + edge ends seen: the budget the methods are compared at
 
     def outputs(self, obs) -> torch.Tensor:
-        return self.chol(self.net(self.net.preprocess(obs)))
+        y = self.net(self.net.preprocess(obs))
+        return self.chol(y) if self.method.whitens else y
 
     def step(self, sampler) -> dict:
         cfg, net = self.cfg, self.net
-        states = net.preprocess(sampler.sample_states(cfg.state_batch, self.rng))
         u_obs, v_obs = sampler.sample_edges(cfg.edge_batch, self.rng)
-        raw_states = net(states)
-        self.chol.update(raw_states.detach(), alpha=1.0 if self.iterations == 0 else None)
-        y_states = self.chol(raw_states)
-        y_u, y_v = self.chol(net(net.preprocess(u_obs))), self.chol(net(net.preprocess(v_obs)))
-        if cfg.objective == "quotient":
-            loss, rayleigh = sequential_quotient(y_states, y_u, y_v, sampler.edges_per_state)
-        else:
-            d = y_u - y_v
-            m = sampler.edges_per_state * d.T @ d / d.shape[0]
-            a = y_states.T @ y_states / y_states.shape[0]
-            w = torch.arange(cfg.k, 0, -1, dtype=m.dtype)
-            loss = (w * m.diagonal()).sum() + cfg.beta * ((a - torch.eye(cfg.k)) ** 2).sum()
-            rayleigh = m.diagonal().detach()
-        self.opt.zero_grad()
-        loss.backward()
-        torch.nn.utils.clip_grad_norm_(net.parameters(), 10.0)
-        self.opt.step()
+        batch = Batch(net.preprocess(sampler.sample_states(cfg.state_batch, self.rng)),
+                      net.preprocess(u_obs), net.preprocess(v_obs), float(sampler.edges_per_state))
+        info = self.method(batch)
         self.iterations += 1
-        return {"loss": float(loss.detach()), "rayleigh": rayleigh.numpy()}
+        self.samples += cfg.state_batch + 2 * cfg.edge_batch
+        return info
 
     @torch.no_grad()
     def evaluate_on(self, obs) -> np.ndarray:

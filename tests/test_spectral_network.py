@@ -55,7 +55,7 @@ def test_sequential_quotient_orders_the_eigenvectors_of_a_path():
     n, k = 8, 4
     lap = np.diag(np.r_[1, 2 * np.ones(n - 2), 1]) - np.eye(n, k=1) - np.eye(n, k=-1)
     values, vectors = np.linalg.eigh(lap)  # distinct eigenvalues: each vector is determined up to sign
-    trainer = SpectralTrainer("onehot", (n,), n, SpectralConfig(k=k, lr=3e-3, alpha=1.0, hidden=(32,),
+    trainer = SpectralTrainer("onehot", (n,), n, SpectralConfig(method="adam", k=k, lr=3e-3, alpha=1.0, hidden=(32,),
                                                                 objective="quotient", seed=1))
     for _ in range(800):
         stats = trainer.step(FullPath(n))

@@ -2,7 +2,7 @@ import pytest
 import torch
 from torch import nn
 
-from learner.cg import conjugate_gradient
+from protocol.linalg import conjugate_gradient
 from learner.information import categorical_kl
 from learner.trust_region import (
     ParamSlice, TrustRegionConfig, assign, fisher_vector_product, flat, slices_of, trust_region_step,
