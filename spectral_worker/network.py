@@ -61,7 +61,7 @@ class SpectralNetwork(nn.Module):
 def safe_cholesky(sigma: torch.Tensor, jitter: float = 1e-6, tries: int = 8) -> torch.Tensor:
     """Lower Cholesky factor of a symmetric PSD matrix, adding jitter until it succeeds."""
     eye = torch.eye(sigma.shape[0], dtype=sigma.dtype)
-    scale = float(sigma.diagonal().abs().mean().clamp_min(1e-12))
+    scale = float(sigma.detach().diagonal().abs().mean().clamp_min(1e-12))
     for i in range(tries):
         c, info = torch.linalg.cholesky_ex(sigma + (jitter * 10 ** i if i else 0.0) * scale * eye)
         if int(info) == 0 and torch.isfinite(c).all():

@@ -20,6 +20,20 @@ def test_cg_solves_spd_systems(n, seed):
     assert torch.allclose(x, torch.linalg.solve(a, b), atol=1e-8)
 
 
+def test_preconditioned_cg_solves_ill_conditioned_systems_in_fewer_iterations():
+    g = torch.Generator().manual_seed(3)
+    n = 60
+    diag = torch.logspace(-3, 3, n, dtype=torch.float64)
+    low = torch.randn(n, 3, generator=g, dtype=torch.float64)
+    a = torch.diag(diag) + low @ low.T  # a wide diagonal plus a low-rank part, as in the spectral step
+    b = torch.randn(n, generator=g, dtype=torch.float64)
+    exact = torch.linalg.solve(a, b)
+    plain = conjugate_gradient(lambda v: a @ v, b, iters=8, tol=1e-30)
+    pre = conjugate_gradient(lambda v: a @ v, b, iters=8, tol=1e-30, precondition=lambda r: r / diag)
+    assert torch.allclose(pre, exact, rtol=1e-6, atol=1e-9)
+    assert (plain - exact).norm() > 1e3 * (pre - exact).norm()
+
+
 def _tiny_policy(seed=0):
     torch.manual_seed(seed)
     net = nn.Sequential(nn.Linear(3, 4), nn.Tanh(), nn.Linear(4, 3)).double()

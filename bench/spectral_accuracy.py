@@ -1,0 +1,108 @@
+"""Accuracy of the learned Laplacian eigenvectors against the exact ones.
+
+For each room (n=16 and n=36 thesis rooms with d=8, the 104-state classic
+four rooms with d=50), observation (coords, rgb), method (the thesis update,
+SpectralNet, ALLO) and seed, a network is trained from uniform state and
+edge batches of the deterministic room's exact graph, every method with the
+same batches and iteration count (the same sample budget), then scored
+(spectral_worker.spectrum.score): the block-aware mean |cos| over the first
+d vectors, the subspace similarity, orthonormality error and eigenvalue
+error. ``whitened`` scores the same outputs after an exact Gram-Schmidt over
+all states, which separates the representation from the Cholesky layer's lag.
+
+    python bench/spectral_accuracy.py                       # the full matrix (long: hours on 2 cores)
+    python bench/spectral_accuracy.py --rooms n16 --obs coords --seeds 1
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from actors.fourrooms import laplacian, make_layout  # noqa: E402
+from bench.report import target, write  # noqa: E402
+from spectral_worker.spectrum import exact_spectrum, score, whiten  # noqa: E402
+from spectral_worker.train import ExactSampler, SpectralConfig, SpectralTrainer  # noqa: E402
+
+ROOMS = {  # name: (layout, size, d, iterations, target)
+    "n16": ("thesis", 16, 8, 1000, 0.99),
+    "n36": ("thesis", 36, 8, 1500, 0.97),
+    "classic": ("classic", None, 50, 1500, 0.90),
+}
+METHODS = ("thesis", "spectralnet", "allo")
+
+
+def run_one(room_name: str, obs: str, method: str, seed: int, args) -> dict:
+    layout, size, d, iterations, _ = ROOMS[room_name]
+    room = make_layout(layout, size)
+    spectrum = exact_spectrum(room)
+    sampler = ExactSampler(room, obs)
+    cfg = SpectralConfig(method=method, k=d, seed=seed, hidden=tuple(args.hidden), lr=args.lr,
+                         state_batch=args.batch, edge_batch=args.batch)
+    trainer = SpectralTrainer(obs, sampler.obs.shape[1:], room.size, cfg)
+    iterations = args.iterations or iterations
+    t0 = time.perf_counter()
+    curve = []
+    for i in range(1, iterations + 1):
+        trainer.step(sampler)
+        if i % max(1, iterations // 5) == 0 or i == iterations:
+            curve.append((i, score(trainer.evaluate_on(sampler.obs), spectrum)["mean_score"]))
+            print(f"  {room_name} {obs} {method} seed {seed}: iteration {i}/{iterations} score {curve[-1][1]:.4f} "
+                  f"({time.perf_counter() - t0:.0f} s)", flush=True)
+    wall = time.perf_counter() - t0
+    f = trainer.evaluate_on(sampler.obs)
+    lap = laplacian(room).toarray()
+    s, w = score(f, spectrum, lap), score(whiten(f), spectrum)
+    return {"mean_score": s["mean_score"], "whitened": w["mean_score"], "subspace": s["subspace_similarity"],
+            "orthonormality_error": s["orthonormality_error"], "eigenvalue_error": s["eigenvalue_error"],
+            "wall_s": wall, "samples": trainer.samples, "iterations": iterations, "curve": curve}
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--rooms", default="n16,n36,classic", help="comma list of " + ", ".join(ROOMS))
+    p.add_argument("--obs", default="coords,rgb", help="comma list of coords, rgb")
+    p.add_argument("--methods", default=",".join(METHODS))
+    p.add_argument("--seeds", type=int, default=3)
+    p.add_argument("--iterations", type=int, default=None, help="override every room's iteration budget")
+    p.add_argument("--batch", type=int, default=1024, help="states and edges per batch")
+    p.add_argument("--hidden", type=int, nargs="+", default=[128, 128])
+    p.add_argument("--lr", type=float, default=1e-3, help="Adam's, for the baselines")
+    p.add_argument("--threads", type=int, default=1)
+    args = p.parse_args()
+    torch.set_num_threads(args.threads)
+    figures, rows, targets = {}, [], []
+    for room_name in args.rooms.split(","):
+        for obs in args.obs.split(","):
+            for method in args.methods.split(","):
+                runs = [run_one(room_name, obs, method, seed, args) for seed in range(args.seeds)]
+                key = f"{room_name}.{obs}.{method}"
+                mean = {m: statistics.fmean(r[m] for r in runs) for m in
+                        ("mean_score", "whitened", "subspace", "orthonormality_error", "eigenvalue_error", "wall_s")}
+                for m, v in mean.items():
+                    figures[f"{key}.{m}"] = v
+                figures[f"{key}.samples"] = runs[0]["samples"]
+                figures[f"{key}.min_seed_score"] = min(r["mean_score"] for r in runs)
+                rows.append([room_name, obs, method, len(runs), runs[0]["iterations"], runs[0]["samples"],
+                             mean["mean_score"], figures[f"{key}.min_seed_score"], mean["whitened"],
+                             mean["subspace"], mean["orthonormality_error"], mean["eigenvalue_error"], mean["wall_s"]])
+                if method == "thesis":
+                    targets.append(target(f"{key}.mean_score", ">=", ROOMS[room_name][4]))
+            if "thesis" in args.methods.split(","):
+                for base in (m for m in args.methods.split(",") if m != "thesis"):
+                    t, b = figures[f"{room_name}.{obs}.thesis.mean_score"], figures[f"{room_name}.{obs}.{base}.mean_score"]
+                    figures[f"{room_name}.{obs}.thesis_over_{base}"] = t / b if b else float("nan")
+    write("spectral_accuracy", figures, targets, rows,
+          ["room", "obs", "method", "seeds", "iters", "samples", "score", "min", "whitened", "subspace",
+           "orth_err", "eig_err", "wall_s"])
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,132 @@
+"""The thesis' spectral update and the baselines, on graphs whose eigenvectors are known."""
+
+import numpy as np
+import pytest
+import torch
+
+from spectral_worker.baselines import Batch
+from spectral_worker.network import sequential_quotient
+from spectral_worker.thesis_step import ThesisStep, grassmann_distance
+from spectral_worker.train import SpectralConfig, SpectralTrainer
+
+
+class FullPath:
+    """All states and all edges of a path graph, every time: an exact, noiseless sampler."""
+
+    def __init__(self, n):
+        self.obs = np.eye(n, dtype=np.uint8)
+        self.src, self.dst = np.arange(n - 1), np.arange(1, n)
+        self.edges_per_state = (n - 1) / n
+
+    def sample_states(self, m, rng):
+        return self.obs
+
+    def sample_edges(self, m, rng):
+        return self.obs[self.src], self.obs[self.dst]
+
+
+def _path_spectrum(n):
+    lap = np.diag(np.r_[1, 2 * np.ones(n - 2), 1]) - np.eye(n, k=1) - np.eye(n, k=-1)
+    return np.linalg.eigh(lap)
+
+
+def _cosines(trainer, n, vectors, k):
+    f = trainer.evaluate_on(np.eye(n, dtype=np.uint8))
+    return np.abs((f / np.linalg.norm(f, axis=0)).T @ vectors[:, :k]).diagonal()
+
+
+def test_thesis_update_recovers_the_path_eigenvectors_in_order():
+    torch.set_num_threads(1)
+    n, k = 8, 4
+    values, vectors = _path_spectrum(n)  # distinct eigenvalues: each vector is determined up to sign
+    trainer = SpectralTrainer("onehot", (n,), n, SpectralConfig(method="thesis", k=k, alpha=0.5, hidden=(32,), seed=1))
+    for _ in range(300):
+        info = trainer.step(FullPath(n))
+    cos = _cosines(trainer, n, vectors, k)
+    assert (cos > 0.99).all(), cos
+    assert info["loss"] == pytest.approx(np.sum((k - np.arange(k)) * values[:k]), rel=0.02)
+
+
+def test_thesis_step_never_accepts_a_worse_quotient():
+    torch.set_num_threads(1)
+    n, k = 8, 3
+    trainer = SpectralTrainer("onehot", (n,), n, SpectralConfig(method="thesis", k=k, hidden=(16,), seed=2,
+                                                                max_change=10.0))
+    for _ in range(40):
+        info = trainer.step(FullPath(n))
+        if info["accepted"]:
+            assert info["quotient_after"] <= info["quotient"] + 1e-6
+        else:
+            assert info["quotient_after"] == info["quotient"]
+
+
+def test_thesis_step_is_safe_on_a_rank_deficient_batch():
+    net = torch.nn.Linear(4, 3)
+    torch.nn.init.zeros_(net.weight)
+    x = torch.randn(32, 4)
+    step = ThesisStep(list(net.parameters()))
+
+    def outputs():
+        return torch.cat([torch.ones(32, 1), net(x)], 1)  # every column constant: covariance of rank 1
+
+    def quotient():
+        y = outputs()
+        return sequential_quotient(y, y[:16], y[16:])[0]
+
+    info = step.step(quotient, outputs)
+    assert np.isfinite(info["quotient"]) and all(torch.isfinite(p).all() for p in net.parameters())
+
+
+def test_grassmann_distance_is_zero_exactly_on_orthonormal_outputs():
+    q, _ = torch.linalg.qr(torch.randn(100, 4, dtype=torch.float64))
+    y = q * 10.0  # Y/√m orthonormal
+    assert float(grassmann_distance(y)) == pytest.approx(0.0, abs=1e-12)
+    assert float(grassmann_distance(2 * y)) == pytest.approx(4.0, rel=1e-9)  # four σ = 2
+
+
+def _span_similarity(trainer, n, vectors, k):
+    f = trainer.evaluate_on(np.eye(n, dtype=np.uint8))
+    qf, _ = np.linalg.qr(f)
+    return float(np.mean(np.linalg.svd(qf.T @ vectors[:, :k], compute_uv=False) ** 2))
+
+
+def test_allo_learns_the_span_without_nans():
+    torch.set_num_threads(1)
+    n, k = 8, 3
+    _, vectors = _path_spectrum(n)
+    trainer = SpectralTrainer("onehot", (n,), n, SpectralConfig(method="allo", k=k, lr=3e-3, hidden=(32,), seed=0))
+    before = _span_similarity(trainer, n, vectors, k)
+    for _ in range(600):
+        info = trainer.step(FullPath(n))
+    assert np.isfinite(info["loss"]) and np.isfinite(info["rayleigh"]).all()
+    assert _span_similarity(trainer, n, vectors, k) > max(before, 0.9)
+
+
+def test_spectralnet_whitens_each_batch_brutally_and_stays_finite():
+    # SpectralNet's layer is the batch's own Cholesky factor, frozen for the gradient step; its
+    # loss Tr(YᵀLY) is minimised by shrinking the raw outputs, which the next layer undoes
+    # (the failure the thesis describes), so only finiteness and the per-batch layer are asserted.
+    torch.set_num_threads(1)
+    n, k = 8, 3
+    trainer = SpectralTrainer("onehot", (n,), n, SpectralConfig(method="spectralnet", k=k, lr=1e-3, hidden=(32,), seed=0))
+    sampler = FullPath(n)
+    x = trainer.net.preprocess(sampler.obs)
+    for _ in range(200):
+        with torch.no_grad():
+            raw = trainer.net(x)
+        info = trainer.step(sampler)
+        # the layer is exactly this batch's covariance, taken before the gradient step
+        assert torch.allclose(trainer.chol.sigma, raw.T @ raw / n, atol=1e-6)
+    assert np.isfinite(info["loss"]) and np.isfinite(trainer.evaluate_on(sampler.obs)).all()
+
+
+def test_config_rejects_unknown_methods_and_bad_rates():
+    with pytest.raises(ValueError, match="method must be one of"):
+        SpectralConfig(method="sgd")
+    with pytest.raises(ValueError, match="alpha"):
+        SpectralConfig(alpha=0.0)
+
+
+def test_batch_carries_edges_per_state():
+    b = Batch(torch.zeros(2, 1), torch.zeros(1, 1), torch.zeros(1, 1), 1.5)
+    assert b.edges_per_state == 1.5
