@@ -17,6 +17,9 @@ pytestmark = pytest.mark.timeout(120)
     ("learner.local", ["--algo", "--options", "--mi-weight"]),
     ("protocol.router", ["--listen", "--connect", "--run-id", "--allow-remote"]),
     ("protocol.probe", ["name", "--timeout"]),
+    ("spectral_worker", ["--method", "--max-states", "--eval-every", "--connect", "--rerun", "EIGENHRL_"]),
+    ("spectral_worker.cluster", ["--iterations", "--neighbors", "--methods"]),
+    ("spectral_worker.heatmaps", ["--size", "--iterations", "--out"]),
 ])
 def test_help(module, words):
     out = run_python("-m", module, "--help")
@@ -25,7 +28,7 @@ def test_help(module, words):
 
 
 @pytest.mark.parametrize("script", ["eigenhrl-actor", "eigenhrl-demo", "eigenhrl-learner", "eigenhrl-local",
-                                    "eigenhrl-router", "eigenhrl-probe"])
+                                    "eigenhrl-router", "eigenhrl-probe", "eigenhrl-spectral"])
 def test_console_scripts_are_installed(script):
     path = shutil.which(script) or str(Path(sys.executable).parent / script)
     assert Path(path).exists(), f"{script} not installed next to {sys.executable}"
