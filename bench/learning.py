@@ -2,7 +2,10 @@
 
 Each run is ``python -m learner.local`` in its own process (``--workers`` at a
 time, one torch thread each); curves come from evaluations every few updates:
-success rate and mean steps / optimal steps (BFS). Runs:
+success rate and mean steps / optimal steps (BFS). The headline figures and the
+targets are those of the policy as it acts (sampling gate and options); each
+evaluation also runs the greedy policy (argmax of gate and options), reported
+as ``greedy_*``. Runs:
 
     trpo-s<seed>, trhpo-s<seed>   n=16 stochastic, onehot, --total-steps (3M)
     trhpo-lam0-s0                 the λ=0 ablation
@@ -28,7 +31,7 @@ from learner.curves import plot_curves  # noqa: E402
 
 
 def runs(args) -> dict[str, list[str]]:
-    base = ["--mode", "stochastic", "--threads", "1", "--eval-every", "10"]
+    base = ["--mode", "stochastic", "--threads", "1", "--eval-every", "10", "--eval-greedy"]
     n16 = base + ["--size", "16", "--obs", "onehot", "--total-steps", str(args.total_steps)]
     n36 = base + ["--size", "36", "--obs", "onehot", "--total-steps", str(args.n36_steps)]
     out = {}
@@ -61,7 +64,10 @@ def run_one(name: str, flags: list[str], folder: Path, reuse: bool = False) -> l
         raise RuntimeError(f"{name} failed (exit {proc.returncode}); see {log}")
     rows = json.loads((out / "curve.json").read_text())
     last = rows[-1]
-    print(f"done  {name}: success {last['success_rate']:.3f}, steps/opt {last['ratio_to_optimal']:.2f}", flush=True)
+    greedy = (f"; greedy success {last['greedy_success_rate']:.3f}, steps/opt {last['greedy_ratio_to_optimal']:.2f}"
+              if "greedy_success_rate" in last else "")
+    print(f"done  {name}: success {last['success_rate']:.3f}, steps/opt {last['ratio_to_optimal']:.2f}{greedy}",
+          flush=True)
     return rows
 
 
@@ -98,7 +104,17 @@ def main() -> None:
         figures.update({f"{name}.final_success": last["success_rate"], f"{name}.final_ratio": last["ratio_to_optimal"],
                         f"{name}.steps_to_target": reach, f"{name}.final_mi": last.get("mi", 0.0),
                         f"{name}.final_usage_entropy": last.get("usage_entropy", 0.0)})
+        nan = float("nan")
+        if "greedy_success_rate" in last:
+            greedy_rows = [{"env_steps": r["env_steps"], "success_rate": r["greedy_success_rate"],
+                            "ratio_to_optimal": r["greedy_ratio_to_optimal"]} for r in curve]
+            greedy_reach = (first_reaching(greedy_rows, 0.95, 1.2) if "n36" not in name
+                            else first_reaching(greedy_rows, 0.8, None))
+            figures.update({f"{name}.greedy_final_success": last["greedy_success_rate"],
+                            f"{name}.greedy_final_ratio": last["greedy_ratio_to_optimal"],
+                            f"{name}.greedy_steps_to_target": greedy_reach})
         rows.append([name, last["env_steps"], last["success_rate"], last["ratio_to_optimal"], reach,
+                     last.get("greedy_success_rate", nan), last.get("greedy_ratio_to_optimal", nan),
                      last.get("usage_entropy", 0.0)])
     png = folder / "learning.png"
     plot_curves(png, curves, "four rooms, stochastic: TRPO vs TRHPO")
@@ -110,7 +126,8 @@ def main() -> None:
     if "trhpo-n36-s0" in curves:
         targets.append(target("trhpo-n36-s0.steps_to_target", "<=", 30_000_000))
     write("learning", figures, targets, rows,
-          ["run", "env steps", "success", "steps/opt", "steps to target", "usage entropy"])
+          ["run", "env steps", "success", "steps/opt", "steps to target", "greedy success", "greedy steps/opt",
+           "usage entropy"])
 
 
 if __name__ == "__main__":

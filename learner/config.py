@@ -21,11 +21,13 @@ class TrainConfig:
     options: int = 4  # k; TRPO uses one
     option_duration: int = 8  # τ: the gate decides every τ steps
     mi_weight: float = 0.01  # λ on Î(O; X)
+    entropy_weight: float = 0.0  # β on the mean entropy of each option's action distribution over its states
     mi_over: str = "state_action"  # X = (s, a) as in the thesis; "state": Î(O; S) of the gate alone
     max_kl: float = 0.02  # δ of each option (and of TRPO's policy)
     gate_max_kl: float | None = None  # δ_g; None: same as max_kl
     kl_bound: str = "plain"  # plain: mean KL_o over o's states; adaptive: E_s[π_g(o|s) KL_o(s)]
     damping: float = 0.1
+    damped_step: bool = True  # step length from sᵀ(F + damping·I)s as baselines' TRPO; False: sᵀFs (trust_region)
     cg_iters: int = 10
     fisher_subsample: int = 5  # Fisher-vector products on every 5th sample, as OpenAI baselines' TRPO does
     max_backtracks: int = 10
@@ -42,6 +44,7 @@ class TrainConfig:
     total_steps: int = 1_000_000
     eval_every: int = 5  # updates between evaluations
     eval_episodes: int = 256
+    eval_greedy: bool = False  # also evaluate the greedy policy (argmax of gate and options): greedy_* figures
     seed: int = 0
     threads: int = 2  # torch threads of this process
 
@@ -56,7 +59,7 @@ class TrainConfig:
             self.options = 1
         checks = {
             "options": self.options >= 1, "option_duration": self.option_duration >= 1,
-            "mi_weight": self.mi_weight >= 0, "max_kl": self.max_kl > 0,
+            "mi_weight": self.mi_weight >= 0, "entropy_weight": self.entropy_weight >= 0, "max_kl": self.max_kl > 0,
             "gate_max_kl": self.gate_max_kl is None or self.gate_max_kl > 0,
             "gamma": 0 < self.gamma <= 1, "gae_lambda": 0 <= self.gae_lambda <= 1,
             "num_envs": self.num_envs >= 1, "fisher_subsample": self.fisher_subsample >= 1,

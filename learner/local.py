@@ -41,6 +41,8 @@ def build_parser() -> argparse.ArgumentParser:
     alg.add_argument("--options", type=int, default=d.options, help="k, number of options (TRHPO)")
     alg.add_argument("--option-duration", type=int, default=d.option_duration, help="tau, steps between gate decisions")
     alg.add_argument("--mi-weight", type=float, default=d.mi_weight, help="lambda, weight of the mutual information")
+    alg.add_argument("--entropy-weight", type=float, default=d.entropy_weight,
+                     help="beta, weight of the options' action entropy in their surrogates")
     alg.add_argument("--mi-over", choices=["state_action", "state"], default=d.mi_over,
                      help="X of the mutual information: (s, a) as in the thesis, or s alone (the gate's I(O; S))")
     alg.add_argument("--max-kl", type=float, default=d.max_kl, help="delta, KL bound of each option / TRPO's policy")
@@ -49,6 +51,9 @@ def build_parser() -> argparse.ArgumentParser:
     alg.add_argument("--gamma", type=float, default=d.gamma)
     alg.add_argument("--gae-lambda", type=float, default=d.gae_lambda)
     alg.add_argument("--damping", type=float, default=d.damping)
+    alg.add_argument("--damped-step", action=argparse.BooleanOptionalAction, default=d.damped_step,
+                     help="step length from the damped curvature s^T(F + damping I)s, as baselines' TRPO; "
+                          "--no-damped-step: from s^T F s, the whole trust region")
     alg.add_argument("--fisher-subsample", type=int, default=d.fisher_subsample,
                      help="Fisher-vector products use every n-th sample")
     alg.add_argument("--value-lr", type=float, default=d.value_lr)
@@ -60,6 +65,8 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--total-steps", type=int, default=d.total_steps)
     run.add_argument("--eval-every", type=int, default=d.eval_every, help="updates between evaluations")
     run.add_argument("--eval-episodes", type=int, default=d.eval_episodes)
+    run.add_argument("--eval-greedy", action="store_true",
+                     help="also evaluate the greedy policy (argmax of gate and options): greedy_* figures")
     run.add_argument("--seed", type=int, default=d.seed)
     run.add_argument("--threads", type=int, default=d.threads, help="torch threads")
     run.add_argument("--out", type=Path, default=None, help="output folder (default runs/local-<algo>-<seed>)")
@@ -91,6 +98,8 @@ class Progress:
         ev = self.last_eval
         figures = " ".join(f"{k}={stats[k]:.3g}" for k in SHOWN if k in stats)
         evs = f"succ={ev['success_rate']:.2f} steps/opt={ev['ratio_to_optimal']:.2f} " if ev else ""
+        if "greedy_success_rate" in ev:
+            evs += f"greedy succ={ev['greedy_success_rate']:.2f} steps/opt={ev['greedy_ratio_to_optimal']:.2f} "
         line = (f"[{bar}] {100 * done:5.1f}% {stats['env_steps']:,} steps {rate:,.0f}/s "
                 f"upd {stats['update_index']} {evs}{figures}")
         self.stream.write(("\r" + line + " " * 4) if self.tty else line + "\n")
@@ -156,7 +165,8 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     final = trainer.curve[-1] if trainer.curve else {}
     print(json.dumps({"out": str(out), "updates": trainer.updates, "env_steps": trainer.env_steps,
-                      **{k: final[k] for k in ("success_rate", "ratio_to_optimal", "mi", "usage_entropy") if k in final},
+                      **{k: final[k] for k in ("success_rate", "ratio_to_optimal", "greedy_success_rate",
+                                               "greedy_ratio_to_optimal", "mi", "usage_entropy") if k in final},
                       "acting_s": round(trainer.timers.acting, 2), "updating_s": round(trainer.timers.updating, 2)}))
     return 0
 

@@ -71,8 +71,12 @@ class Trainer:
 
     def evaluate(self) -> dict:
         t0 = time.perf_counter()
-        result = evaluate(self.model, self.env_options, self.cfg.eval_episodes, self.cfg.option_duration,
-                          seed=self.cfg.seed * 1_000_003 + self.updates)
+        seed = self.cfg.seed * 1_000_003 + self.updates
+        result = evaluate(self.model, self.env_options, self.cfg.eval_episodes, self.cfg.option_duration, seed=seed)
+        if self.cfg.eval_greedy:
+            greedy = evaluate(self.model, self.env_options, self.cfg.eval_episodes, self.cfg.option_duration,
+                              seed=seed, greedy=True)
+            result.update({f"greedy_{k}": v for k, v in greedy.items()})
         self.timers.evaluating += time.perf_counter() - t0
         return result
 
@@ -88,7 +92,8 @@ class Trainer:
         saved["hidden"] = tuple(saved["hidden"])
         mine = self.cfg.to_dict()
         mine["hidden"] = tuple(mine["hidden"])
-        differ = {k for k in saved if k not in ("total_steps", "eval_every", "threads") and saved[k] != mine.get(k)}
+        free = ("total_steps", "eval_every", "eval_greedy", "threads")  # may change on resume
+        differ = {k for k in saved if k not in free and saved[k] != mine.get(k)}
         if differ:
             raise ValueError("checkpoint was made with other settings: "
                              + ", ".join(f"{k}={saved[k]!r} (now {mine.get(k)!r})" for k in sorted(differ)))

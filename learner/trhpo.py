@@ -116,7 +116,8 @@ def gate_step(model, batch: Batch, opt_taken: torch.Tensor, gate_old: torch.Tens
         return categorical_kl(old_d[::every], model.gate_logp(xd[::every])).mean()
 
     result = trust_region_step(slices_of(model.gate.member_parameters(0)), surrogate, kl,
-                               TrustRegionConfig(cfg.delta_gate, cfg.damping, cfg.cg_iters, 0.5, cfg.max_backtracks),
+                               TrustRegionConfig(cfg.delta_gate, cfg.damping, cfg.cg_iters, 0.5, cfg.max_backtracks,
+                                                 cfg.damped_step),
                                fisher_kl)
     return _step_stats("gate", result, int(dec.sum()))
 
@@ -138,14 +139,19 @@ def option_step(model, o: int, batch: Batch, gate_now: torch.Tensor, opt_old: to
 
     def surrogate():
         if use_mi:
-            lp = model.option_logp(batch.x, o).gather(1, acts[:, None]).squeeze(1)
+            full = model.option_logp(batch.x, o)
+            lp = full.gather(1, acts[:, None]).squeeze(1)
             mi = mutual_information(gate_now, torch.where(column, lp[:, None], others)).mi
-            lp_mine = lp[mine]
+            lp_mine, full_mine = lp[mine], full[mine]
         else:
             mi = 0.0
-            lp_mine = model.option_logp(x_mine, o).gather(1, acts[mine][:, None]).squeeze(1)
+            full_mine = model.option_logp(x_mine, o)
+            lp_mine = full_mine.gather(1, acts[mine][:, None]).squeeze(1)
         ratio = torch.exp(lp_mine - batch.logp_action[mine])
-        return (ratio * adv).mean() + cfg.mi_weight * mi
+        out = (ratio * adv).mean() + cfg.mi_weight * mi
+        if cfg.entropy_weight > 0:  # mean entropy of π(· | s, o) over o's states
+            out = out - cfg.entropy_weight * (full_mine.exp() * full_mine).sum(-1).mean()
+        return out
 
     every = cfg.fisher_subsample
     if cfg.kl_bound == "adaptive":
@@ -192,7 +198,7 @@ def update(model, value_optimiser, rollouts, cfg: TrainConfig, generator: torch.
 
 def update_batch(model, value_optimiser, batch: Batch, cfg: TrainConfig, generator: torch.Generator) -> dict:
     """The trust-region steps and the value fit on a prepared batch."""
-    tr = TrustRegionConfig(cfg.max_kl, cfg.damping, cfg.cg_iters, 0.5, cfg.max_backtracks)
+    tr = TrustRegionConfig(cfg.max_kl, cfg.damping, cfg.cg_iters, 0.5, cfg.max_backtracks, cfg.damped_step)
     with torch.no_grad():
         gate_old = model.gate_logp(batch.x)
         opt_old = model.option_logp(batch.x)

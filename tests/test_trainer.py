@@ -102,3 +102,27 @@ def test_gate_only_mutual_information_variant_trains_and_bad_choice_is_refused()
     assert stats["gate.samples"] > 0 and np.isfinite(stats["mi"])
     with pytest.raises(ValueError, match="mi_over"):
         TrainConfig(mi_over="actions")
+
+
+def test_greedy_evaluation_reports_both_policies_and_acts_deterministically():
+    t = Trainer(TrainConfig(algo="trhpo", seed=0, eval_greedy=True, **SMALL))
+    for _ in range(3):
+        t.train_update()
+    ev = t.evaluate()
+    for k in ("success_rate", "ratio_to_optimal", "greedy_success_rate", "greedy_ratio_to_optimal",
+              "greedy_mean_steps"):
+        assert k in ev and np.isfinite(ev[k]), k
+    from learner.evaluate import evaluate
+    a = evaluate(t.model, t.env_options, 8, t.cfg.option_duration, seed=1, greedy=True)
+    b = evaluate(t.model, t.env_options, 8, t.cfg.option_duration, seed=2, greedy=True)
+    assert a == b  # deterministic room, greedy policy: the seed of the sampler does not matter
+
+
+def test_entropy_weight_and_damped_step_options_train():
+    for extra in ({"entropy_weight": 0.01}, {"damped_step": True}):
+        t = Trainer(TrainConfig(algo="trhpo", seed=0, **SMALL, **extra))
+        for _ in range(2):
+            stats = t.train_update()
+        assert np.isfinite(stats["option0.gain"]) and stats["kl_hier"] <= stats["kl_hier_bound"] + 1e-6
+    with pytest.raises(ValueError, match="entropy_weight"):
+        TrainConfig(entropy_weight=-1.0)
