@@ -31,21 +31,29 @@ from bench.report import target, write  # noqa: E402
 from spectral_worker.spectrum import exact_spectrum, score, whiten  # noqa: E402
 from spectral_worker.train import ExactSampler, SpectralConfig, SpectralTrainer  # noqa: E402
 
-ROOMS = {  # name: (layout, size, d, iterations, target)
-    "n16": ("thesis", 16, 8, 1000, 0.99),
-    "n36": ("thesis", 36, 8, 1500, 0.97),
-    "classic": ("classic", None, 50, 1500, 0.90),
+# name: (layout, size, d, iterations, batch, target). The n=36 room's smooth, nearly
+# repeated first eigenvectors need larger batches to be told apart.
+ROOMS = {
+    "n16": ("thesis", 16, 8, 1500, 1024, 0.99),
+    "n36": ("thesis", 36, 8, 1500, 4096, 0.97),
+    "classic": ("classic", None, 50, 1000, 2048, 0.90),
 }
+# The classic room is scored with onehot inputs whatever --obs says: from two
+# coordinates a freshly initialised MLP spans only a handful of independent
+# functions (the raw covariance has rank about 3 at k=50), so 50 columns start
+# degenerate; onehot planes give every state its own direction.
+OBS_OVERRIDE = {"classic": "onehot"}
 METHODS = ("thesis", "spectralnet", "allo")
 
 
 def run_one(room_name: str, obs: str, method: str, seed: int, args) -> dict:
-    layout, size, d, iterations, _ = ROOMS[room_name]
+    layout, size, d, iterations, batch, _ = ROOMS[room_name]
+    batch = args.batch or batch
     room = make_layout(layout, size)
     spectrum = exact_spectrum(room)
     sampler = ExactSampler(room, obs)
     cfg = SpectralConfig(method=method, k=d, seed=seed, hidden=tuple(args.hidden), lr=args.lr,
-                         state_batch=args.batch, edge_batch=args.batch)
+                         state_batch=batch, edge_batch=batch)
     trainer = SpectralTrainer(obs, sampler.obs.shape[1:], room.size, cfg)
     iterations = args.iterations or iterations
     t0 = time.perf_counter()
@@ -72,15 +80,16 @@ def main() -> None:
     p.add_argument("--methods", default=",".join(METHODS))
     p.add_argument("--seeds", type=int, default=3)
     p.add_argument("--iterations", type=int, default=None, help="override every room's iteration budget")
-    p.add_argument("--batch", type=int, default=1024, help="states and edges per batch")
+    p.add_argument("--batch", type=int, default=None, help="override every room's states and edges per batch")
     p.add_argument("--hidden", type=int, nargs="+", default=[128, 128])
     p.add_argument("--lr", type=float, default=1e-3, help="Adam's, for the baselines")
     p.add_argument("--threads", type=int, default=1)
+    p.add_argument("--name", default="spectral_accuracy", help="results file bench/results/<name>.json")
     args = p.parse_args()
     torch.set_num_threads(args.threads)
     figures, rows, targets = {}, [], []
     for room_name in args.rooms.split(","):
-        for obs in args.obs.split(","):
+        for obs in ([OBS_OVERRIDE[room_name]] if room_name in OBS_OVERRIDE else args.obs.split(",")):
             for method in args.methods.split(","):
                 runs = [run_one(room_name, obs, method, seed, args) for seed in range(args.seeds)]
                 key = f"{room_name}.{obs}.{method}"
@@ -94,12 +103,12 @@ def main() -> None:
                              mean["mean_score"], figures[f"{key}.min_seed_score"], mean["whitened"],
                              mean["subspace"], mean["orthonormality_error"], mean["eigenvalue_error"], mean["wall_s"]])
                 if method == "thesis":
-                    targets.append(target(f"{key}.mean_score", ">=", ROOMS[room_name][4]))
+                    targets.append(target(f"{key}.mean_score", ">=", ROOMS[room_name][-1]))
             if "thesis" in args.methods.split(","):
                 for base in (m for m in args.methods.split(",") if m != "thesis"):
                     t, b = figures[f"{room_name}.{obs}.thesis.mean_score"], figures[f"{room_name}.{obs}.{base}.mean_score"]
                     figures[f"{room_name}.{obs}.thesis_over_{base}"] = t / b if b else float("nan")
-    write("spectral_accuracy", figures, targets, rows,
+    write(args.name, figures, targets, rows,
           ["room", "obs", "method", "seeds", "iters", "samples", "score", "min", "whitened", "subspace",
            "orth_err", "eig_err", "wall_s"])
 
