@@ -33,25 +33,19 @@ one core:
    ``--seed``) and the accuracy after the best one-to-one matching of
    clusters to labels (Hungarian algorithm, ``linear_sum_assignment``).
 
-Rows: ``exact`` (dense eigenvectors), ``thesis`` (``SpectralConfig`` with
-``method="thesis"`` when the config has a ``method`` field, otherwise the
-default config) and ``spectralnet`` (``method="spectralnet"``, otherwise
-``alpha=1``: a Cholesky factor recomputed from every batch). ``allo`` and
-``adam`` are accepted when the config knows them.
+Rows: ``exact`` (dense eigenvectors), ``thesis`` (the thesis' update) and
+``spectralnet`` (a Cholesky factor recomputed from every batch); ``allo``
+and ``adam`` are accepted too.
 
     python -m spectral_worker.cluster --iterations 600 --out runs/cluster/digits.json
 
-Measured with exactly that command (defaults: batch 512, 2×128 tanh MLP, seed 0,
-one core): exact 77.74%, thesis 72.84% (subspace similarity 0.914 to the exact
-first 10 eigenvectors, 113 s), spectralnet 49.25% (0.385, 9 s; 46.91% after
-3,000 iterations). For scale: k-means on the untrained, whitened network's
-outputs scores 61.7%.
+The figures measured with that command are in the closing note of the
+spectral-worker issue; they move with the optimiser, so they are not repeated here.
 """
 
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 import time
 from pathlib import Path
@@ -159,18 +153,10 @@ def kmeans_accuracy(embedding: np.ndarray, labels: np.ndarray, clusters: int, se
 
 
 def spectral_config(method: str, **overrides):
-    """A ``SpectralConfig`` for ``method``, whether or not the config has a ``method`` field yet."""
+    """A ``SpectralConfig`` for ``method``; overrides that are None keep the config's defaults."""
     from .train import SpectralConfig
 
-    fields = {f.name for f in dataclasses.fields(SpectralConfig)}
-    kw = {key: value for key, value in overrides.items() if value is not None}
-    if "method" in fields:
-        kw["method"] = method
-    elif method == "spectralnet":
-        kw["alpha"] = 1.0  # per-batch Cholesky factor
-    elif method != "thesis":
-        raise ValueError(f"method {method!r} needs SpectralConfig.method, which this version lacks")
-    return SpectralConfig(**kw)
+    return SpectralConfig(method=method, **{key: value for key, value in overrides.items() if value is not None})
 
 
 def train_network(method: str, sampler: GraphSampler, k: int, iterations: int, seed: int,

@@ -32,7 +32,7 @@ class SpectralConfig:
     lr: float = 1e-3  # Adam's, for the baselines
     state_batch: int = 1024
     edge_batch: int = 1024
-    hidden: tuple[int, ...] = (256, 256, 256)
+    hidden: tuple[int, ...] = (128, 128)  # tanh MLP; what bench/spectral_accuracy.py measured
     seed: int = 0
     # thesis method (ThesisStepConfig)
     max_change: float = 1e-2  # δ on ‖A_θ − A_t‖²_F per step
