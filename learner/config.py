@@ -23,7 +23,11 @@ class TrainConfig:
     mi_weight: float = 0.01  # λ on Î(O; X)
     entropy_weight: float = 0.0  # β on the mean entropy of each option's action distribution over its states
     mi_over: str = "state_action"  # X = (s, a) as in the thesis; "state": Î(O; S) of the gate alone
-    max_kl: float = 0.02  # δ of each option (and of TRPO's policy)
+    # δ of each option (and of TRPO's policy). 0.01, not 0.02: on n=16 stochastic onehot TRHPO reached
+    # steps/opt 2.37 and 2.15 at 3M (seeds 0, 1; success 1.00) against 5.82 and 18.5 with 0.02; larger
+    # steps (0.05, or the undamped step length) learned slower: the advantages are noisy, and big steps
+    # make the options deterministic too early.
+    max_kl: float = 0.01
     gate_max_kl: float | None = None  # δ_g; None: same as max_kl
     kl_bound: str = "plain"  # plain: mean KL_o over o's states; adaptive: E_s[π_g(o|s) KL_o(s)]
     damping: float = 0.1

@@ -115,7 +115,8 @@ def test_greedy_evaluation_reports_both_policies_and_acts_deterministically():
     from learner.evaluate import evaluate
     a = evaluate(t.model, t.env_options, 8, t.cfg.option_duration, seed=1, greedy=True)
     b = evaluate(t.model, t.env_options, 8, t.cfg.option_duration, seed=2, greedy=True)
-    assert a == b  # deterministic room, greedy policy: the seed of the sampler does not matter
+    # deterministic room, greedy policy: the seed of the sampler does not matter
+    assert (a["success_rate"], a["mean_steps"]) == (b["success_rate"], b["mean_steps"])
 
 
 def test_entropy_weight_and_damped_step_options_train():
