@@ -5,13 +5,14 @@ One iteration, on a state batch and an edge batch:
 1. the caller has moved the Cholesky layer towards the batch covariance at rate α;
 2. g₀ = ∇_θ of the sequential Rayleigh quotient Σ_j R_j;
 3. the step keeps the output covariance close to this iteration's: the
-   constraint c(θ) = ‖A_θ − A_t‖²_F (A = YᵀY/m over the state batch) is
+   constraint c(θ) = ‖A_θ − A_t‖²_F (A = ŶᵀŶ/m over the state batch) is
    quadratic near θ_t with Gauss-Newton matrix G = ∇²c(θ_t) = 2JᵀJ. Conjugate
-   gradient on products v ↦ (G + damping) v solves G s = −g₀, and the step is
-   scaled onto the bound, β = sqrt(2δ / sᵀGs), as TRPO scales its step;
+   gradient on products v ↦ (G + εD) v (D diagonal, below) solves for the
+   step s, and it is scaled onto the bound, β = sqrt(2δ / sᵀ(G + εD)s), as
+   TRPO scales its step;
 4. Armijo backtracking along βs on the quotient (sufficient decrease
    c₁·t·g₀ᵀβs); if no trial passes, θ stays at θ_t;
-5. Grassmann correction: the distance d_g(Y) = Σ_i (σ_i − 1)² of Y/√m to the
+5. Grassmann correction: the distance d_g(Ŷ) = Σ_i (σ_i − 1)² of Ŷ/√m to the
    Grassmann manifold, its gradient p made orthogonal to s, and a short
    backtracking search along −p that must lower d_g and keep at least
    ``keep`` of the gain of step 4;
@@ -55,7 +56,7 @@ from protocol.linalg import conjugate_gradient
 @dataclass
 class ThesisStepConfig:
     max_change: float = 1e-2  # δ: bound on ‖A_θ − A_t‖²_F, the covariance change of one step
-    damping: float = 1e-3  # relative to the mean diagonal of G, estimated from sᵀGs
+    damping: float = 1e-3  # ε, relative to G's curvature along g₀ over the diagonal metric's
     cg_iters: int = 10
     momentum: float = 0.9
     grow: float = 1.5  # δ grows by this after a full step is accepted, shrinks by 1/grow² after a rejection
