@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import sys
 import threading
 import time
 import zlib
@@ -31,7 +30,7 @@ import numpy as np
 from protocol import ProtocolError, StateEdges, Weights, decode, encode
 from protocol.keys import Keys
 from protocol.responder import health_responder
-from protocol.runtime import EventLog, StopSignal, incarnation
+from protocol.runtime import EventLog, StopSignal, incarnation, run_service
 from protocol.session import add_process_arguments, run_id_from, settings_from
 from protocol.telemetry import Telemetry
 
@@ -274,21 +273,10 @@ class ActorService:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
-    stop = StopSignal()
-    try:
-        service = ActorService(args, EventLog(args.actor_id or "actor"), stop)
-    except ValueError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
-    service.log = EventLog(service.actor_id)
-    try:
-        service.open()
-        service.run()
-    except Exception as exc:
-        service.log("error", error=f"{type(exc).__name__}: {exc}")
-        return 1
-    finally:
-        service.close()
-    return 0
+    args = build_parser().parse_args(argv)
+
+    def make() -> ActorService:
+        service = ActorService(args, EventLog(args.actor_id or "actor"), StopSignal())
+        service.log = EventLog(service.actor_id)  # the id may be derived at construction
+        return service
+    return run_service(make)

@@ -19,8 +19,6 @@ from __future__ import annotations
 
 import argparse
 import queue
-import sys
-import threading
 import time
 from collections import Counter
 from pathlib import Path
@@ -29,8 +27,8 @@ import numpy as np
 
 from protocol import ProtocolError, TrajectoryChunk, decode, encode
 from protocol.keys import Keys
-from protocol.responder import Responder, health_responder
-from protocol.runtime import EventLog, StopSignal, incarnation
+from protocol.responder import LatestFrame, Responder, close_service, enqueue_payloads, health_responder
+from protocol.runtime import EventLog, StopSignal, incarnation, run_service
 from protocol.session import add_process_arguments, run_id_from, settings_from
 from protocol.telemetry import Telemetry
 
@@ -95,8 +93,7 @@ class LearnerService:
         self.pending: list = []
         self.pending_steps = 0
         self.done = False
-        self._frame_lock = threading.Lock()
-        self._frame: bytes | None = None
+        self.latest = LatestFrame()  # the weights frame the now-queryable serves
         self.ckpt = self.run_dir / "learner" / "checkpoint.pt"
         self.timers = {"decode_s": 0.0, "waiting_s": 0.0, "updating_s": 0.0, "evaluating_s": 0.0}
 
@@ -112,47 +109,26 @@ class LearnerService:
         self.presence: queue.Queue = queue.Queue()
         self.session = settings_from(self.args).open()
         keys = self.keys
-        self.traj_sub = self.session.declare_subscriber(keys.all("traj"), self._on_chunk)
+        self.traj_sub = self.session.declare_subscriber(keys.all("traj"), enqueue_payloads(self.inbox, self.counts))
         self.alive_sub = self.session.liveliness().declare_subscriber(
             keys.alive_all("actor"), lambda s: self.presence.put((str(s.kind), Keys.last_chunk(s.key_expr))),
             history=True)
         self.weights_pub = self.session.declare_publisher(
             keys.weights(), congestion_control=zenoh.CongestionControl.BLOCK, reliability=zenoh.Reliability.RELIABLE)
-        self.now = Responder(self.session, keys.weights_now(), self._current_frame)
+        self.now = Responder(self.session, keys.weights_now(), self.latest.get)
         self.health = health_responder(self.session, keys, "learner", "learner", incarnation())
         self.token = self.session.liveliness().declare_token(keys.alive("learner", "learner"))
         self.tele = Telemetry(keys.run_id, "learner", "learner", self.args.rerun, self.run_dir)
 
     def close(self) -> None:
-        for name in ("now", "health"):
-            if hasattr(self, name):
-                getattr(self, name).close()
-        for name in ("traj_sub", "alive_sub", "weights_pub", "token"):
-            if hasattr(self, name):
-                getattr(self, name).undeclare()
-        if hasattr(self, "session"):
-            self.session.close()
-        if hasattr(self, "tele"):
-            self.tele.close()
-
-    def _on_chunk(self, sample) -> None:  # zenoh thread: enqueue only
-        try:
-            self.inbox.put_nowait(sample.payload.to_bytes())
-        except queue.Full:
-            self.counts["received"] += 1
-            self.counts["dropped_queue_full"] += 1
-
-    def _current_frame(self) -> bytes | None:
-        with self._frame_lock:
-            return self._frame
+        close_service(self, declared=("traj_sub", "alive_sub", "weights_pub", "token"))
 
     # weights and checkpoints ------------------------------------------------------------
     def broadcast(self) -> None:
         from protocol.models import to_weights
 
         frame = encode(to_weights(self.trainer.model, self.trainer.model.spec, self.version))
-        with self._frame_lock:
-            self._frame = frame
+        self.latest.set(frame)
         self.weights_pub.put(frame)
         self.log("weights", version=self.version, bytes=len(frame))
 
@@ -314,19 +290,4 @@ class LearnerService:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    log = EventLog("learner")
-    stop = StopSignal()
-    try:
-        service = LearnerService(args, log, stop)
-    except ValueError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
-    try:
-        service.open()
-        service.run()
-    except Exception as exc:
-        log("error", error=f"{type(exc).__name__}: {exc}")
-        return 1
-    finally:
-        service.close()
-    return 0
+    return run_service(lambda: LearnerService(args, EventLog("learner"), StopSignal()))

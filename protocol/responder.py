@@ -57,3 +57,43 @@ def health_responder(session, keys, name: str, role: str, incarnation: int) -> R
         return encode(Heartbeat(source=name, role=role, incarnation=incarnation, seq=next(counter),
                                 wall_time=time.time()))
     return Responder(session, keys.health(name), beat)
+
+
+class LatestFrame:
+    """The newest encoded frame, written by the main loop and read by a Responder's thread."""
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self._frame: bytes | None = None
+
+    def set(self, frame: bytes) -> None:
+        with self._lock:
+            self._frame = frame
+
+    def get(self) -> bytes | None:
+        with self._lock:
+            return self._frame
+
+
+def enqueue_payloads(inbox: queue.Queue, counts) -> Callable:
+    """A subscriber callback that only enqueues the payload; a full inbox is counted as a drop."""
+    def callback(sample) -> None:
+        try:
+            inbox.put_nowait(sample.payload.to_bytes())
+        except queue.Full:
+            counts["received"] += 1
+            counts["dropped_queue_full"] += 1
+    return callback
+
+
+def close_service(owner, responders=("now", "health"), declared=()) -> None:
+    """Close what a service declared, in reverse order of need, skipping what never got declared."""
+    for name in responders:
+        if hasattr(owner, name):
+            getattr(owner, name).close()
+    for name in declared:
+        if hasattr(owner, name):
+            getattr(owner, name).undeclare()
+    for name in ("session", "tele"):
+        if hasattr(owner, name):
+            getattr(owner, name).close()

@@ -8,7 +8,7 @@ import signal
 import sys
 import threading
 import time
-from typing import Any, TextIO
+from typing import Any, Callable, TextIO
 
 
 class EventLog:
@@ -84,3 +84,26 @@ def env_defaults(parser, prefix: str = "EIGENHRL_", env=None) -> None:
                 parser.error(f"environment {name}={raw!r}: {exc}")
             if action.choices is not None and action.default not in action.choices:
                 parser.error(f"environment {name}={raw!r}: must be one of {', '.join(map(str, action.choices))}")
+
+
+def run_service(make: Callable[[], Any]) -> int:
+    """A service's whole life as an exit code: 2 for a bad config, 1 for a crash, 0 after a clean stop.
+
+    ``make`` builds the service (raising ValueError that names a bad setting);
+    the service has ``open``, ``run``, ``close`` and a ``log`` EventLog, and
+    is closed however ``run`` ends.
+    """
+    try:
+        service = make()
+    except ValueError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    try:
+        service.open()
+        service.run()
+    except Exception as exc:
+        service.log("error", error=f"{type(exc).__name__}: {exc}")
+        return 1
+    finally:
+        service.close()
+    return 0

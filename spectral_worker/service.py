@@ -25,8 +25,6 @@ import argparse
 import dataclasses
 import os
 import queue
-import sys
-import threading
 import time
 from collections import Counter
 from pathlib import Path
@@ -35,8 +33,8 @@ import numpy as np
 
 from protocol import ProtocolError, StateEdges, decode, encode
 from protocol.keys import Keys
-from protocol.responder import Responder, health_responder
-from protocol.runtime import EventLog, StopSignal, incarnation
+from protocol.responder import LatestFrame, Responder, close_service, enqueue_payloads, health_responder
+from protocol.runtime import EventLog, StopSignal, incarnation, run_service
 from protocol.session import add_process_arguments, run_id_from, settings_from
 
 NAME = "spectral"
@@ -153,8 +151,7 @@ class SpectralService:
         self.evals: list[dict] = []
         whitens = getattr(getattr(self.trainer, "method", None), "whitens", True)
         self.spec = spectral_spec(args.obs, self.obs_shape, room.size, self.cfg.k, self.cfg.hidden, whiten=bool(whitens))
-        self._frame_lock = threading.Lock()
-        self._frame: bytes | None = None
+        self.latest = LatestFrame()  # the weights frame the now-queryable serves
         self.timers = {"ingest_s": 0.0, "train_s": 0.0, "eval_s": 0.0, "waiting_s": 0.0}
         self.resume()
 
@@ -175,37 +172,17 @@ class SpectralService:
         keys = self.keys
         self.inbox: queue.Queue = queue.Queue(maxsize=self.args.queue_size)
         self.session = settings_from(self.args).open()
-        self.edges_sub = self.session.declare_subscriber(keys.all("edges"), self._on_edges)
+        self.edges_sub = self.session.declare_subscriber(keys.all("edges"), enqueue_payloads(self.inbox, self.counts))
         self.weights_pub = self.session.declare_publisher(
             keys.weights(NAME), congestion_control=zenoh.CongestionControl.BLOCK,
             reliability=zenoh.Reliability.RELIABLE)
-        self.now = Responder(self.session, keys.weights_now(NAME), self._current_frame)
+        self.now = Responder(self.session, keys.weights_now(NAME), self.latest.get)
         self.health = health_responder(self.session, keys, NAME, "spectral", incarnation())
         self.token = self.session.liveliness().declare_token(keys.alive("spectral", NAME))
         self.tele = Telemetry(keys.run_id, NAME, NAME, self.args.rerun, self.run_dir)
 
     def close(self) -> None:
-        for name in ("now", "health"):
-            if hasattr(self, name):
-                getattr(self, name).close()
-        for name in ("edges_sub", "weights_pub", "token"):
-            if hasattr(self, name):
-                getattr(self, name).undeclare()
-        if hasattr(self, "session"):
-            self.session.close()
-        if hasattr(self, "tele"):
-            self.tele.close()
-
-    def _on_edges(self, sample) -> None:  # zenoh thread: enqueue only
-        try:
-            self.inbox.put_nowait(sample.payload.to_bytes())
-        except queue.Full:
-            self.counts["received"] += 1
-            self.counts["dropped_queue_full"] += 1
-
-    def _current_frame(self) -> bytes | None:
-        with self._frame_lock:
-            return self._frame
+        close_service(self, declared=("edges_sub", "weights_pub", "token"))
 
     # input ------------------------------------------------------------------------
     def receive(self, frame: bytes) -> None:
@@ -267,8 +244,7 @@ class SpectralService:
             self.counts["publish_refused"] += 1
             self.log("bad_weights", version=self.iterations, error=str(exc))
             return
-        with self._frame_lock:
-            self._frame = frame
+        self.latest.set(frame)
         self.weights_pub.put(frame)
         self.counts["published"] += 1
         self.log("weights", version=self.iterations, bytes=len(frame))
@@ -381,19 +357,4 @@ class SpectralService:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    log = EventLog(NAME)
-    stop = StopSignal()
-    try:
-        service = SpectralService(args, log, stop)
-    except ValueError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
-    try:
-        service.open()
-        service.run()
-    except Exception as exc:
-        log("error", error=f"{type(exc).__name__}: {exc}")
-        return 1
-    finally:
-        service.close()
-    return 0
+    return run_service(lambda: SpectralService(args, EventLog(NAME), StopSignal()))

@@ -55,3 +55,31 @@ def heartbeat() -> Heartbeat:
 
 def all_messages():
     return [chunk(), chunk(obs_shape=(16, 16, 3), obs_dtype=np.uint8), weights(), edges(), metrics(), heartbeat()]
+
+
+class FullPath:
+    """All states and all edges of a path graph, every time: an exact, noiseless spectral sampler."""
+
+    def __init__(self, n):
+        self.obs = np.eye(n, dtype=np.uint8)
+        self.src, self.dst = np.arange(n - 1), np.arange(1, n)
+        self.edges_per_state = (n - 1) / n
+
+    def sample_states(self, m, rng):
+        return self.obs
+
+    def sample_edges(self, m, rng):
+        return self.obs[self.src], self.obs[self.dst]
+
+
+class Lines:
+    """A stand-in for stdout that keeps what an EventLog writes."""
+
+    def __init__(self):
+        self.lines = []
+
+    def write(self, s):
+        self.lines.append(s)
+
+    def flush(self):
+        pass

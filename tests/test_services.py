@@ -12,19 +12,9 @@ from learner.service import build_parser as learner_parser
 from protocol import encode
 from protocol.models import build_model, policy_spec, to_weights
 from protocol.runtime import EventLog, StopSignal
+from tests.factories import Lines
 
 SMALL = ["--size", "8", "--mode", "deterministic", "--obs", "coords", "--rerun", "off"]
-
-
-class Lines:
-    def __init__(self):
-        self.lines = []
-
-    def write(self, s):
-        self.lines.append(s)
-
-    def flush(self):
-        pass
 
 
 def _chunk(version, seq=0, obs_shape=(4,), t=16, b=4, actor="a0"):

@@ -8,21 +8,7 @@ from spectral_worker.baselines import Batch
 from spectral_worker.network import sequential_quotient
 from spectral_worker.thesis_step import ThesisStep, grassmann_distance
 from spectral_worker.train import SpectralConfig, SpectralTrainer
-
-
-class FullPath:
-    """All states and all edges of a path graph, every time: an exact, noiseless sampler."""
-
-    def __init__(self, n):
-        self.obs = np.eye(n, dtype=np.uint8)
-        self.src, self.dst = np.arange(n - 1), np.arange(1, n)
-        self.edges_per_state = (n - 1) / n
-
-    def sample_states(self, m, rng):
-        return self.obs
-
-    def sample_edges(self, m, rng):
-        return self.obs[self.src], self.obs[self.dst]
+from tests.factories import FullPath
 
 
 def _path_spectrum(n):

@@ -4,6 +4,7 @@ import torch
 
 from spectral_worker.network import CholeskyLayer, SpectralNetwork, eigenoption_reward, safe_cholesky, sequential_quotient
 from spectral_worker.train import SpectralConfig, SpectralTrainer
+from tests.factories import FullPath
 
 
 def test_cholesky_layer_orthonormalises():
@@ -33,21 +34,6 @@ def test_rank_deficient_batches_give_no_nans():
     nan_batch = torch.full((8, 4), float("nan"))
     layer.update(nan_batch)  # ignored, not absorbed into the running covariance
     assert torch.isfinite(layer.sigma).all()
-
-
-class FullPath:
-    """All states and all edges of a path graph, every time: an exact, noiseless sampler."""
-
-    def __init__(self, n):
-        self.obs = np.eye(n, dtype=np.uint8)
-        self.src, self.dst = np.arange(n - 1), np.arange(1, n)
-        self.edges_per_state = (n - 1) / n
-
-    def sample_states(self, m, rng):
-        return self.obs
-
-    def sample_edges(self, m, rng):
-        return self.obs[self.src], self.obs[self.dst]
 
 
 def test_sequential_quotient_orders_the_eigenvectors_of_a_path():

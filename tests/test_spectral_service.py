@@ -3,7 +3,6 @@
 import json
 import queue
 import threading
-import time
 
 import numpy as np
 import pytest
@@ -21,6 +20,7 @@ from spectral_worker.exact_eval import ExactEvaluation
 from spectral_worker.service import SpectralService, build_parser, main
 from spectral_worker.spectrum import exact_spectrum, score
 from tests.conftest import run_python
+from tests.factories import Lines
 from tests.procs import Proc
 
 pytestmark = pytest.mark.timeout(180)
@@ -28,17 +28,6 @@ pytestmark = pytest.mark.timeout(180)
 ROOM = make_layout("thesis", 8)
 SMALL = ["--size", "8", "--mode", "deterministic", "--obs", "coords", "--k", "4", "--hidden", "64", "64",
          "--state-batch", "256", "--edge-batch", "256", "--min-states", str(ROOM.num_free), "--rerun", "off"]
-
-
-class Lines:
-    def __init__(self):
-        self.lines = []
-
-    def write(self, s):
-        self.lines.append(s)
-
-    def flush(self):
-        pass
 
 
 def walk(num_envs=16, steps=64, seed=0, actor="walker-0"):
@@ -115,7 +104,7 @@ def test_published_weights_rebuild_the_worker_outputs_and_a_restart_resumes(tmp_
     for _ in range(10):
         svc.step()
     assert [e["iteration"] for e in svc.evals] == [5, 10] and svc.counts["published"] == 2
-    w = decode(svc._current_frame(), expect=Weights)
+    w = decode(svc.latest.get(), expect=Weights)
     assert w.version == 10 and w.model.arch == "spectral" and {"chol.factor", "chol.sigma"} <= set(w.tensors)
     fresh = build_spectral(w.model)
     load_weights(fresh, w)
