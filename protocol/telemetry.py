@@ -53,14 +53,28 @@ class Telemetry:
     def enabled(self) -> bool:
         return self._rec is not None
 
+    def _stamp(self, update: int | None) -> None:
+        if update is not None:
+            self._rec.set_time("update", sequence=int(update))
+        self._rec.set_time("wall", timestamp=time.time())
+
+    def image(self, name: str, rgb, update: int | None = None) -> None:
+        """Log an (h, w, 3) uint8 image under this process' entity path, drawn with sharp pixels."""
+        if self._rec is None:
+            return
+        try:
+            self._stamp(update)
+            self._rec.log(f"{self.entity}/{name}",
+                          self._rr.Image(rgb, color_model="RGB", magnification_filter="Nearest"))
+        except Exception:  # telemetry must never take a process down
+            self.failures += 1
+
     def scalars(self, values: dict[str, float], update: int | None = None) -> None:
         """Log named scalars under this process' entity path."""
         if self._rec is None:
             return
         try:
-            if update is not None:
-                self._rec.set_time("update", sequence=int(update))
-            self._rec.set_time("wall", timestamp=time.time())
+            self._stamp(update)
             for name, value in values.items():
                 value = float(value)
                 if math.isfinite(value):

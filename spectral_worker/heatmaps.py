@@ -155,14 +155,12 @@ def plot_eigenvectors(panels, indices, path, title: str | None = None) -> Path:
 
 def log_heatmaps(telemetry, label: str, room: Layout, exact: np.ndarray, learned: np.ndarray, indices,
                  entity: str = "heatmaps", update: int | None = None) -> int:
-    """Log exact and learned heatmaps as RGB images; returns how many were logged.
+    """Log exact and learned heatmaps as RGB images; returns how many were handed to telemetry.
 
-    Uses ``telemetry.image(name, rgb, update)`` when the telemetry object has
-    one, else its recording directly (with the same timelines as
-    ``Telemetry.scalars``). Like telemetry, it never raises: failures are
-    added to ``telemetry.failures``.
+    Through ``Telemetry.image``, on the same timelines as its scalars; like
+    all telemetry it never raises (failures are counted in ``telemetry.failures``).
     """
-    if not getattr(telemetry, "enabled", False):
+    if not telemetry.enabled:
         return 0
     logged = 0
     for j in indices:
@@ -171,21 +169,8 @@ def log_heatmaps(telemetry, label: str, room: Layout, exact: np.ndarray, learned
         for kind, values in (("exact", exact[:, j]), ("learned", learned[:, j])):
             name = f"{entity}/{label}/v{j + 1}/{kind}"
             rgb = render_rgb(to_grid(room, values), vmax)
-            try:
-                if hasattr(telemetry, "image"):
-                    telemetry.image(name, rgb, update=update)
-                else:
-                    import rerun as rr
-
-                    rec = telemetry._rec
-                    if update is not None:
-                        rec.set_time("update", sequence=int(update))
-                    rec.set_time("wall", timestamp=time.time())
-                    rec.log(f"{telemetry.entity}/{name}", rr.Image(rgb, color_model="RGB",
-                                                                   magnification_filter="Nearest"))
-                logged += 1
-            except Exception:
-                telemetry.failures = getattr(telemetry, "failures", 0) + 1
+            telemetry.image(name, rgb, update=update)  # never raises: failures are counted there
+            logged += 1
     return logged
 
 
