@@ -102,7 +102,8 @@ class ThesisStep:
     """The update above, over the parameters of one network.
 
     ``step`` takes three closures over the current batch: the quotient f(θ),
-    the whitened state outputs Y(θ) (for the constraint and d_g), so that the
+    the network's state outputs Ŷ(θ) (for d_g and, unless ``constraint_outputs``
+    gives a cheaper subset, the constraint), so that the
     same code runs on any sampler and any encoder.
     """
 
@@ -150,7 +151,8 @@ class ThesisStep:
         sgs = float(s.dot(gv(s) + metric * s))
         return s, sgs
 
-    def step(self, quotient: Callable[[], torch.Tensor], outputs: Callable[[], torch.Tensor]) -> dict:
+    def step(self, quotient: Callable[[], torch.Tensor], outputs: Callable[[], torch.Tensor],
+             constraint_outputs: Callable[[], torch.Tensor] | None = None) -> dict:
         cfg, flat = self.cfg, self.flat
         theta = flat.get()
         f0 = quotient()
@@ -160,7 +162,7 @@ class ThesisStep:
                 "max_change": self.max_change, "correction_rate": self.rate}
         if not torch.isfinite(g0).all() or float(g0.norm()) == 0.0:
             return self._after(info, f0)
-        s, sgs = self._direction(g0, outputs)
+        s, sgs = self._direction(g0, constraint_outputs or outputs)
         if not (sgs > 0 and torch.isfinite(s).all()):
             return self._after(info, f0)
         full = s * (2 * self.max_change / sgs) ** 0.5

@@ -38,6 +38,7 @@ class SpectralConfig:
     max_change: float = 1e-2  # δ on ‖A_θ − A_t‖²_F per step
     cg_iters: int = 10
     patience: int = 10
+    gn_subsample: int = 1  # Gauss-Newton products on every n-th state of the batch (cheaper CG)
     # adam: weighted = Σ (k−i+1) M_ii + beta ‖A − I‖²; quotient = Σ_j Tr(A_j⁻¹ M_j)
     objective: str = "weighted"
     beta: float = 1.0
@@ -52,7 +53,8 @@ class SpectralConfig:
             raise ValueError(f"objective must be weighted or quotient; got {self.objective!r}")
         bad = [n for n, ok in {"k": self.k >= 2, "alpha": 0 < self.alpha <= 1, "lr": self.lr > 0,
                                "state_batch": self.state_batch >= 2, "edge_batch": self.edge_batch >= 1,
-                               "max_change": self.max_change > 0, "cg_iters": self.cg_iters >= 1}.items() if not ok]
+                               "max_change": self.max_change > 0, "cg_iters": self.cg_iters >= 1,
+                               "gn_subsample": self.gn_subsample >= 1}.items() if not ok]
         if bad:
             raise ValueError(f"invalid spectral setting(s): {', '.join(f'{b}={getattr(self, b)!r}' for b in bad)}")
 
@@ -85,6 +87,7 @@ class ThesisMethod:
 
     def __init__(self, net, chol, cfg: SpectralConfig):
         self.net, self.chol, self.first = net, chol, True
+        self.gn_subsample = cfg.gn_subsample
         self.step = ThesisStep(list(net.parameters()), ThesisStepConfig(
             max_change=cfg.max_change, cg_iters=cfg.cg_iters, patience=cfg.patience))
 
@@ -101,7 +104,7 @@ class ThesisMethod:
         # orthonormal they drift to a covariance conditioned like 1e10, where float32
         # round-off is larger than the gains (measured on n=16). The layer then only
         # corrects what is left.
-        info = self.step.step(quotient, lambda: net(b.states))
+        info = self.step.step(quotient, lambda: net(b.states), lambda: net(b.states[::self.gn_subsample]))
         with torch.no_grad():
             m = edge_form(chol(net(b.u)), chol(net(b.v)), b.edges_per_state)
         return {**info, "loss": info.get("quotient_after", info["quotient"]), "rayleigh": m.diagonal().numpy()}

@@ -33,11 +33,12 @@ def test_thesis_update_recovers_the_path_eigenvectors_in_order():
     assert info["loss"] == pytest.approx(np.sum((k - np.arange(k)) * values[:k]), rel=0.02)
 
 
-def test_thesis_step_never_accepts_a_worse_quotient():
+@pytest.mark.parametrize("gn_subsample", [1, 2])
+def test_thesis_step_never_accepts_a_worse_quotient(gn_subsample):
     torch.set_num_threads(1)
     n, k = 8, 3
     trainer = SpectralTrainer("onehot", (n,), n, SpectralConfig(method="thesis", k=k, hidden=(16,), seed=2,
-                                                                max_change=10.0))
+                                                                max_change=10.0, gn_subsample=gn_subsample))
     for _ in range(40):
         info = trainer.step(FullPath(n))
         if info["accepted"]:
@@ -111,6 +112,8 @@ def test_config_rejects_unknown_methods_and_bad_rates():
         SpectralConfig(method="sgd")
     with pytest.raises(ValueError, match="alpha"):
         SpectralConfig(alpha=0.0)
+    with pytest.raises(ValueError, match="gn_subsample"):
+        SpectralConfig(gn_subsample=0)
 
 
 def test_batch_carries_edges_per_state():
