@@ -57,7 +57,8 @@ class SpectralNetStep:
         self.opt = torch.optim.Adam(net.parameters(), lr=lr)
 
     def __call__(self, b: Batch) -> dict:
-        self.chol.update(self.net(b.states).detach(), alpha=1.0)  # brutal: this batch's covariance
+        with torch.no_grad():  # the layer is frozen for the gradient step: no graph through it
+            self.chol.update(self.net(b.states), alpha=1.0)  # brutal: this batch's covariance
         m = edge_form(self.chol(self.net(b.u)), self.chol(self.net(b.v)), b.edges_per_state)
         loss = m.trace()
         _adam_step(self.opt, list(self.net.parameters()), loss)

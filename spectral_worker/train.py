@@ -93,7 +93,8 @@ class ThesisMethod:
 
     def __call__(self, b: Batch) -> dict:
         net, chol = self.net, self.chol
-        chol.update(net(b.states).detach(), alpha=1.0 if self.first else None)
+        with torch.no_grad():
+            chol.update(net(b.states), alpha=1.0 if self.first else None)
         self.first = False
 
         def quotient():
