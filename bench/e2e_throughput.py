@@ -57,7 +57,9 @@ def distributed(updates: int) -> dict:
            "EIGENHRL_TOTAL_UPDATES": str(updates + 1), "EIGENHRL_EVAL_EVERY": "1000000", "EIGENHRL_NUM_ENVS": "64",
            "EIGENHRL_CHUNK_STEPS": "32", "EIGENHRL_RERUN": "off", "EIGENHRL_EVAL_EPISODES": "16"}
     with tempfile.TemporaryDirectory() as tmp:
-        subprocess.run([sys.executable, "-m", "deploy", "up", "-f", str(ROOT / "deploy" / "process-compose.yaml")],
+        # the trajectory path only: the spectral worker would take CPU the in-process trainer does not pay for
+        subprocess.run([sys.executable, "-m", "deploy", "up", "-f", str(ROOT / "deploy" / "process-compose.yaml"),
+                        "router", "learner", "actor"],
                        cwd=tmp, env=env, check=True, timeout=1800, stdout=subprocess.DEVNULL)
         logs = Path(tmp) / "runs" / "e2e" / "logs"
         learner = _events(logs / "learner.log")

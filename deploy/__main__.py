@@ -1,4 +1,8 @@
-"""``python -m deploy up|check [-f FILE]``: run or check a process-compose file."""
+"""``python -m deploy up|check [-f FILE] [PROCESS ...]``: run or check a process-compose file.
+
+Named processes start with their dependencies and nothing else, as with
+``process-compose up PROCESS ...``; without names, every enabled process.
+"""
 
 from __future__ import annotations
 
@@ -21,6 +25,8 @@ DEFAULT_FILE = Path(__file__).resolve().parent / "process-compose.yaml"
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m deploy", description=__doc__.split("\n\n")[0].strip("`"))
     p.add_argument("command", choices=["up", "check"], help="up: run the file; check: validate it and exit")
+    p.add_argument("processes", nargs="*", metavar="PROCESS",
+                   help="start only these (and what they depend on); default: every enabled process")
     p.add_argument("-f", "--file", type=Path, default=DEFAULT_FILE, help="process-compose file")
     p.add_argument("--run-id", default=None, help="sets EIGENHRL_RUN_ID (default: run-<date>-<time>)")
     p.add_argument("--engine", choices=["auto", "builtin", "process-compose"], default="auto",
@@ -35,8 +41,13 @@ def main(argv: list[str] | None = None) -> int:
     except ComposeError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
+    try:
+        order = project.order(tuple(args.processes))
+    except ComposeError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
     if args.command == "check":
-        print(f"{args.file}: ok ({', '.join(project.order())})")
+        print(f"{args.file}: ok ({', '.join(order)})")
         return 0
     external = shutil.which("process-compose")
     if args.engine == "process-compose" and not external:
@@ -44,8 +55,8 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     if args.engine != "builtin" and external:
         print(f"running {args.file} with {external}", flush=True)
-        return subprocess.call([external, "-f", str(args.file), "up"], env=env)
-    runner = Runner(project, EventLog("deploy"), StopSignal(), env, tuple(args.follow))
+        return subprocess.call([external, "-f", str(args.file), "up", *args.processes], env=env)
+    runner = Runner(project, EventLog("deploy"), StopSignal(), env, tuple(args.follow), tuple(args.processes))
     code = runner.run()
     run_dir = Path("runs") / env["EIGENHRL_RUN_ID"]
     if run_dir.exists():

@@ -67,8 +67,12 @@ class Project:
     environment: dict[str, str]
     log_location: str | None = None
 
-    def order(self) -> list[str]:
-        """Enabled processes, dependencies first."""
+    def order(self, only: tuple[str, ...] = ()) -> list[str]:
+        """Enabled processes, dependencies first; with ``only``, those (enabled or not) and their dependencies."""
+        unknown = [n for n in only if n not in self.processes]
+        if unknown:
+            raise ComposeError(f"{self.path}: no process named {', '.join(map(repr, unknown))} "
+                               f"(it has {', '.join(self.processes)})")
         done: list[str] = []
         visiting: set[str] = set()
 
@@ -82,9 +86,8 @@ class Project:
                 visit(dep, chain + (name,))
             visiting.discard(name)
             done.append(name)
-        for name, proc in self.processes.items():
-            if not proc.disabled:
-                visit(name, ())
+        for name in only or [n for n, proc in self.processes.items() if not proc.disabled]:
+            visit(name, ())
         return done
 
 

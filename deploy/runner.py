@@ -70,14 +70,14 @@ class Instance:
 
 class Runner:
     def __init__(self, project: Project, log: EventLog, stop: StopSignal, base_env: dict[str, str] | None = None,
-                 follow: tuple[str, ...] = ()):
+                 follow: tuple[str, ...] = (), only: tuple[str, ...] = ()):
         self.project, self.log, self.stop = project, log, stop
         self.follow = set(follow)
         self.env = dict(os.environ if base_env is None else base_env)
         self.env.update(project.environment)
         # the venv's python first, so `python -m ...` commands find this installation
         self.env["PATH"] = os.pathsep.join([str(Path(sys.executable).parent), self.env.get("PATH", "")])
-        self.order = project.order()
+        self.order = project.order(only)
         self.instances: dict[str, list[Instance]] = {
             name: [Instance(project.processes[name], r, name if project.processes[name].replicas == 1 else f"{name}-{r}")
                    for r in range(project.processes[name].replicas)] for name in self.order}

@@ -31,6 +31,24 @@ def test_the_shipped_file_is_accepted():
     assert project.processes["router"].log_location == "runs/x/logs/router.log"
 
 
+def test_named_processes_start_with_their_dependencies_only():
+    project = load(ROOT / "deploy" / "process-compose.yaml", {"EIGENHRL_RUN_ID": "x"})
+    assert project.order(("actor",)) == ["router", "learner", "actor"]
+    assert project.order(("spectral", "learner")) == ["router", "spectral", "learner"]
+    assert project.order(("viewer",)) == ["viewer"]  # named, a disabled process starts
+    with pytest.raises(ComposeError, match="no process named 'actors'"):
+        project.order(("actors",))
+
+
+def test_check_names_a_missing_process():
+    out = subprocess.run([sys.executable, "-m", "deploy", "check", "learner", "nope"], cwd=ROOT,
+                         capture_output=True, text=True, timeout=60)
+    assert out.returncode == 2 and "no process named 'nope'" in out.stderr
+    out = subprocess.run([sys.executable, "-m", "deploy", "check", "learner"], cwd=ROOT,
+                         capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0 and "ok (router, learner)" in out.stdout
+
+
 @pytest.mark.parametrize("doc, message", [
     ({"processes": {"a": {"command": "true", "watch": []}}}, "processes.a: watch not supported"),
     ({"processes": {"a": {"command": "true"}}, "shell": {}}, "shell not supported"),
