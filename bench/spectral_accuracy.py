@@ -80,7 +80,7 @@ def main() -> None:
     p.add_argument("--seeds", type=int, default=3)
     p.add_argument("--iterations", type=int, default=None, help="override every room's iteration budget")
     p.add_argument("--batch", type=int, default=None, help="override every room's states and edges per batch")
-    p.add_argument("--hidden", type=int, nargs="+", default=[128, 128])
+    p.add_argument("--hidden", type=int, nargs="+", default=list(SpectralConfig.hidden))
     p.add_argument("--lr", type=float, default=1e-3, help="Adam's, for the baselines")
     p.add_argument("--gn-subsample", type=int, default=1, help="thesis method: Gauss-Newton products on every n-th state")
     p.add_argument("--threads", type=int, default=1)

@@ -207,7 +207,7 @@ def main(argv=None) -> int:
     p.add_argument("--obs", default="coords", choices=("coords", "onehot", "rgb"))
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--batch", type=int, default=512, help="state and edge batch")
-    p.add_argument("--hidden", default="128,128", help="hidden widths (tanh MLP)")
+    p.add_argument("--hidden", default="128,128,128", help="hidden widths (tanh MLP)")
     p.add_argument("--rerun", default="save", help="save (<out>/heatmaps.rrd) or off")
     p.add_argument("--log-every", type=int, default=0)
     p.add_argument("--threads", type=int, default=1)

@@ -29,7 +29,7 @@ def mlp(d_in: int, hidden: list[int], d_out: int) -> nn.Sequential:
 class SpectralNetwork(nn.Module):
     """k outputs, the first constant; ``obs`` is coords, onehot, rgb or vector (float features as given)."""
 
-    def __init__(self, obs: str, obs_shape, size: int, k: int, hidden=(128, 128), channels: int = 16):
+    def __init__(self, obs: str, obs_shape, size: int, k: int, hidden=(128, 128, 128), channels: int = 16):
         super().__init__()
         if k < 2:
             raise ValueError(f"k must be >= 2 (the constant plus at least one eigenfunction), got {k}")

@@ -32,7 +32,9 @@ class SpectralConfig:
     lr: float = 1e-3  # Adam's, for the baselines
     state_batch: int = 1024
     edge_batch: int = 1024
-    hidden: tuple[int, ...] = (128, 128)  # tanh MLP; what bench/spectral_accuracy.py measured
+    # tanh MLP. Depth, not width, is what the walls need: on n=16 coords (thesis method, 1500 iterations)
+    # 3×128 scored 0.998 where 2×128 stopped at 0.989 and 2×256 at 0.990
+    hidden: tuple[int, ...] = (128, 128, 128)
     seed: int = 0
     # thesis method (ThesisStepConfig)
     max_change: float = 1e-2  # δ on ‖A_θ − A_t‖²_F per step
