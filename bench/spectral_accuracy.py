@@ -52,7 +52,8 @@ def run_one(room_name: str, obs: str, method: str, seed: int, args) -> dict:
     spectrum = exact_spectrum(room)
     sampler = ExactSampler(room, obs)
     cfg = SpectralConfig(method=method, k=d, seed=seed, hidden=tuple(args.hidden), lr=args.lr,
-                         state_batch=batch, edge_batch=batch, gn_subsample=args.gn_subsample)
+                         state_batch=batch, edge_batch=batch, gn_subsample=args.gn_subsample,
+                         patience=args.patience, decay=args.decay)
     trainer = SpectralTrainer(obs, sampler.obs.shape[1:], room.size, cfg)
     iterations = args.iterations or iterations
     t0 = time.perf_counter()
@@ -83,6 +84,8 @@ def main() -> None:
     p.add_argument("--hidden", type=int, nargs="+", default=list(SpectralConfig.hidden))
     p.add_argument("--lr", type=float, default=1e-3, help="Adam's, for the baselines")
     p.add_argument("--gn-subsample", type=int, default=1, help="thesis method: Gauss-Newton products on every n-th state")
+    p.add_argument("--patience", type=int, default=SpectralConfig.patience, help="thesis method: window of the rate decay")
+    p.add_argument("--decay", type=float, default=SpectralConfig.decay, help="thesis method: rate factor per window without improvement")
     p.add_argument("--threads", type=int, default=1)
     p.add_argument("--name", default="spectral_accuracy", help="results file bench/results/<name>.json")
     args = p.parse_args()

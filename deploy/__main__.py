@@ -33,7 +33,7 @@ def main(argv: list[str] | None = None) -> int:
                    help="auto: process-compose when it is on the PATH, else this runner")
     p.add_argument("--follow", action="append", default=[], metavar="PROCESS",
                    help="also show this process' log on stdout, summarised (repeatable)")
-    args = p.parse_args(argv)
+    args = p.parse_intermixed_args(argv)  # names may follow -f FILE
     env = dict(os.environ)
     env["EIGENHRL_RUN_ID"] = args.run_id or env.get("EIGENHRL_RUN_ID") or time.strftime("run-%Y%m%d-%H%M%S")
     try:

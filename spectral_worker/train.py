@@ -40,6 +40,7 @@ class SpectralConfig:
     max_change: float = 1e-2  # δ on ‖A_θ − A_t‖²_F per step
     cg_iters: int = 10
     patience: int = 10
+    decay: float = 0.8  # of δ's ceiling and the correction rate after a window without improvement
     gn_subsample: int = 1  # Gauss-Newton products on every n-th state of the batch (cheaper CG)
     # adam: weighted = Σ (k−i+1) M_ii + beta ‖A − I‖²; quotient = Σ_j Tr(A_j⁻¹ M_j)
     objective: str = "weighted"
@@ -56,6 +57,7 @@ class SpectralConfig:
         bad = [n for n, ok in {"k": self.k >= 2, "alpha": 0 < self.alpha <= 1, "lr": self.lr > 0,
                                "state_batch": self.state_batch >= 2, "edge_batch": self.edge_batch >= 1,
                                "max_change": self.max_change > 0, "cg_iters": self.cg_iters >= 1,
+                               "patience": self.patience >= 1, "decay": 0 < self.decay <= 1,
                                "gn_subsample": self.gn_subsample >= 1}.items() if not ok]
         if bad:
             raise ValueError(f"invalid spectral setting(s): {', '.join(f'{b}={getattr(self, b)!r}' for b in bad)}")
@@ -91,7 +93,7 @@ class ThesisMethod:
         self.net, self.chol, self.first = net, chol, True
         self.gn_subsample = cfg.gn_subsample
         self.step = ThesisStep(list(net.parameters()), ThesisStepConfig(
-            max_change=cfg.max_change, cg_iters=cfg.cg_iters, patience=cfg.patience))
+            max_change=cfg.max_change, cg_iters=cfg.cg_iters, patience=cfg.patience, decay=cfg.decay))
 
     def __call__(self, b: Batch) -> dict:
         net, chol = self.net, self.chol

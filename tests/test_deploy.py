@@ -44,7 +44,7 @@ def test_check_names_a_missing_process():
     out = subprocess.run([sys.executable, "-m", "deploy", "check", "learner", "nope"], cwd=ROOT,
                          capture_output=True, text=True, timeout=60)
     assert out.returncode == 2 and "no process named 'nope'" in out.stderr
-    out = subprocess.run([sys.executable, "-m", "deploy", "check", "learner"], cwd=ROOT,
+    out = subprocess.run([sys.executable, "-m", "deploy", "check", "-f", "deploy/process-compose.yaml", "learner"], cwd=ROOT,
                          capture_output=True, text=True, timeout=60)
     assert out.returncode == 0 and "ok (router, learner)" in out.stdout
 

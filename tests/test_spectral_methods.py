@@ -114,6 +114,10 @@ def test_config_rejects_unknown_methods_and_bad_rates():
         SpectralConfig(alpha=0.0)
     with pytest.raises(ValueError, match="gn_subsample"):
         SpectralConfig(gn_subsample=0)
+    with pytest.raises(ValueError, match="decay=1.5"):
+        SpectralConfig(decay=1.5)
+    with pytest.raises(ValueError, match="patience=0"):
+        SpectralConfig(patience=0)
 
 
 def test_batch_carries_edges_per_state():
