@@ -4,6 +4,9 @@
 #   EIGENHRL_RUN_ID=myrun process-compose -f deploy/process-compose.yaml up
 #   python -m deploy up -f deploy/process-compose.yaml      # the bundled runner, no process-compose needed
 #
+# Readiness probes ask for up to 30 s (--wait) and run every 10 s: a probe is a Python start
+# (about 0.2 s of CPU), and probing every 2 s slowed the learner by up to a third on 2 cores.
+#
 # Processes take their settings from EIGENHRL_* environment variables (every flag
 # has one: EIGENHRL_SIZE, EIGENHRL_TOTAL_UPDATES, EIGENHRL_ZENOH_CONNECT, ...; see --help).
 version: "0.5"
@@ -19,12 +22,12 @@ processes:
     log_location: runs/${EIGENHRL_RUN_ID}/logs/router.log
     readiness_probe:
       exec:
-        command: python -m protocol.probe router --timeout 1
+        command: python -m protocol.probe router --timeout 1 --wait 30
       initial_delay_seconds: 1
-      period_seconds: 2
-      timeout_seconds: 10
+      period_seconds: 10
+      timeout_seconds: 40
       success_threshold: 1
-      failure_threshold: 20
+      failure_threshold: 3
     availability:
       restart: on_failure
       backoff_seconds: 2
@@ -45,12 +48,12 @@ processes:
         condition: process_healthy
     readiness_probe:
       exec:
-        command: python -m protocol.probe learner --timeout 1
+        command: python -m protocol.probe learner --timeout 1 --wait 30
       initial_delay_seconds: 2
-      period_seconds: 2
-      timeout_seconds: 10
+      period_seconds: 10
+      timeout_seconds: 40
       success_threshold: 1
-      failure_threshold: 30
+      failure_threshold: 3
     availability:
       restart: on_failure
       backoff_seconds: 3
@@ -85,12 +88,12 @@ processes:
         condition: process_healthy
     readiness_probe:
       exec:
-        command: python -m protocol.probe spectral --timeout 1
+        command: python -m protocol.probe spectral --timeout 1 --wait 30
       initial_delay_seconds: 2
-      period_seconds: 2
-      timeout_seconds: 10
+      period_seconds: 10
+      timeout_seconds: 40
       success_threshold: 1
-      failure_threshold: 30
+      failure_threshold: 3
     availability:
       restart: on_failure
       backoff_seconds: 3

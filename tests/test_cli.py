@@ -16,7 +16,7 @@ pytestmark = pytest.mark.timeout(120)
     ("learner", ["--batch-steps", "--max-lag", "--total-updates", "--connect", "--rerun", "EIGENHRL_"]),
     ("learner.local", ["--algo", "--options", "--mi-weight"]),
     ("protocol.router", ["--listen", "--connect", "--run-id", "--allow-remote"]),
-    ("protocol.probe", ["name", "--timeout"]),
+    ("protocol.probe", ["name", "--timeout", "--wait"]),
     ("spectral_worker", ["--method", "--max-states", "--eval-every", "--connect", "--rerun", "EIGENHRL_"]),
     ("spectral_worker.cluster", ["--iterations", "--neighbors", "--methods"]),
     ("spectral_worker.heatmaps", ["--size", "--iterations", "--out"]),

@@ -85,3 +85,21 @@ def test_router_reports_a_taken_port(router):
         assert other.popen.wait(10) == 1 and record["error"]
     finally:
         other.kill()
+
+
+def test_probe_waits_for_a_router_that_starts_later(port):
+    """--wait: the probe keeps asking until the router answers, and gives up with exit 2 when none does."""
+    args = ["-m", "protocol.probe", "router", "--connect", f"tcp/127.0.0.1:{port}", "--run-id", "test",
+            "--timeout", "1"]
+    from tests.conftest import run_python
+
+    none = run_python(*args, "--wait", "1", timeout=30)
+    assert none.returncode == 2 and "probe:" in none.stderr
+    probe = Proc(*args, "--wait", "40")
+    time.sleep(1.0)  # the probe is retrying now
+    router = Proc("-m", "protocol.router", "--listen", f"tcp/127.0.0.1:{port}", "--run-id", "test", "--rerun", "off")
+    try:
+        assert probe.popen.wait(timeout=60) == 0
+    finally:
+        probe.kill()
+        router.kill()
