@@ -8,7 +8,10 @@ machine, in one run: ``--rounds`` alternating pairs of runs, compared by their
 medians, since this machine drifts. The first update of each run is a
 warm-up and not counted.
 The distributed time is split into acting and publishing (actors), waiting,
-decoding and updating (learner).
+decoding and updating (learner). The deploy file's spectral worker is left
+out (``deploy up router learner actor``): it learns from the edges, which
+the in-process trainer does not. The learner broadcasts each new policy
+before it fits the values, so the actors' collection overlaps that fit.
 
     python bench/e2e_throughput.py [--updates 30] [--rounds 3]
 """
@@ -96,7 +99,8 @@ def main() -> None:
     local = _median_run(locals_)
     dist = _median_run(dists)
     figures = {**{f"inprocess_{k}": v for k, v in local.items()}, **{f"distributed_{k}": v for k, v in dist.items()},
-               "distributed_over_inprocess": dist["steps_per_s"] / local["steps_per_s"]}
+               "distributed_over_inprocess": dist["steps_per_s"] / local["steps_per_s"],
+               **{f"round{i + 1}_ratio": d["steps_per_s"] / l["steps_per_s"] for i, (l, d) in enumerate(zip(locals_, dists))}}
     rows = [["in-process", local["steps_per_s"], local["wall_s"], f"acting {local['acting_s']:.1f}s, "
              f"updating {local['updating_s']:.1f}s"],
             ["distributed", dist["steps_per_s"], dist["wall_s"],

@@ -244,16 +244,22 @@ class LearnerService:
         return ev
 
     def train(self) -> None:
-        from .trhpo import join_parts, update_batch
+        from .trhpo import fit_values, join_parts, policy_update
 
         pending, self.pending, self.pending_steps = self.pending, [], 0
         chunks = [c for c, _ in pending]
         versions = sorted({c.policy_version for c in chunks})
         t0 = time.perf_counter()
-        stats = update_batch(self.trainer.model, self.trainer.value_optimiser, join_parts([p for _, p in pending]),
-                             self.cfg, self.trainer.generator)
-        self.timers["updating_s"] += time.perf_counter() - t0
+        batch = join_parts([p for _, p in pending])
+        stats = policy_update(self.trainer.model, batch, self.cfg)
         self.trainer.updates += 1
+        # The actors act on the policy alone, so they collect the next batch while the values
+        # are fitted here (the same computation as the in-process update, in the same order).
+        # The frame carries the value heads as they were before this fit; nothing reads them.
+        self.broadcast()
+        stats["value_loss"] = fit_values(self.trainer.model, self.trainer.value_optimiser, batch, self.cfg,
+                                         self.trainer.generator)
+        self.timers["updating_s"] += time.perf_counter() - t0
         steps = sum(c.num_steps for c in chunks)
         self.trainer.env_steps += steps
         self.counts["trained"] += len(chunks)
@@ -280,7 +286,6 @@ class LearnerService:
         self.log("update", version=self.version, chunks=len(chunks), steps=steps, versions_used=versions,
                  env_steps=self.trainer.env_steps, **{k: round(v, 5) for k, v in figures.items()
                                                     if isinstance(v, float) and np.isfinite(v)})
-        self.broadcast()
         if self.version % self.args.checkpoint_every == 0 or self.done:
             self.save()
         if self.done:

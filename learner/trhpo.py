@@ -198,6 +198,17 @@ def update(model, value_optimiser, rollouts, cfg: TrainConfig, generator: torch.
 
 def update_batch(model, value_optimiser, batch: Batch, cfg: TrainConfig, generator: torch.Generator) -> dict:
     """The trust-region steps and the value fit on a prepared batch."""
+    stats = policy_update(model, batch, cfg)
+    stats["value_loss"] = fit_values(model, value_optimiser, batch, cfg, generator)
+    return stats
+
+
+def policy_update(model, batch: Batch, cfg: TrainConfig) -> dict:
+    """The trust-region steps of the gate and of each option, and their diagnostics; the values stay.
+
+    The acting policy is final once this returns, so a distributed learner
+    can broadcast it and fit the values while the actors collect.
+    """
     tr = TrustRegionConfig(cfg.max_kl, cfg.damping, cfg.cg_iters, 0.5, cfg.max_backtracks, cfg.damped_step)
     with torch.no_grad():
         gate_old = model.gate_logp(batch.x)
@@ -210,7 +221,6 @@ def update_batch(model, value_optimiser, batch: Batch, cfg: TrainConfig, generat
         gate_now = model.gate_logp(batch.x)
     for o in range(model.k):
         stats.update(option_step(model, o, batch, gate_now, opt_old, taken, cfg, tr))
-    stats["value_loss"] = fit_values(model, value_optimiser, batch, cfg, generator)
     stats.update(diagnostics(model, batch, gate_old, opt_old))
     return stats
 
