@@ -8,7 +8,7 @@ default TRHPO network; latency runs from just before encoding on the learner's
 side to the moment the receiving side has decoded and loaded them into its
 model (one process, two sessions, one clock).
 
-    python bench/transport.py [--chunks 300] [--broadcasts 200]
+    python bench/transport.py [--chunks 300] [--broadcasts 200] [--rounds 3]
 """
 
 from __future__ import annotations
@@ -73,14 +73,22 @@ def stream(pub_session, sub_session, key: str, frames: list[bytes], decode_each:
     return elapsed
 
 
-def chunk_throughput(a, b, n: int) -> dict:
+def chunk_throughput(a, b, n: int, rounds: int) -> dict:
+    """Alternating raw and ours ``rounds`` times (this machine drifts); the round with the median ratio."""
     chunk = make_chunk()
+    runs = sorted((_chunk_round(a, b, chunk, n, r) for r in range(rounds)), key=lambda r: r["ours_over_raw"])
+    best = runs[len(runs) // 2]
+    best.update({f"round{i + 1}_ours_over_raw": r["ours_over_raw"] for i, r in enumerate(runs)})
+    return best
+
+
+def _chunk_round(a, b, chunk, n: int, r: int) -> dict:
     frame = encode(chunk)
-    raw_s = stream(a, b, "bench/raw", [frame] * n, decode_each=False)
+    raw_s = stream(a, b, f"bench/raw{r}", [frame] * n, decode_each=False)
     # ours: encode every chunk on the sending side, decode every one on arrival
     got: queue.Queue = queue.Queue()
-    sub = b.declare_subscriber("bench/ours", lambda s: got.put(s.payload.to_bytes()))
-    pub = a.declare_publisher("bench/ours", **QOS)
+    sub = b.declare_subscriber(f"bench/ours{r}", lambda s: got.put(s.payload.to_bytes()))
+    pub = a.declare_publisher(f"bench/ours{r}", **QOS)
     time.sleep(0.5)
     start = time.perf_counter()
 
@@ -127,6 +135,7 @@ def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--chunks", type=int, default=300)
     p.add_argument("--broadcasts", type=int, default=200)
+    p.add_argument("--rounds", type=int, default=3, help="alternating raw/ours chunk rounds; the median is reported")
     args = p.parse_args()
     port = free_port()
     router = subprocess.Popen([sys.executable, "-m", "protocol.router", "--listen", f"tcp/127.0.0.1:{port}"],
@@ -136,7 +145,7 @@ def main() -> None:
         settings = ZenohSettings(connect=(f"tcp/127.0.0.1:{port}",))
         a, b = settings.open(), settings.open()
         try:
-            tp = chunk_throughput(a, b, args.chunks)
+            tp = chunk_throughput(a, b, args.chunks, args.rounds)
             lat = broadcast_latency(a, b, args.broadcasts)
         finally:
             a.close()
@@ -149,7 +158,9 @@ def main() -> None:
             ["chunks: encode+put+decode", tp["ours_MBps"], tp["ours_chunks_per_s"], f"{tp['ours_over_raw']:.2f} of raw"],
             ["weights: publish -> applied", "", "", f"median {lat['latency_median_ms']:.2f} ms, "
              f"p99 {lat['latency_p99_ms']:.2f} ms ({lat['weights_bytes']:,} bytes)"]]
-    print(f"chunk frame {tp['chunk_bytes']:,} bytes, {args.chunks} chunks; {args.broadcasts} weight broadcasts")
+    print(f"chunk frame {tp['chunk_bytes']:,} bytes, {args.chunks} chunks; {args.broadcasts} weight broadcasts; "
+          f"chunk round with the median ratio of {args.rounds}: "
+          + ", ".join(f"{tp[f'round{i + 1}_ours_over_raw']:.2f}" for i in range(args.rounds)))
     write("transport", figures, [target("ours_over_raw", ">=", 0.5), target("latency_p99_ms", "<", 50)], rows,
           ["path", "MB/s", "chunks/s", "note"])
 
