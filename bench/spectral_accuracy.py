@@ -79,6 +79,7 @@ def main() -> None:
     p.add_argument("--obs", default="coords,rgb", help="comma list of coords, rgb")
     p.add_argument("--methods", default=",".join(METHODS))
     p.add_argument("--seeds", type=int, default=3)
+    p.add_argument("--first-seed", type=int, default=0, help="seeds first-seed .. first-seed + seeds - 1")
     p.add_argument("--iterations", type=int, default=None, help="override every room's iteration budget")
     p.add_argument("--batch", type=int, default=None, help="override every room's states and edges per batch")
     p.add_argument("--hidden", type=int, nargs="+", default=list(SpectralConfig.hidden))
@@ -94,7 +95,7 @@ def main() -> None:
     for room_name in args.rooms.split(","):
         for obs in ([OBS_OVERRIDE[room_name]] if room_name in OBS_OVERRIDE else args.obs.split(",")):
             for method in args.methods.split(","):
-                runs = [run_one(room_name, obs, method, seed, args) for seed in range(args.seeds)]
+                runs = [run_one(room_name, obs, method, seed, args) for seed in range(args.first_seed, args.first_seed + args.seeds)]
                 key = f"{room_name}.{obs}.{method}"
                 mean = {m: statistics.fmean(r[m] for r in runs) for m in
                         ("mean_score", "whitened", "subspace", "orthonormality_error", "eigenvalue_error", "wall_s")}
