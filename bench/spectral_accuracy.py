@@ -35,8 +35,14 @@ from spectral_worker.train import ExactSampler, SpectralConfig, SpectralTrainer 
 ROOMS = {
     "n16": ("thesis", 16, 8, 1500, 1024, 0.99),
     "n36": ("thesis", 36, 8, 1500, 4096, 0.97),
-    "classic": ("classic", None, 50, 1000, 2048, 0.90),
+    "classic": ("classic", None, 50, 2000, 2048, 0.90),
 }
+# Per-room defaults of the thesis method's rate decay (--decay overrides). With d=50 the
+# span is found early (subspace 0.99 by iteration 300) and what remains is rotating the
+# columns inside it, which is slow; at decay 0.8 the rates had fallen to 1e-3 of the
+# start by iteration 500 and the score froze at 0.77 (the Rayleigh-Ritz rotation of the
+# same span scores 0.9998). Measured at 2000 iterations: decay 0.95 0.853, 0.97 0.869.
+ROOM_DECAY = {"classic": 0.97}
 # The classic room is scored with onehot inputs whatever --obs says: from two
 # coordinates a freshly initialised MLP spans only a handful of independent
 # functions (the raw covariance has rank about 3 at k=50), so 50 columns start
@@ -53,7 +59,7 @@ def run_one(room_name: str, obs: str, method: str, seed: int, args) -> dict:
     sampler = ExactSampler(room, obs)
     cfg = SpectralConfig(method=method, k=d, seed=seed, hidden=tuple(args.hidden), lr=args.lr,
                          state_batch=batch, edge_batch=batch, gn_subsample=args.gn_subsample,
-                         patience=args.patience, decay=args.decay)
+                         patience=args.patience, decay=args.decay or ROOM_DECAY.get(room_name, SpectralConfig.decay))
     trainer = SpectralTrainer(obs, sampler.obs.shape[1:], room.size, cfg)
     iterations = args.iterations or iterations
     t0 = time.perf_counter()
@@ -86,7 +92,9 @@ def main() -> None:
     p.add_argument("--lr", type=float, default=1e-3, help="Adam's, for the baselines")
     p.add_argument("--gn-subsample", type=int, default=1, help="thesis method: Gauss-Newton products on every n-th state")
     p.add_argument("--patience", type=int, default=SpectralConfig.patience, help="thesis method: window of the rate decay")
-    p.add_argument("--decay", type=float, default=SpectralConfig.decay, help="thesis method: rate factor per window without improvement")
+    p.add_argument("--decay", type=float, default=None,
+                   help=f"thesis method: rate factor per window without improvement (default {SpectralConfig.decay}, "
+                        + ", ".join(f"{r} {d}" for r, d in ROOM_DECAY.items()) + ")")
     p.add_argument("--threads", type=int, default=1)
     p.add_argument("--name", default="spectral_accuracy", help="results file bench/results/<name>.json")
     args = p.parse_args()
