@@ -12,7 +12,7 @@ as ``greedy_*``. Runs:
     trhpo-rgb-s0                  rgb observations (learning from the screen)
     trpo-n36-s0, trhpo-n36-s0     n=36 stochastic, --n36-steps (30M)
 
-    python bench/learning.py [--seeds 3] [--only trpo-s0,trhpo-s0] [--workers 2]
+    python bench/learning.py [--seeds 3] [--only trpo-s0,trhpo-s0] [--workers 2] [--extra=--gamma --extra=0.95]
 """
 
 from __future__ import annotations
@@ -31,7 +31,7 @@ from learner.curves import plot_curves  # noqa: E402
 
 
 def runs(args) -> dict[str, list[str]]:
-    base = ["--mode", "stochastic", "--threads", "1", "--eval-every", "10", "--eval-greedy"]
+    base = ["--mode", "stochastic", "--threads", "1", "--eval-every", "10", "--eval-greedy", *(args.extra or [])]
     n16 = base + ["--size", "16", "--obs", "onehot", "--total-steps", str(args.total_steps)]
     n36 = base + ["--size", "36", "--obs", "onehot", "--total-steps", str(args.n36_steps)]
     out = {}
@@ -86,6 +86,8 @@ def main() -> None:
     p.add_argument("--only", default=None, help="comma-separated run names")
     p.add_argument("--workers", type=int, default=2)
     p.add_argument("--reuse", action="store_true", help="reuse finished runs found under bench/results/learning")
+    p.add_argument("--extra", action="append", default=None, metavar="ARG",
+                   help="one more learner.local argument for every run, repeatable: --extra=--gamma --extra=0.95")
     args = p.parse_args()
     plan = runs(args)
     if args.only:
