@@ -52,7 +52,7 @@ def _events(path: Path) -> list[dict]:
     return [json.loads(l) for l in path.read_text().splitlines() if l.startswith("{")]
 
 
-def distributed(updates: int, file: Path = ROOT / "deploy" / "process-compose.yaml") -> dict:
+def distributed(updates: int) -> dict:
     port = free_port()
     env = {**os.environ, "EIGENHRL_RUN_ID": "e2e", "EIGENHRL_ZENOH_CONNECT": f"tcp/127.0.0.1:{port}",
            "EIGENHRL_ZENOH_LISTEN": f"tcp/127.0.0.1:{port}", "EIGENHRL_SIZE": "16", "EIGENHRL_MODE": "stochastic",
@@ -61,7 +61,7 @@ def distributed(updates: int, file: Path = ROOT / "deploy" / "process-compose.ya
            "EIGENHRL_CHUNK_STEPS": "32", "EIGENHRL_RERUN": "off", "EIGENHRL_EVAL_EPISODES": "16"}
     with tempfile.TemporaryDirectory() as tmp:
         # the trajectory path only: the spectral worker would take CPU the in-process trainer does not pay for
-        subprocess.run([sys.executable, "-m", "deploy", "up", "-f", str(file),
+        subprocess.run([sys.executable, "-m", "deploy", "up", "-f", str(ROOT / "deploy" / "process-compose.yaml"),
                         "router", "learner", "actor"],
                        cwd=tmp, env=env, check=True, timeout=1800, stdout=subprocess.DEVNULL)
         logs = Path(tmp) / "runs" / "e2e" / "logs"

@@ -76,10 +76,10 @@ def stream(pub_session, sub_session, key: str, frames: list[bytes], decode_each:
 def chunk_throughput(a, b, n: int, rounds: int) -> dict:
     """Alternating raw and ours ``rounds`` times (this machine drifts); the round with the median ratio."""
     chunk = make_chunk()
-    runs = sorted((_chunk_round(a, b, chunk, n, r) for r in range(rounds)), key=lambda r: r["ours_over_raw"])
-    best = runs[len(runs) // 2]
-    best.update({f"round{i + 1}_ours_over_raw": r["ours_over_raw"] for i, r in enumerate(runs)})
-    return best
+    runs = [_chunk_round(a, b, chunk, n, r) for r in range(rounds)]
+    median = dict(sorted(runs, key=lambda r: r["ours_over_raw"])[len(runs) // 2])
+    median.update({f"round{i + 1}_ours_over_raw": r["ours_over_raw"] for i, r in enumerate(runs)})  # in run order
+    return median
 
 
 def _chunk_round(a, b, chunk, n: int, r: int) -> dict:

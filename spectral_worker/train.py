@@ -32,8 +32,9 @@ class SpectralConfig:
     lr: float = 1e-3  # Adam's, for the baselines
     state_batch: int = 1024
     edge_batch: int = 1024
-    # tanh MLP. Depth, not width, is what the walls need: on n=16 coords (thesis method, 1500 iterations)
-    # 3×128 scored 0.998 where 2×128 stopped at 0.989 and 2×256 at 0.990
+    # tanh MLP. Depth, not width, is what the walls need: on n=16 coords (thesis method, seed 0)
+    # 3×128 scored 0.998 at 1500 iterations where 2×128 stopped at 0.989; at iteration 900,
+    # 3×128 had 0.998 and 2×256 0.990
     hidden: tuple[int, ...] = (128, 128, 128)
     seed: int = 0
     # thesis method (ThesisStepConfig)
