@@ -59,7 +59,7 @@ def run_one(room_name: str, obs: str, method: str, seed: int, args) -> dict:
     sampler = ExactSampler(room, obs)
     cfg = SpectralConfig(method=method, k=d, seed=seed, hidden=tuple(args.hidden), lr=args.lr,
                          state_batch=batch, edge_batch=batch, gn_subsample=args.gn_subsample,
-                         patience=args.patience, decay=args.decay or ROOM_DECAY.get(room_name, SpectralConfig.decay))
+                         patience=args.patience, decay_test=args.decay_test, decay=args.decay or ROOM_DECAY.get(room_name, SpectralConfig.decay))
     trainer = SpectralTrainer(obs, sampler.obs.shape[1:], room.size, cfg)
     iterations = args.iterations or iterations
     t0 = time.perf_counter()
@@ -95,6 +95,8 @@ def main() -> None:
     p.add_argument("--decay", type=float, default=None,
                    help=f"thesis method: rate factor per window without improvement (default {SpectralConfig.decay}, "
                         + ", ".join(f"{r} {d}" for r, d in ROOM_DECAY.items()) + ")")
+    p.add_argument("--decay-test", choices=("window", "reference"), default=SpectralConfig.decay_test,
+                   help="thesis method: what decides a window without improvement (window means, or a fixed batch)")
     p.add_argument("--threads", type=int, default=1)
     p.add_argument("--name", default="spectral_accuracy", help="results file bench/results/<name>.json")
     args = p.parse_args()

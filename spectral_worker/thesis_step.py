@@ -117,6 +117,7 @@ class ThesisStep:
         self.window: list[float] = []
         self.sq: torch.Tensor | None = None  # running mean of g₀², the diagonal metric
         self.mom: torch.Tensor | None = None
+        self._reference: Callable[[], float] | None = None
 
     def _gn_product(self, outputs: Callable[[], torch.Tensor]) -> Callable[[torch.Tensor], torch.Tensor]:
         """v ↦ G v with G the Hessian of ‖A_θ − A_t‖²_F at θ_t (Gauss-Newton: the residual is 0 there)."""
@@ -152,7 +153,11 @@ class ThesisStep:
         return s, sgs
 
     def step(self, quotient: Callable[[], torch.Tensor], outputs: Callable[[], torch.Tensor],
-             constraint_outputs: Callable[[], torch.Tensor] | None = None) -> dict:
+             constraint_outputs: Callable[[], torch.Tensor] | None = None,
+             reference: Callable[[], float] | None = None) -> dict:
+        """``reference``: the quotient on a fixed batch; when given, step 6 compares it
+        (one value per window, free of batch noise) instead of the window's mean."""
+        self._reference = reference
         cfg, flat = self.cfg, self.flat
         theta = flat.get()
         f0 = quotient()
@@ -217,12 +222,16 @@ class ThesisStep:
         """Step 6: lower the rates when a window of ``patience`` iterations has not improved.
 
         Batches are noisy, so a window's mean quotient is compared with the best
-        window mean so far, not single values.
+        window mean so far, not single values; or, with a ``reference`` batch,
+        the quotient on that fixed batch at the window's end.
         """
         cfg = self.cfg
         self.window.append(value)
         if len(self.window) >= cfg.patience:
-            mean = sum(self.window) / len(self.window)
+            with torch.no_grad():
+                mean = (float(self._reference()) if self._reference is not None
+                        else sum(self.window) / len(self.window))
+            info["decay_test"] = mean
             self.window = []
             if mean < self.best:
                 self.best = mean

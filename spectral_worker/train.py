@@ -42,6 +42,9 @@ class SpectralConfig:
     cg_iters: int = 10
     patience: int = 10
     decay: float = 0.8  # of δ's ceiling and the correction rate after a window without improvement
+    # step 6's test: "window" compares window means of the batch quotients; "reference" the
+    # quotient on one fixed batch (the first), which batch noise cannot fake or hide
+    decay_test: str = "window"
     gn_subsample: int = 1  # Gauss-Newton products on every n-th state of the batch (cheaper CG)
     # adam: weighted = Σ (k−i+1) M_ii + beta ‖A − I‖²; quotient = Σ_j Tr(A_j⁻¹ M_j)
     objective: str = "weighted"
@@ -53,6 +56,8 @@ class SpectralConfig:
     def __post_init__(self) -> None:
         if self.method not in METHODS:
             raise ValueError(f"method must be one of {', '.join(METHODS)}; got {self.method!r}")
+        if self.decay_test not in ("window", "reference"):
+            raise ValueError(f"decay_test must be window or reference; got {self.decay_test!r}")
         if self.objective not in ("weighted", "quotient"):
             raise ValueError(f"objective must be weighted or quotient; got {self.objective!r}")
         bad = [n for n, ok in {"k": self.k >= 2, "alpha": 0 < self.alpha <= 1, "lr": self.lr > 0,
@@ -93,6 +98,8 @@ class ThesisMethod:
     def __init__(self, net, chol, cfg: SpectralConfig):
         self.net, self.chol, self.first = net, chol, True
         self.gn_subsample = cfg.gn_subsample
+        self.use_reference = cfg.decay_test == "reference"
+        self.reference: Batch | None = None
         self.step = ThesisStep(list(net.parameters()), ThesisStepConfig(
             max_change=cfg.max_change, cg_iters=cfg.cg_iters, patience=cfg.patience, decay=cfg.decay))
 
@@ -101,8 +108,10 @@ class ThesisMethod:
         with torch.no_grad():
             chol.update(net(b.states), alpha=1.0 if self.first else None)
         self.first = False
+        if self.use_reference and self.reference is None:
+            self.reference = b
 
-        def quotient():
+        def quotient(b=b):
             return sequential_quotient(chol(net(b.states)), chol(net(b.u)), chol(net(b.v)), b.edges_per_state)[0]
 
         # The constraint and the Grassmann distance act on the network's own outputs Ŷ:
@@ -110,7 +119,8 @@ class ThesisMethod:
         # orthonormal they drift to a covariance conditioned like 1e10, where float32
         # round-off is larger than the gains (measured on n=16). The layer then only
         # corrects what is left.
-        info = self.step.step(quotient, lambda: net(b.states), lambda: net(b.states[::self.gn_subsample]))
+        reference = (lambda: quotient(self.reference)) if self.use_reference else None
+        info = self.step.step(quotient, lambda: net(b.states), lambda: net(b.states[::self.gn_subsample]), reference)
         with torch.no_grad():
             m = edge_form(chol(net(b.u)), chol(net(b.v)), b.edges_per_state)
         return {**info, "loss": info.get("quotient_after", info["quotient"]), "rayleigh": m.diagonal().numpy()}

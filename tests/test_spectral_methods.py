@@ -123,3 +123,37 @@ def test_config_rejects_unknown_methods_and_bad_rates():
 def test_batch_carries_edges_per_state():
     b = Batch(torch.zeros(2, 1), torch.zeros(1, 1), torch.zeros(1, 1), 1.5)
     assert b.edges_per_state == 1.5
+
+
+@pytest.mark.parametrize("test", ["window", "reference"])
+def test_rates_decay_when_the_chosen_improvement_test_fails(test):
+    """Step 6 with a window of 2: improving batch quotients but a reference quotient
+    that stops improving lower the rates only under the reference test."""
+    net = torch.nn.Linear(4, 3)
+    step = ThesisStep(list(net.parameters()))
+    step.cfg.patience, step.cfg.decay = 2, 0.5
+    reference = iter([1.0, 1.0, 1.0])
+    ceiling, rate = step.ceiling, step.rate
+    for value in [5.0, 5.0, 4.0, 4.0, 3.0, 3.0]:  # window means 5, 4, 3: improving
+        step._reference = (lambda: next(reference)) if test == "reference" else None
+        info = step._after({}, value)
+    assert "decay_test" in info
+    if test == "window":
+        assert (step.ceiling, step.rate) == (ceiling, rate)
+    else:  # the reference never beat its first value: two failed windows
+        assert step.ceiling == pytest.approx(ceiling * 0.25) and step.rate == pytest.approx(rate * 0.25)
+
+
+def test_thesis_method_keeps_its_first_batch_as_the_reference():
+    torch.set_num_threads(1)
+    n = 8
+    trainer = SpectralTrainer("onehot", (n,), n, SpectralConfig(method="thesis", k=3, hidden=(16,), seed=2,
+                                                                decay_test="reference", patience=2))
+    infos = [trainer.step(FullPath(n))]
+    first = trainer.method.reference
+    assert first is not None
+    infos += [trainer.step(FullPath(n)) for _ in range(3)]
+    assert trainer.method.reference is first  # later batches do not replace it
+    assert "decay_test" in infos[1] and "decay_test" in infos[3]
+    with pytest.raises(ValueError, match="decay_test"):
+        SpectralConfig(decay_test="noisy")
