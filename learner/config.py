@@ -42,6 +42,7 @@ class TrainConfig:
     value_minibatch: int = 2048
     hidden: tuple[int, ...] = (64, 64)
     channels: int = 16
+    encoder: str | None = None  # mlp or cnn; None: mlp for coords and onehot, cnn for rgb
     # run
     num_envs: int = 64
     batch_steps: int = 4096  # env steps per update (num_envs × rollout length)
@@ -59,6 +60,10 @@ class TrainConfig:
             raise ValueError(f"mi_over must be state_action or state; got {self.mi_over!r}")
         if self.kl_bound not in KL_BOUNDS:
             raise ValueError(f"kl_bound must be one of {', '.join(KL_BOUNDS)}; got {self.kl_bound!r}")
+        if self.encoder is not None:
+            from protocol.models import check_encoder  # here: the config itself needs no torch
+
+            check_encoder(self.obs, self.encoder)
         if self.algo == "trpo":
             self.options = 1
         checks = {

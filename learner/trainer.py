@@ -41,7 +41,7 @@ class Trainer:
         torch.manual_seed(cfg.seed)
         self.env = FourRoomsVectorEnv(num_envs=cfg.num_envs, **self.env_options)
         spec = policy_spec(cfg.obs, self.env.single_observation_space.shape, self.env.room.size, cfg.options,
-                           cfg.hidden, cfg.channels)
+                           cfg.hidden, cfg.channels, cfg.encoder)
         self.model = build_model(spec)
         self.value_optimiser = torch.optim.Adam(self.model.values.parameters(), lr=cfg.value_lr)
         self.actor = HierarchicalActor(self.env, self.model, cfg.option_duration, cfg.seed)

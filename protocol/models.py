@@ -14,9 +14,10 @@ Importing this module imports torch; ``import protocol`` alone does not.
 in ``spectral_worker.network``) together with its Cholesky output layer, whose
 factor is part of the published state: Y = [1, F_θ(x)] C⁻ᵀ.
 
-Encoders: an MLP over ``coords`` (scaled to [0, 1]) or flattened ``onehot``
-planes, a small CNN over ``rgb`` frames (grouped convolutions, one group per
-member). Hidden layers use tanh, as TRPO's reference networks do.
+Encoders (the spec's ``encoder``): an MLP over ``coords`` (scaled to [0, 1])
+or flattened ``onehot`` planes, a small CNN over ``rgb`` frames (grouped
+convolutions, one group per member), or the same CNN over the two ``onehot``
+planes (agent, goal) as a 2-channel image. Hidden layers use tanh, as TRPO's reference networks do.
 """
 
 from __future__ import annotations
@@ -32,10 +33,27 @@ from .messages import ModelSpec, Weights
 NUM_ACTIONS = 4
 
 
-def policy_spec(obs: str, obs_shape, size: int, options: int = 4, hidden=(64, 64), channels: int = 16) -> ModelSpec:
+ENCODERS = ("mlp", "cnn")
+
+
+def default_encoder(obs: str) -> str:
+    return "cnn" if obs == "rgb" else "mlp"
+
+
+def policy_spec(obs: str, obs_shape, size: int, options: int = 4, hidden=(64, 64), channels: int = 16,
+                encoder: str | None = None) -> ModelSpec:
+    """``encoder``: mlp (coords, onehot) or cnn (rgb, onehot); default by ``obs``."""
     return ModelSpec(arch="hierarchical", params={
         "obs": obs, "obs_shape": [int(d) for d in obs_shape], "size": int(size), "options": int(options),
-        "actions": NUM_ACTIONS, "hidden": [int(h) for h in hidden], "channels": int(channels)})
+        "actions": NUM_ACTIONS, "hidden": [int(h) for h in hidden], "channels": int(channels),
+        "encoder": encoder or default_encoder(obs)})
+
+
+def check_encoder(obs: str, encoder: str) -> None:
+    """ValueError unless ``encoder`` can read ``obs``: coords are not an image, rgb is not flattened."""
+    allowed = {"coords": ("mlp",), "onehot": ENCODERS, "rgb": ("cnn",)}.get(obs, ())
+    if encoder not in allowed:
+        raise ValueError(f"encoder {encoder!r} cannot read {obs!r} observations; use {' or '.join(allowed) or '-'}")
 
 
 def spectral_spec(obs: str, obs_shape, size: int, k: int, hidden=(256, 256, 256), channels: int = 16,
@@ -92,11 +110,13 @@ class EnsembleNet(nn.Module):
 
     def __init__(self, spec: dict, members: int, d_out: int, out_gain: float):
         super().__init__()
-        self.members, self.kind = members, spec["obs"]
+        self.members = members
+        self.conv = spec.get("encoder", default_encoder(spec["obs"])) == "cnn"
         hidden = list(spec["hidden"])
-        if self.kind == "rgb":
+        if self.conv:
             c, n = spec["channels"], spec["size"]
-            self.conv1 = nn.Conv2d(3 * members, c * members, 3, padding=1, groups=members)
+            planes = 3 if spec["obs"] == "rgb" else 2  # rgb channels, or onehot's agent and goal planes
+            self.conv1 = nn.Conv2d(planes * members, c * members, 3, padding=1, groups=members)
             self.conv2 = nn.Conv2d(c * members, c * members, 3, stride=2, padding=1, groups=members)
             d_in = c * math.ceil(n / 2) ** 2
         else:
@@ -107,8 +127,8 @@ class EnsembleNet(nn.Module):
 
     def _features(self, x: torch.Tensor, member: int | None) -> torch.Tensor:
         b = x.shape[0]
-        if self.kind != "rgb":
-            return x
+        if not self.conv:
+            return x.reshape(b, -1)
         m = self.members
         if member is None:
             h = torch.relu(self.conv1(x.repeat(1, m, 1, 1)))
@@ -129,7 +149,7 @@ class EnsembleNet(nn.Module):
     def member_parameters(self, member: int) -> list[tuple[nn.Parameter, int | slice]]:
         """(parameter, index) pairs such that ``parameter[index]`` is member ``member``'s part."""
         out: list[tuple[nn.Parameter, int | slice]] = []
-        if self.kind == "rgb":
+        if self.conv:
             for conv in (self.conv1, self.conv2):
                 c = conv.out_channels // self.members
                 sl = slice(member * c, (member + 1) * c)
@@ -152,6 +172,7 @@ class HierarchicalPolicy(nn.Module):
             raise ValueError(f"model spec is missing {', '.join(sorted(missing))}")
         if p["obs"] not in ("coords", "onehot", "rgb"):
             raise ValueError(f"model spec obs {p['obs']!r} must be coords, onehot or rgb")
+        check_encoder(p["obs"], p.get("encoder", default_encoder(p["obs"])))
         self.spec = spec
         self.k, self.obs_kind, self.size = int(p["options"]), p["obs"], int(p["size"])
         self.gate = EnsembleNet(p, 1, self.k, out_gain=0.01)
@@ -163,8 +184,8 @@ class HierarchicalPolicy(nn.Module):
         x = torch.as_tensor(np.asarray(obs))
         if self.obs_kind == "coords":
             return x.float() / (self.size - 1)
-        if self.obs_kind == "onehot":
-            return x.reshape(x.shape[0], -1).float()
+        if self.obs_kind == "onehot":  # (B, 2, n, n) planes: the MLP flattens them, the CNN reads them as images
+            return x.float()
         return x.permute(0, 3, 1, 2).float() / 255.0
 
     def gate_logp(self, x: torch.Tensor) -> torch.Tensor:

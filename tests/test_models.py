@@ -7,6 +7,8 @@ from protocol.models import build_model, load_weights, policy_spec, to_weights
 from learner.trust_region import assign, flat, slices_of
 
 SHAPES = {"coords": (4,), "onehot": (2, 16, 16), "rgb": (16, 16, 3)}
+# (obs, encoder): every pairing a spec may name; None is the obs' default
+KINDS = [("coords", None), ("onehot", None), ("onehot", "cnn"), ("rgb", None)]
 
 
 def _obs(kind, n=6, seed=0):
@@ -16,19 +18,19 @@ def _obs(kind, n=6, seed=0):
     return rng.integers(0, 2 if kind == "onehot" else 256, (n, *SHAPES[kind])).astype(np.uint8)
 
 
-@pytest.mark.parametrize("kind", list(SHAPES))
-def test_shapes_and_distributions(kind):
-    m = build_model(policy_spec(kind, SHAPES[kind], 16, options=3))
+@pytest.mark.parametrize("kind,encoder", KINDS)
+def test_shapes_and_distributions(kind, encoder):
+    m = build_model(policy_spec(kind, SHAPES[kind], 16, options=3, encoder=encoder))
     x = m.preprocess(_obs(kind))
     assert m.gate_logp(x).shape == (6, 3) and m.option_logp(x).shape == (6, 3, 4) and m.value(x).shape == (6, 4)
     assert torch.allclose(m.gate_logp(x).exp().sum(-1), torch.ones(6))
     assert torch.allclose(m.option_logp(x).exp().sum(-1), torch.ones(6, 3))
 
 
-@pytest.mark.parametrize("kind", list(SHAPES))
-def test_one_member_equals_its_column_of_the_ensemble(kind):
+@pytest.mark.parametrize("kind,encoder", KINDS)
+def test_one_member_equals_its_column_of_the_ensemble(kind, encoder):
     torch.manual_seed(0)
-    m = build_model(policy_spec(kind, SHAPES[kind], 16, options=3))
+    m = build_model(policy_spec(kind, SHAPES[kind], 16, options=3, encoder=encoder))
     with torch.no_grad():
         for p in m.parameters():
             p.add_(torch.randn_like(p) * 0.3)  # make the members differ
@@ -39,10 +41,10 @@ def test_one_member_equals_its_column_of_the_ensemble(kind):
     assert not torch.allclose(full[:, 0], full[:, 1])
 
 
-@pytest.mark.parametrize("kind", ["onehot", "rgb"])
-def test_member_parameters_move_only_that_option(kind):
+@pytest.mark.parametrize("kind,encoder", KINDS[1:])
+def test_member_parameters_move_only_that_option(kind, encoder):
     torch.manual_seed(1)
-    m = build_model(policy_spec(kind, SHAPES[kind], 16, options=3))
+    m = build_model(policy_spec(kind, SHAPES[kind], 16, options=3, encoder=encoder))
     x = m.preprocess(_obs(kind))
     before = m.option_logp(x).detach()
     slices = slices_of(m.options.member_parameters(1))
@@ -73,3 +75,12 @@ def test_weights_that_do_not_fit_are_refused():
     with pytest.raises(ValueError, match="arch"):
         from protocol import ModelSpec
         build_model(ModelSpec(arch="transformer", params={}))
+
+
+def test_onehot_cnn_reads_the_planes_as_an_image_and_bad_pairings_are_refused():
+    m = build_model(policy_spec("onehot", SHAPES["onehot"], 16, options=2, encoder="cnn"))
+    assert m.gate.conv1.in_channels == 2 and m.options.conv1.in_channels == 2 * 2
+    assert build_model(policy_spec("onehot", SHAPES["onehot"], 16)).gate.conv is False
+    for obs, enc in [("coords", "cnn"), ("rgb", "mlp"), ("onehot", "transformer")]:
+        with pytest.raises(ValueError, match="encoder"):
+            build_model(policy_spec(obs, SHAPES[obs], 16, encoder=enc))
