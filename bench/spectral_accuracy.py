@@ -56,7 +56,7 @@ def run_one(room_name: str, obs: str, method: str, seed: int, args) -> dict:
     batch = args.batch or batch
     room = make_layout(layout, size)
     spectrum = exact_spectrum(room)
-    sampler = ExactSampler(room, obs)
+    sampler = ExactSampler(room, obs, shuffled=args.sampling == "shuffled")
     cfg = SpectralConfig(method=method, k=d, seed=seed, hidden=tuple(args.hidden), lr=args.lr,
                          state_batch=batch, edge_batch=batch, gn_subsample=args.gn_subsample,
                          patience=args.patience, decay_test=args.decay_test, decay=args.decay or ROOM_DECAY.get(room_name, SpectralConfig.decay))
@@ -95,6 +95,8 @@ def main() -> None:
     p.add_argument("--decay", type=float, default=None,
                    help=f"thesis method: rate factor per window without improvement (default {SpectralConfig.decay}, "
                         + ", ".join(f"{r} {d}" for r, d in ROOM_DECAY.items()) + ")")
+    p.add_argument("--sampling", choices=("iid", "shuffled"), default="iid",
+                   help="independent uniform draws, or shuffled passes over the room's states and edges")
     p.add_argument("--decay-test", choices=("window", "reference"), default=SpectralConfig.decay_test,
                    help="thesis method: what decides a window without improvement (window means, or a fixed batch)")
     p.add_argument("--threads", type=int, default=1)

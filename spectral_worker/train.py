@@ -69,10 +69,35 @@ class SpectralConfig:
             raise ValueError(f"invalid spectral setting(s): {', '.join(f'{b}={getattr(self, b)!r}' for b in bad)}")
 
 
-class ExactSampler:
-    """Uniform batches from a room's exact graph, observations for one fixed goal."""
+class _Shuffled:
+    """Indices 0..n-1 in shuffled passes: every index once per pass, each batch uniform over them."""
 
-    def __init__(self, room: Layout, obs: str = "coords", goal_flat: int | None = None):
+    def __init__(self, n: int):
+        self.n, self.order, self.at = n, np.empty(0, dtype=np.int64), 0
+
+    def take(self, count: int, rng) -> np.ndarray:
+        parts = []
+        while count > 0:
+            if self.at == self.order.size:
+                self.order, self.at = rng.permutation(self.n), 0
+            part = self.order[self.at:self.at + count]
+            self.at += part.size
+            count -= part.size
+            parts.append(part)
+        return np.concatenate(parts)
+
+
+class ExactSampler:
+    """Uniform batches from a room's exact graph, observations for one fixed goal.
+
+    ``shuffled``: draw states and edges in shuffled passes over all of them (each
+    batch still uniform, but a state appears in a long batch in proportion to
+    its share, not by chance). On a room much smaller than a batch, independent
+    draws put a few percent of noise on every covariance and edge form, more
+    than many of the eigenvalue gaps that the columns must be rotated by.
+    """
+
+    def __init__(self, room: Layout, obs: str = "coords", goal_flat: int | None = None, shuffled: bool = False):
         self.room = room
         goal = int(room.free_flat[-1]) if goal_flat is None else goal_flat
         cells = room.free_flat
@@ -81,12 +106,14 @@ class ExactSampler:
         keep = w.row < w.col
         self.src, self.dst = w.row[keep], w.col[keep]
         self.edges_per_state = self.src.size / cells.size
+        self._passes = (_Shuffled(len(self.obs)), _Shuffled(self.src.size)) if shuffled else None
 
     def sample_states(self, n, rng):
-        return self.obs[rng.integers(len(self.obs), size=n)]
+        i = self._passes[0].take(n, rng) if self._passes else rng.integers(len(self.obs), size=n)
+        return self.obs[i]
 
     def sample_edges(self, n, rng):
-        e = rng.integers(self.src.size, size=n)
+        e = self._passes[1].take(n, rng) if self._passes else rng.integers(self.src.size, size=n)
         return self.obs[self.src[e]], self.obs[self.dst[e]]
 
 

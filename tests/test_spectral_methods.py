@@ -157,3 +157,22 @@ def test_thesis_method_keeps_its_first_batch_as_the_reference():
     assert "decay_test" in infos[1] and "decay_test" in infos[3]
     with pytest.raises(ValueError, match="decay_test"):
         SpectralConfig(decay_test="noisy")
+
+
+def test_shuffled_sampler_covers_every_state_and_edge_once_per_pass():
+    from actors.fourrooms import make_layout
+    from spectral_worker.train import ExactSampler
+
+    room = make_layout("classic", None)
+    iid, shuffled = ExactSampler(room, "onehot"), ExactSampler(room, "onehot", shuffled=True)
+    rng = np.random.default_rng(0)
+    n, e = len(shuffled.obs), shuffled.src.size
+    states = shuffled.sample_states(3 * n, rng).reshape(3 * n, -1)
+    _, counts = np.unique(states, axis=0, return_counts=True)
+    assert counts.size == n and (counts == 3).all()  # three whole passes
+    u, v = shuffled.sample_edges(2 * e + 5, rng)  # two passes and the start of a third
+    assert len(u) == 2 * e + 5
+    pairs = np.unique(np.stack([u.reshape(len(u), -1), v.reshape(len(v), -1)], 1).reshape(len(u), -1), axis=0)
+    assert len(pairs) == e
+    _, iid_counts = np.unique(iid.sample_states(3 * n, rng).reshape(3 * n, -1), axis=0, return_counts=True)
+    assert not (iid_counts == 3).all()  # independent draws do not balance
