@@ -59,7 +59,8 @@ def run_one(room_name: str, obs: str, method: str, seed: int, args) -> dict:
     sampler = ExactSampler(room, obs, shuffled=args.sampling == "shuffled")
     cfg = SpectralConfig(method=method, k=d, seed=seed, hidden=tuple(args.hidden), lr=args.lr,
                          state_batch=batch, edge_batch=batch, gn_subsample=args.gn_subsample,
-                         patience=args.patience, decay_test=args.decay_test, max_change=args.max_change, decay=args.decay or ROOM_DECAY.get(room_name, SpectralConfig.decay))
+                         patience=args.patience, decay_test=args.decay_test, max_change=args.max_change,
+                         damping=args.damping, decay=args.decay or ROOM_DECAY.get(room_name, SpectralConfig.decay))
     trainer = SpectralTrainer(obs, sampler.obs.shape[1:], room.size, cfg)
     iterations = args.iterations or iterations
     t0 = time.perf_counter()
@@ -99,6 +100,8 @@ def main() -> None:
                    help="independent uniform draws, or shuffled passes over the room's states and edges")
     p.add_argument("--max-change", type=float, default=SpectralConfig.max_change,
                    help="thesis method: δ, the bound on one step's covariance change (its ceiling is 100 δ)")
+    p.add_argument("--damping", type=float, default=SpectralConfig.damping,
+                   help="thesis method: ε of the damping metric, relative to the constraint's curvature")
     p.add_argument("--decay-test", choices=("window", "reference"), default=SpectralConfig.decay_test,
                    help="thesis method: what decides a window without improvement (window means, or a fixed batch)")
     p.add_argument("--threads", type=int, default=1)

@@ -40,6 +40,9 @@ class SpectralConfig:
     # thesis method (ThesisStepConfig)
     max_change: float = 1e-2  # δ on ‖A_θ − A_t‖²_F per step
     cg_iters: int = 10
+    # ε of the damping metric, relative to G's curvature along the gradient (thesis_step.py).
+    # Classic room at d=50, iteration 240: 1e-2 0.769, 1e-3 0.751, 1e-4 0.66 (at 160), 1e-1 0.60 (at 80, 1e-3 0.63)
+    damping: float = 1e-3
     patience: int = 10
     decay: float = 0.8  # of δ's ceiling and the correction rate after a window without improvement
     # step 6's test: "window" compares window means of the batch quotients; "reference" the
@@ -62,7 +65,8 @@ class SpectralConfig:
             raise ValueError(f"objective must be weighted or quotient; got {self.objective!r}")
         bad = [n for n, ok in {"k": self.k >= 2, "alpha": 0 < self.alpha <= 1, "lr": self.lr > 0,
                                "state_batch": self.state_batch >= 2, "edge_batch": self.edge_batch >= 1,
-                               "max_change": self.max_change > 0, "cg_iters": self.cg_iters >= 1,
+                               "max_change": self.max_change > 0, "damping": self.damping > 0,
+                               "cg_iters": self.cg_iters >= 1,
                                "patience": self.patience >= 1, "decay": 0 < self.decay <= 1,
                                "gn_subsample": self.gn_subsample >= 1}.items() if not ok]
         if bad:
@@ -128,7 +132,8 @@ class ThesisMethod:
         self.use_reference = cfg.decay_test == "reference"
         self.reference: Batch | None = None
         self.step = ThesisStep(list(net.parameters()), ThesisStepConfig(
-            max_change=cfg.max_change, cg_iters=cfg.cg_iters, patience=cfg.patience, decay=cfg.decay))
+            max_change=cfg.max_change, damping=cfg.damping, cg_iters=cfg.cg_iters, patience=cfg.patience,
+            decay=cfg.decay))
 
     def __call__(self, b: Batch) -> dict:
         net, chol = self.net, self.chol

@@ -118,6 +118,8 @@ def test_config_rejects_unknown_methods_and_bad_rates():
         SpectralConfig(decay=1.5)
     with pytest.raises(ValueError, match="patience=0"):
         SpectralConfig(patience=0)
+    with pytest.raises(ValueError, match="damping=0"):
+        SpectralConfig(damping=0.0)
 
 
 def test_batch_carries_edges_per_state():
