@@ -3,7 +3,7 @@
 Both use the same encoder and a 16k-step batch on n=16 stochastic; each
 trains for a few updates (the first, a warm-up, is not counted).
 
-    python bench/update_time.py [--obs onehot] [--updates 6] [--threads 1]
+    python bench/update_time.py [--obs onehot] [--encoder mlp|cnn] [--updates 6] [--threads 1]
 """
 
 from __future__ import annotations
@@ -21,8 +21,8 @@ from learner.trainer import Trainer  # noqa: E402
 
 
 def measure(algo: str, args) -> dict:
-    trainer = Trainer(TrainConfig(algo=algo, obs=args.obs, options=4, batch_steps=16384, num_envs=64,
-                                  threads=args.threads, seed=0))
+    trainer = Trainer(TrainConfig(algo=algo, obs=args.obs, encoder=args.encoder, options=4, batch_steps=16384,
+                                  num_envs=64, threads=args.threads, seed=0))
     trainer.train_update()
     updates, acting, walls = [], [], []
     for _ in range(args.updates):
@@ -38,6 +38,7 @@ def measure(algo: str, args) -> dict:
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--obs", default="onehot", choices=["coords", "onehot", "rgb"])
+    p.add_argument("--encoder", default=None, choices=["mlp", "cnn"], help="default: mlp, cnn for rgb")
     p.add_argument("--updates", type=int, default=6)
     p.add_argument("--threads", type=int, default=1)
     args = p.parse_args()
@@ -45,8 +46,10 @@ def main() -> None:
     figures = {f"{algo}_{k}": v for algo, r in res.items() for k, v in r.items()}
     figures["trhpo_over_trpo_update_s"] = res["trhpo"]["update_s"] / res["trpo"]["update_s"]
     rows = [[algo, r["update_s"], r["acting_s"], r["steps_per_s"]] for algo, r in res.items()]
-    print(f"16,384-step batch, n=16 stochastic, obs={args.obs}, {args.threads} torch thread(s)")
-    write("update_time", figures, [target("trhpo_over_trpo_update_s", "<=", 2.0)], rows,
+    encoder = args.encoder or ("cnn" if args.obs == "rgb" else "mlp")
+    print(f"16,384-step batch, n=16 stochastic, obs={args.obs}, encoder={encoder}, {args.threads} torch thread(s)")
+    name = "update_time" if args.obs == "onehot" and encoder == "mlp" else f"update_time_{args.obs}_{encoder}"
+    write(name, figures, [target("trhpo_over_trpo_update_s", "<=", 2.0)], rows,
           ["algo", "update s", "acting s", "env-steps/s of learning"])
 
 
