@@ -234,7 +234,7 @@ def diagnostics(model, batch: Batch, gate_old, opt_old) -> dict:
     ent = lambda lp: -(lp.exp() * lp).sum(-1).mean().item()  # noqa: E731
     out = {"mi": info.mi.item(), "h_o": info.h_o.item(), "h_o_given_x": info.h_o_given_x.item(),
            "kl_hier": lhs.mean().item(), "kl_hier_bound": rhs.mean().item(),
-           "usage_entropy": float(-(usage[usage > 0] * usage[usage > 0].log()).sum()),
+           "usage_entropy": float(-(usage[usage > 0] * usage[usage > 0].log()).sum()) + 0.0,  # + 0.0: no "-0.0" for k=1
            "entropy_option": ent(opt_new.gather(1, batch.options.view(-1, 1, 1).expand(-1, 1, opt_new.shape[2])).squeeze(1)),
            "entropy_gate": ent(gate_new)}
     out.update({f"usage{o}": float(u) for o, u in enumerate(usage)})
