@@ -35,20 +35,28 @@ from spectral_worker.train import ExactSampler, SpectralConfig, SpectralTrainer 
 ROOMS = {
     "n16": ("thesis", 16, 8, 1500, 1024, 0.99),
     "n36": ("thesis", 36, 8, 1500, 4096, 0.97),
-    "classic": ("classic", None, 50, 2000, 2048, 0.90),
+    "classic": ("classic", None, 50, 3000, 2048, 0.90),
 }
-# Per-room defaults of the thesis method's rate decay (--decay overrides). With d=50 the
-# span is found early (subspace 0.99 by iteration 300) and what remains is rotating the
-# columns inside it, which is slow; at decay 0.8 the rates had fallen to 1e-3 of the
-# start by iteration 500 and the score froze at 0.77 (the Rayleigh-Ritz rotation of the
-# same span scores 0.9998). Measured at 2000 iterations: decay 0.95 0.853, 0.97 0.869.
-ROOM_DECAY = {"classic": 0.97}
+# Per-room settings of the thesis method (flags override them). With d=50 the span is
+# found early (subspace 0.99 by iteration 300) and what remains is rotating the columns
+# inside it, which is slow; at decay 0.8 the rates had fallen to 1e-3 of the start by
+# iteration 500 and the score froze at 0.77 (the Rayleigh-Ritz rotation of the same span
+# scores 0.9998). Seed 0, 2000 iterations: decay 0.95 0.853, 0.97 0.869; with the
+# reference test 0.875; with damping 1e-2 too 0.893; the same at 3000 iterations 0.901.
+ROOM_THESIS = {"classic": {"decay": 0.97, "decay_test": "reference", "damping": 1e-2}}
 # The classic room is scored with onehot inputs whatever --obs says: from two
 # coordinates a freshly initialised MLP spans only a handful of independent
 # functions (the raw covariance has rank about 3 at k=50), so 50 columns start
 # degenerate; onehot planes give every state its own direction.
 OBS_OVERRIDE = {"classic": "onehot"}
 METHODS = ("thesis", "spectralnet", "allo")
+
+
+def thesis_settings(room_name: str, args) -> dict:
+    """decay, decay_test and damping: the flag where given, else the room's setting, else SpectralConfig's."""
+    room = ROOM_THESIS.get(room_name, {})
+    return {name: room.get(name, getattr(SpectralConfig, name)) if getattr(args, name) is None else getattr(args, name)
+            for name in ("decay", "decay_test", "damping")}
 
 
 def run_one(room_name: str, obs: str, method: str, seed: int, args) -> dict:
@@ -59,8 +67,7 @@ def run_one(room_name: str, obs: str, method: str, seed: int, args) -> dict:
     sampler = ExactSampler(room, obs, shuffled=args.sampling == "shuffled")
     cfg = SpectralConfig(method=method, k=d, seed=seed, hidden=tuple(args.hidden), lr=args.lr,
                          state_batch=batch, edge_batch=batch, gn_subsample=args.gn_subsample,
-                         patience=args.patience, decay_test=args.decay_test, max_change=args.max_change,
-                         damping=args.damping, decay=args.decay or ROOM_DECAY.get(room_name, SpectralConfig.decay))
+                         patience=args.patience, max_change=args.max_change, **thesis_settings(room_name, args))
     trainer = SpectralTrainer(obs, sampler.obs.shape[1:], room.size, cfg)
     iterations = args.iterations or iterations
     t0 = time.perf_counter()
@@ -95,15 +102,17 @@ def main() -> None:
     p.add_argument("--patience", type=int, default=SpectralConfig.patience, help="thesis method: window of the rate decay")
     p.add_argument("--decay", type=float, default=None,
                    help=f"thesis method: rate factor per window without improvement (default {SpectralConfig.decay}, "
-                        + ", ".join(f"{r} {d}" for r, d in ROOM_DECAY.items()) + ")")
+                        + ", ".join(f"{r} {d['decay']}" for r, d in ROOM_THESIS.items()) + ")")
     p.add_argument("--sampling", choices=("iid", "shuffled"), default="iid",
                    help="independent uniform draws, or shuffled passes over the room's states and edges")
     p.add_argument("--max-change", type=float, default=SpectralConfig.max_change,
                    help="thesis method: δ, the bound on one step's covariance change (its ceiling is 100 δ)")
-    p.add_argument("--damping", type=float, default=SpectralConfig.damping,
-                   help="thesis method: ε of the damping metric, relative to the constraint's curvature")
-    p.add_argument("--decay-test", choices=("window", "reference"), default=SpectralConfig.decay_test,
-                   help="thesis method: what decides a window without improvement (window means, or a fixed batch)")
+    p.add_argument("--damping", type=float, default=None,
+                   help=f"thesis method: ε of the damping metric, relative to the constraint's curvature "
+                        f"(default {SpectralConfig.damping}, classic {ROOM_THESIS['classic']['damping']})")
+    p.add_argument("--decay-test", choices=("window", "reference"), default=None,
+                   help="thesis method: what decides a window without improvement: window means, or a fixed batch "
+                        f"(default {SpectralConfig.decay_test}, classic {ROOM_THESIS['classic']['decay_test']})")
     p.add_argument("--threads", type=int, default=1)
     p.add_argument("--name", default="spectral_accuracy", help="results file bench/results/<name>.json")
     args = p.parse_args()
