@@ -41,7 +41,8 @@ class SpectralConfig:
     max_change: float = 1e-2  # δ on ‖A_θ − A_t‖²_F per step
     cg_iters: int = 10
     # ε of the damping metric, relative to G's curvature along the gradient (thesis_step.py).
-    # Classic room at d=50, iteration 240: 1e-2 0.769, 1e-3 0.751, 1e-4 0.66 (at 160), 1e-1 0.60 (at 80, 1e-3 0.63)
+    # Classic room at d=50, iteration 240: 1e-2 0.769, 1e-3 0.751, 1e-4 0.66 (at 160), 1e-1 0.60 (at 80,
+    # 1e-3 0.63); final, seed 0, with 1e-2: classic 0.893 (0.875), n16 0.999 (0.998), n36 0.986 (0.989)
     damping: float = 1e-3
     patience: int = 10
     decay: float = 0.8  # of δ's ceiling and the correction rate after a window without improvement
