@@ -17,7 +17,8 @@ factor is part of the published state: Y = [1, F_θ(x)] C⁻ᵀ.
 Encoders (the spec's ``encoder``): an MLP over ``coords`` (scaled to [0, 1])
 or flattened ``onehot`` planes, a small CNN over ``rgb`` frames (grouped
 convolutions, one group per member), or the same CNN over the two ``onehot``
-planes (agent, goal) as a 2-channel image. Hidden layers use tanh, as TRPO's reference networks do.
+planes (agent, goal) as a 2-channel image. Hidden layers use tanh, as TRPO's
+reference networks do.
 """
 
 from __future__ import annotations

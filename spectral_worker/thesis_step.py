@@ -117,7 +117,6 @@ class ThesisStep:
         self.window: list[float] = []
         self.sq: torch.Tensor | None = None  # running mean of g₀², the diagonal metric
         self.mom: torch.Tensor | None = None
-        self._reference: Callable[[], float] | None = None
 
     def _gn_product(self, outputs: Callable[[], torch.Tensor]) -> Callable[[torch.Tensor], torch.Tensor]:
         """v ↦ G v with G the Hessian of ‖A_θ − A_t‖²_F at θ_t (Gauss-Newton: the residual is 0 there)."""
@@ -157,7 +156,6 @@ class ThesisStep:
              reference: Callable[[], float] | None = None) -> dict:
         """``reference``: the quotient on a fixed batch; when given, step 6 compares it
         (one value per window, free of batch noise) instead of the window's mean."""
-        self._reference = reference
         cfg, flat = self.cfg, self.flat
         theta = flat.get()
         f0 = quotient()
@@ -166,10 +164,10 @@ class ThesisStep:
         info = {"quotient": f0, "accepted": False, "backtracks": 0, "corrected": False,
                 "max_change": self.max_change, "correction_rate": self.rate}
         if not torch.isfinite(g0).all() or float(g0.norm()) == 0.0:
-            return self._after(info, f0)
+            return self._after(info, f0, reference)
         s, sgs = self._direction(g0, constraint_outputs or outputs)
         if not (sgs > 0 and torch.isfinite(s).all()):
-            return self._after(info, f0)
+            return self._after(info, f0, reference)
         full = s * (2 * self.max_change / sgs) ** 0.5
         slope = float(g0.dot(full))
         f1 = f0
@@ -192,7 +190,7 @@ class ThesisStep:
         if info["accepted"]:
             f1 = self._correct(quotient, outputs, full, f0, f1, info)
         info["quotient_after"] = f1
-        return self._after(info, f1)
+        return self._after(info, f1, reference)
 
     def _correct(self, quotient, outputs, s: torch.Tensor, f0: float, f1: float, info: dict) -> float:
         """Step 5: move towards the Grassmann manifold, normal to s, keeping most of the gain."""
@@ -218,7 +216,7 @@ class ThesisStep:
             flat.set(theta)
         return f1
 
-    def _after(self, info: dict, value: float) -> dict:
+    def _after(self, info: dict, value: float, reference: Callable[[], float] | None = None) -> dict:
         """Step 6: lower the rates when a window of ``patience`` iterations has not improved.
 
         Batches are noisy, so a window's mean quotient is compared with the best
@@ -229,8 +227,7 @@ class ThesisStep:
         self.window.append(value)
         if len(self.window) >= cfg.patience:
             with torch.no_grad():
-                mean = (float(self._reference()) if self._reference is not None
-                        else sum(self.window) / len(self.window))
+                mean = float(reference()) if reference is not None else sum(self.window) / len(self.window)
             info["decay_test"] = mean
             self.window = []
             if mean < self.best:

@@ -99,7 +99,9 @@ class ExactSampler:
     batch still uniform, but a state appears in a long batch in proportion to
     its share, not by chance). On a room much smaller than a batch, independent
     draws put a few percent of noise on every covariance and edge form, more
-    than many of the eigenvalue gaps that the columns must be rotated by.
+    than many of the eigenvalue gaps that the columns must be rotated by; yet
+    on the classic room at d=50 it scored no better (0.781 against 0.782 at
+    iteration 400), so the benchmark keeps independent draws.
     """
 
     def __init__(self, room: Layout, obs: str = "coords", goal_flat: int | None = None, shuffled: bool = False):

@@ -137,8 +137,7 @@ def test_rates_decay_when_the_chosen_improvement_test_fails(test):
     reference = iter([1.0, 1.0, 1.0])
     ceiling, rate = step.ceiling, step.rate
     for value in [5.0, 5.0, 4.0, 4.0, 3.0, 3.0]:  # window means 5, 4, 3: improving
-        step._reference = (lambda: next(reference)) if test == "reference" else None
-        info = step._after({}, value)
+        info = step._after({}, value, (lambda: next(reference)) if test == "reference" else None)
     assert "decay_test" in info
     if test == "window":
         assert (step.ceiling, step.rate) == (ceiling, rate)
