@@ -26,9 +26,11 @@ import torch
 from actors.fourrooms import make_layout
 from actors.fourrooms.graph import ACTION_DELTAS, distances
 from actors.fourrooms.observe import Observer, observation_space
-from protocol.models import build_model, policy_spec
+from protocol.models import build_model
 
 from . import checkpoint
+from .config import TrainConfig
+from .trainer import spec_for
 
 BUCKETS = ((1, 2), (2, 4), (4, 8), (8, 16), (16, 32), (32, 64), (64, 10**9))
 ACTIONS = ("up", "down", "left", "right")
@@ -50,18 +52,16 @@ def optimal_actions(room, agent_ids: np.ndarray, goal_ids: np.ndarray) -> np.nda
 
 
 def diagnose(state: dict, pairs: int = 20000, seed: int = 0) -> dict:
-    cfg = state["config"]
-    room = make_layout(cfg["layout"], cfg["size"])
-    shape = observation_space(cfg["obs"], room, 1).shape
-    model = build_model(policy_spec(cfg["obs"], shape, room.size, cfg["options"], cfg["hidden"], cfg["channels"],
-                                    cfg.get("encoder")))
+    cfg = TrainConfig(**{**state["config"], "hidden": tuple(state["config"]["hidden"])})
+    room = make_layout(cfg.layout, cfg.size)
+    model = build_model(spec_for(cfg, observation_space(cfg.obs, room, 1).shape, room.size))
     model.load_state_dict(state["model"])
     rng = np.random.default_rng(seed)
     ids = rng.integers(room.num_free, size=(pairs, 2))
     ids = ids[ids[:, 0] != ids[:, 1]]
     agent, goal = ids[:, 0], ids[:, 1]
     best = optimal_actions(room, agent, goal)
-    x = model.preprocess(Observer(cfg["obs"], room)(room.free_flat[agent], room.free_flat[goal][:, None]))
+    x = model.preprocess(Observer(cfg.obs, room)(room.free_flat[agent], room.free_flat[goal][:, None]))
     with torch.no_grad():
         gate = model.gate_logp(x).exp().double().numpy()  # (B, k)
         acts = model.option_logp(x).exp().double().numpy()  # (B, k, A)

@@ -20,6 +20,11 @@ from .evaluate import evaluate
 from .trhpo import update
 
 
+def spec_for(cfg: TrainConfig, obs_shape, size: int):
+    """The policy's ModelSpec for a run's settings."""
+    return policy_spec(cfg.obs, obs_shape, size, cfg.options, cfg.hidden, cfg.channels, cfg.encoder)
+
+
 @dataclass
 class Timers:
     acting: float = 0.0
@@ -40,9 +45,7 @@ class Trainer:
         torch.set_num_threads(cfg.threads)
         torch.manual_seed(cfg.seed)
         self.env = FourRoomsVectorEnv(num_envs=cfg.num_envs, **self.env_options)
-        spec = policy_spec(cfg.obs, self.env.single_observation_space.shape, self.env.room.size, cfg.options,
-                           cfg.hidden, cfg.channels, cfg.encoder)
-        self.model = build_model(spec)
+        self.model = build_model(spec_for(cfg, self.env.single_observation_space.shape, self.env.room.size))
         self.value_optimiser = torch.optim.Adam(self.model.values.parameters(), lr=cfg.value_lr)
         self.actor = HierarchicalActor(self.env, self.model, cfg.option_duration, cfg.seed)
         self.generator = torch.Generator().manual_seed(cfg.seed)
