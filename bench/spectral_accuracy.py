@@ -66,7 +66,7 @@ def run_one(room_name: str, obs: str, method: str, seed: int, args) -> dict:
     spectrum = exact_spectrum(room)
     sampler = ExactSampler(room, obs, shuffled=args.sampling == "shuffled")
     cfg = SpectralConfig(method=method, k=d, seed=seed, hidden=tuple(args.hidden), lr=args.lr,
-                         state_batch=batch, edge_batch=batch, gn_subsample=args.gn_subsample,
+                         state_batch=batch, edge_batch=batch, encoder=args.encoder, gn_subsample=args.gn_subsample,
                          patience=args.patience, max_change=args.max_change, **thesis_settings(room_name, args))
     trainer = SpectralTrainer(obs, sampler.obs.shape[1:], room.size, cfg)
     iterations = args.iterations or iterations
@@ -97,6 +97,7 @@ def main() -> None:
     p.add_argument("--iterations", type=int, default=None, help="override every room's iteration budget")
     p.add_argument("--batch", type=int, default=None, help="override every room's states and edges per batch")
     p.add_argument("--hidden", type=int, nargs="+", default=list(SpectralConfig.hidden))
+    p.add_argument("--encoder", default=SpectralConfig.encoder, help="rgb CNN: flatten or keypoints")
     p.add_argument("--lr", type=float, default=1e-3, help="Adam's, for the baselines")
     p.add_argument("--gn-subsample", type=int, default=1, help="thesis method: Gauss-Newton products on every n-th state")
     p.add_argument("--patience", type=int, default=SpectralConfig.patience, help="thesis method: window of the rate decay")

@@ -58,11 +58,13 @@ def check_encoder(obs: str, encoder: str) -> None:
 
 
 def spectral_spec(obs: str, obs_shape, size: int, k: int, hidden=(256, 256, 256), channels: int = 16,
-                  whiten: bool = True) -> ModelSpec:
-    """``whiten``: whether outputs go through the Cholesky layer (False for methods that do not use it)."""
+                  whiten: bool = True, encoder: str = "flatten") -> ModelSpec:
+    """``whiten``: whether outputs go through the Cholesky layer (False for methods that do not use it);
+    ``encoder``: the rgb CNN's head, flatten or keypoints (ignored for other observations)."""
     return ModelSpec(arch="spectral", params={
         "obs": obs, "obs_shape": [int(d) for d in obs_shape], "size": int(size), "k": int(k),
-        "hidden": [int(h) for h in hidden], "channels": int(channels), "whiten": bool(whiten)})
+        "hidden": [int(h) for h in hidden], "channels": int(channels), "whiten": bool(whiten),
+        "encoder": str(encoder)})
 
 
 def build_spectral(spec: ModelSpec) -> nn.ModuleDict:
@@ -76,7 +78,9 @@ def build_spectral(spec: ModelSpec) -> nn.ModuleDict:
     # imported here: the network belongs to the spectral worker, and this module must not need it for policies
     from spectral_worker.network import CholeskyLayer, SpectralNetwork
 
-    net = SpectralNetwork(p["obs"], p["obs_shape"], int(p["size"]), int(p["k"]), list(p["hidden"]), int(p["channels"]))
+    # specs from before the keypoints encoder carry no "encoder": theirs was flatten
+    net = SpectralNetwork(p["obs"], p["obs_shape"], int(p["size"]), int(p["k"]), list(p["hidden"]), int(p["channels"]),
+                          encoder=str(p.get("encoder", "flatten")))
     return nn.ModuleDict({"net": net, "chol": CholeskyLayer(int(p["k"]))})
 
 

@@ -17,7 +17,7 @@ from actors.fourrooms import Layout, adjacency
 from actors.fourrooms.observe import Observer
 
 from .baselines import AdamStep, AlloStep, Batch, SpectralNetStep, edge_form
-from .network import CholeskyLayer, SpectralNetwork, sequential_quotient
+from .network import RGB_ENCODERS, CholeskyLayer, SpectralNetwork, sequential_quotient
 from .thesis_step import ThesisStep, ThesisStepConfig
 
 
@@ -36,6 +36,10 @@ class SpectralConfig:
     # 3×128 scored 0.998 at 1500 iterations where 2×128 stopped at 0.989; at iteration 900,
     # 3×128 had 0.998 and 2×256 0.990
     hidden: tuple[int, ...] = (128, 128, 128)
+    # rgb only (network.py): keypoints (colour detectors → soft-argmax → coordinates) or flatten (a
+    # strided CNN flattened into the MLP). n=16, thesis method, seed 0: flatten 0.499 at iteration 300
+    # and 0.698 at 1200 (gn_subsample 4); keypoints 0.955 at 300 and 0.991 at 600
+    encoder: str = "keypoints"
     seed: int = 0
     # thesis method (ThesisStepConfig)
     max_change: float = 1e-2  # δ on ‖A_θ − A_t‖²_F per step
@@ -62,6 +66,8 @@ class SpectralConfig:
             raise ValueError(f"method must be one of {', '.join(METHODS)}; got {self.method!r}")
         if self.decay_test not in ("window", "reference"):
             raise ValueError(f"decay_test must be window or reference; got {self.decay_test!r}")
+        if self.encoder not in RGB_ENCODERS:
+            raise ValueError(f"encoder must be one of {', '.join(RGB_ENCODERS)}; got {self.encoder!r}")
         if self.objective not in ("weighted", "quotient"):
             raise ValueError(f"objective must be weighted or quotient; got {self.objective!r}")
         bad = [n for n, ok in {"k": self.k >= 2, "alpha": 0 < self.alpha <= 1, "lr": self.lr > 0,
@@ -177,7 +183,7 @@ class SpectralTrainer:
     def __init__(self, obs: str, obs_shape, size: int, cfg: SpectralConfig):
         torch.manual_seed(cfg.seed)
         self.cfg = cfg
-        self.net = SpectralNetwork(obs, obs_shape, size, cfg.k, cfg.hidden)
+        self.net = SpectralNetwork(obs, obs_shape, size, cfg.k, cfg.hidden, encoder=cfg.encoder)
         self.chol = CholeskyLayer(cfg.k, cfg.alpha)
         self.method = make_method(cfg, self.net, self.chol)
         self.rng = np.random.default_rng(cfg.seed)
@@ -193,6 +199,7 @@ class SpectralTrainer:
         u_obs, v_obs = sampler.sample_edges(cfg.edge_batch, self.rng)
         batch = Batch(net.preprocess(sampler.sample_states(cfg.state_batch, self.rng)),
                       net.preprocess(u_obs), net.preprocess(v_obs), float(sampler.edges_per_state))
+        net.calibrate(batch.states)  # a no-op after the first batch
         info = self.method(batch)
         self.iterations += 1
         self.samples += cfg.state_batch + 2 * cfg.edge_batch

@@ -2,7 +2,8 @@ import numpy as np
 import pytest
 import torch
 
-from spectral_worker.network import CholeskyLayer, SpectralNetwork, eigenoption_reward, safe_cholesky, sequential_quotient
+from spectral_worker.network import (KEYPOINTS, AxisSoftArgmax, CholeskyLayer, SpectralNetwork, eigenoption_reward,
+                                     safe_cholesky, sequential_quotient)
 from spectral_worker.train import SpectralConfig, SpectralTrainer
 from tests.factories import FullPath
 
@@ -69,3 +70,59 @@ def test_eigenoption_reward():
     assert torch.allclose(eigenoption_reward(phi_s, phi_n, 2, sign=-1), torch.tensor([0.0, -2.0]))
     with pytest.raises(ValueError):
         eigenoption_reward(phi_s, phi_n, 1, sign=0)
+
+
+def test_axis_soft_argmax_reports_where_a_colour_is():
+    layer = AxisSoftArgmax(1, 5, 7)
+    with torch.no_grad():
+        layer.detect.weight.copy_(torch.tensor([[1.0, -1.0, 0.0]]))  # red minus green: zero on every grey
+        layer.log_scale.fill_(4.0)  # sharp: the softmax is all but an argmax
+    frames = torch.full((2, 5, 7, 3), 0.5)
+    frames[:, 0] = 1.0  # a white row and a black column: background the detector must ignore
+    frames[:, :, 2] = 0.0
+    frames[0, 4, 1] = torch.tensor([1.0, 0.0, 0.0])  # row 4 of 0..4 (y = +1), column 1 of 0..6 (x = -2/3)
+    frames[1, 0, 6] = torch.tensor([1.0, 0.0, 0.0])  # y = -1, x = +1
+    xy = layer(AxisSoftArgmax.profiles(frames))
+    assert torch.allclose(xy, torch.tensor([[-2 / 3, 1.0], [1.0, -1.0]]), atol=1e-3)
+    assert torch.allclose(layer(AxisSoftArgmax.profiles(torch.full((1, 5, 7, 3), 0.5))), torch.zeros(1, 2), atol=1e-6)
+
+
+def test_keypoints_encoder_tells_neighbouring_agent_cells_apart():
+    net = SpectralNetwork("rgb", (8, 8, 3), 8, k=3, hidden=(16,), encoder="keypoints")
+    frames = np.full((2, 8, 8, 3), 255, np.uint8)
+    frames[0, 3, 3] = frames[1, 3, 4] = (255, 0, 0)  # the agent one cell apart
+    feats = net.features(net.preprocess(frames))
+    assert feats.shape == (2, 2 * KEYPOINTS)
+    assert not torch.allclose(feats[0], feats[1])
+    with pytest.raises(ValueError, match="rgb encoder"):
+        SpectralNetwork("rgb", (8, 8, 3), 8, k=3, encoder="pooling")
+    with pytest.raises(ValueError, match="encoder must be"):
+        SpectralConfig(encoder="pooling")
+
+
+def test_spectral_spec_names_its_encoder_and_old_specs_build_flatten():
+    from protocol.models import build_spectral, spectral_spec
+
+    spec = spectral_spec("rgb", (8, 8, 3), 8, 3, hidden=(16,), encoder="keypoints")
+    assert any(isinstance(m, AxisSoftArgmax) for m in build_spectral(spec)["net"].modules())
+    del spec.params["encoder"]
+    assert not any(isinstance(m, AxisSoftArgmax) for m in build_spectral(spec)["net"].modules())
+
+
+def test_keypoints_centre_is_set_once_and_travels_with_the_weights():
+    from protocol.models import build_spectral, load_weights, spectral_spec, to_weights
+
+    spec = spectral_spec("rgb", (6, 6, 3), 6, 3, hidden=(8,), encoder="keypoints")
+    model = build_spectral(spec)
+    net = model["net"]
+    rng = np.random.default_rng(0)
+    frames = rng.integers(0, 256, (10, 6, 6, 3), dtype=np.uint8)
+    x = net.preprocess(frames)
+    assert x.shape == (10, 12, 3)
+    net.calibrate(x)
+    net.calibrate(x + 1.0)  # the first batch's centre stays
+    assert torch.allclose(net.features.centre, x.mean(0))
+    fresh = build_spectral(spec)
+    load_weights(fresh, to_weights(model, spec, version=1))
+    assert fresh["net"].features.calibrated.item() == 1.0
+    assert torch.allclose(fresh["net"](x), net(x))
