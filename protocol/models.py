@@ -17,8 +17,10 @@ factor is part of the published state: Y = [1, F_θ(x)] C⁻ᵀ.
 Encoders (the spec's ``encoder``): an MLP over ``coords`` (scaled to [0, 1])
 or flattened ``onehot`` planes, a small CNN over ``rgb`` frames (grouped
 convolutions, one group per member), or the same CNN over the two ``onehot``
-planes (agent, goal) as a 2-channel image. Hidden layers use tanh, as TRPO's
-reference networks do.
+planes (agent, goal) as a 2-channel image, or ``keypoints`` over either
+(protocol/keypoints.py: learned detectors whose positions, as coordinates,
+are the MLP's input; one encoder per member). Hidden layers use tanh, as
+TRPO's reference networks do.
 """
 
 from __future__ import annotations
@@ -29,12 +31,13 @@ import numpy as np
 import torch
 from torch import nn
 
+from .keypoints import KEYPOINTS, AxisSoftArgmax, profiles
 from .messages import ModelSpec, Weights
 
 NUM_ACTIONS = 4
 
 
-ENCODERS = ("mlp", "cnn")
+ENCODERS = ("mlp", "cnn", "keypoints")
 
 
 def default_encoder(obs: str) -> str:
@@ -43,7 +46,7 @@ def default_encoder(obs: str) -> str:
 
 def policy_spec(obs: str, obs_shape, size: int, options: int = 4, hidden=(64, 64), channels: int = 16,
                 encoder: str | None = None) -> ModelSpec:
-    """``encoder``: mlp (coords, onehot) or cnn (rgb, onehot); default by ``obs``."""
+    """``encoder``: mlp (coords, onehot), cnn or keypoints (rgb, onehot); default by ``obs``."""
     return ModelSpec(arch="hierarchical", params={
         "obs": obs, "obs_shape": [int(d) for d in obs_shape], "size": int(size), "options": int(options),
         "actions": NUM_ACTIONS, "hidden": [int(h) for h in hidden], "channels": int(channels),
@@ -52,7 +55,7 @@ def policy_spec(obs: str, obs_shape, size: int, options: int = 4, hidden=(64, 64
 
 def check_encoder(obs: str, encoder: str) -> None:
     """ValueError unless ``encoder`` can read ``obs``: coords are not an image, rgb is not flattened."""
-    allowed = {"coords": ("mlp",), "onehot": ENCODERS, "rgb": ("cnn",)}.get(obs, ())
+    allowed = {"coords": ("mlp",), "onehot": ENCODERS, "rgb": ("cnn", "keypoints")}.get(obs, ())
     if encoder not in allowed:
         raise ValueError(f"encoder {encoder!r} cannot read {obs!r} observations; use {' or '.join(allowed) or '-'}")
 
@@ -116,11 +119,17 @@ class EnsembleNet(nn.Module):
     def __init__(self, spec: dict, members: int, d_out: int, out_gain: float):
         super().__init__()
         self.members = members
-        self.conv = spec.get("encoder", default_encoder(spec["obs"])) == "cnn"
+        encoder = spec.get("encoder", default_encoder(spec["obs"]))
+        self.conv = encoder == "cnn"
         hidden = list(spec["hidden"])
-        if self.conv:
+        planes = 3 if spec["obs"] == "rgb" else 2  # rgb channels, or onehot's agent and goal planes
+        self.keypoints = None
+        if encoder == "keypoints":
+            n = spec["size"]
+            self.keypoints = nn.ModuleList(AxisSoftArgmax(KEYPOINTS, n, n, planes) for _ in range(members))
+            d_in = 2 * KEYPOINTS
+        elif self.conv:
             c, n = spec["channels"], spec["size"]
-            planes = 3 if spec["obs"] == "rgb" else 2  # rgb channels, or onehot's agent and goal planes
             self.conv1 = nn.Conv2d(planes * members, c * members, 3, padding=1, groups=members)
             self.conv2 = nn.Conv2d(c * members, c * members, 3, stride=2, padding=1, groups=members)
             d_in = c * math.ceil(n / 2) ** 2
@@ -130,8 +139,17 @@ class EnsembleNet(nn.Module):
         self.hidden = nn.ModuleList(EnsembleLinear(members, a, b, gain=math.sqrt(2)) for a, b in zip(dims, dims[1:]))
         self.out = EnsembleLinear(members, dims[-1], d_out, gain=out_gain)
 
+    def calibrate(self, x: torch.Tensor) -> None:
+        """The keypoints encoder's centre, from a preprocessed batch (once; a no-op for other encoders)."""
+        for enc in self.keypoints or ():
+            enc.calibrate(x)
+
     def _features(self, x: torch.Tensor, member: int | None) -> torch.Tensor:
         b = x.shape[0]
+        if self.keypoints is not None:
+            if member is not None:
+                return self.keypoints[member](x)
+            return torch.stack([enc(x) for enc in self.keypoints], dim=1)
         if not self.conv:
             return x.reshape(b, -1)
         m = self.members
@@ -154,6 +172,8 @@ class EnsembleNet(nn.Module):
     def member_parameters(self, member: int) -> list[tuple[nn.Parameter, int | slice]]:
         """(parameter, index) pairs such that ``parameter[index]`` is member ``member``'s part."""
         out: list[tuple[nn.Parameter, int | slice]] = []
+        if self.keypoints is not None:
+            out += [(p, slice(None)) for p in self.keypoints[member].parameters()]
         if self.conv:
             for conv in (self.conv1, self.conv2):
                 c = conv.out_channels // self.members
@@ -177,7 +197,8 @@ class HierarchicalPolicy(nn.Module):
             raise ValueError(f"model spec is missing {', '.join(sorted(missing))}")
         if p["obs"] not in ("coords", "onehot", "rgb"):
             raise ValueError(f"model spec obs {p['obs']!r} must be coords, onehot or rgb")
-        check_encoder(p["obs"], p.get("encoder", default_encoder(p["obs"])))
+        self.encoder = p.get("encoder", default_encoder(p["obs"]))
+        check_encoder(p["obs"], self.encoder)
         self.spec = spec
         self.k, self.obs_kind, self.size = int(p["options"]), p["obs"], int(p["size"])
         self.gate = EnsembleNet(p, 1, self.k, out_gain=0.01)
@@ -189,9 +210,16 @@ class HierarchicalPolicy(nn.Module):
         x = torch.as_tensor(np.asarray(obs))
         if self.obs_kind == "coords":
             return x.float() / (self.size - 1)
+        if self.encoder == "keypoints":  # row and column profiles of the planes or the frame (protocol/keypoints.py)
+            return profiles(x.permute(0, 2, 3, 1).float() if self.obs_kind == "onehot" else x.float() / 255.0)
         if self.obs_kind == "onehot":  # (B, 2, n, n) planes: the MLP flattens them, the CNN reads them as images
             return x.float()
         return x.permute(0, 3, 1, 2).float() / 255.0
+
+    def calibrate(self, x: torch.Tensor) -> None:
+        """Data-dependent initialisation from a preprocessed batch: the keypoints encoders' centres (once)."""
+        for net in (self.gate, self.options, self.values):
+            net.calibrate(x)
 
     def gate_logp(self, x: torch.Tensor) -> torch.Tensor:
         """(B, k) log π_g(o | s)."""

@@ -16,6 +16,8 @@ import math
 import torch
 from torch import nn
 
+from protocol import keypoints
+
 
 def mlp(d_in: int, hidden: list[int], d_out: int) -> nn.Sequential:
     layers, last = [], d_in
@@ -26,67 +28,7 @@ def mlp(d_in: int, hidden: list[int], d_out: int) -> nn.Sequential:
     return nn.Sequential(*layers)
 
 
-class AxisSoftArgmax(nn.Module):
-    """Colour profiles of rgb frames → (B, 2C): where each of C learned colour detectors fires, in [-1, 1].
-
-    A detector is a 1×1 convolution (a linear map of the pixel's colour). Its
-    response map goes through a soft-argmax along each axis, over the map
-    summed across the other axis: a channel that fires on one object (the
-    agent's colour) reports that object's column and row, so the MLP behind it
-    sees coordinates rather than a flattened image in which two neighbouring
-    states share almost nothing. Because the detector is linear, summing its
-    responses along a row equals applying it to the row's summed colour, so
-    ``profiles`` reduces each frame to its W column and H row colour sums once,
-    in preprocessing, and every forward pass costs that of the (W + H) × 3
-    profiles rather than of a C-channel map at full resolution (on n=36 a full
-    map made one thesis step take 40 s).
-
-    Profiles are centred on the mean profile of the first batch the network
-    trains on (``calibrate``, a data-dependent initialisation kept as a
-    buffer, so it travels with the weights). Uncentred, a row's sum is
-    dominated by how many walls it crosses, and the detector must first learn
-    to be blind to every background colour: on n=16 (thesis method, seed 0)
-    uncentred profiles scored 0.78 at iteration 600 (16 detectors), centred
-    ones 0.991 (4 detectors).
-    """
-
-    def __init__(self, channels: int, height: int, width: int):
-        super().__init__()
-        self.width = width
-        self.detect = nn.Linear(3, channels, bias=False)  # a bias shifts every logit alike: softmax ignores it
-        self.log_scale = nn.Parameter(torch.zeros(channels))  # per-channel inverse temperature, log
-        self.register_buffer("xs", torch.linspace(-1, 1, width))
-        self.register_buffer("ys", torch.linspace(-1, 1, height))
-        self.register_buffer("centre", torch.zeros(width + height, 3))
-        self.register_buffer("calibrated", torch.zeros(1))  # 1 once centred (a 1-vector: the wire carries no scalars)
-
-    @torch.no_grad()
-    def calibrate(self, profiles: torch.Tensor) -> None:
-        """Centre on these profiles' mean, once: later calls (and a restored state) keep the first centre."""
-        if not self.calibrated.item():
-            self.centre.copy_(profiles.mean(0))
-            self.calibrated.fill_(1.0)
-
-    @staticmethod
-    def profiles(frames: torch.Tensor) -> torch.Tensor:
-        """(B, H, W, 3) colours in [0, 1] → (B, W + H, 3): column sums, then row sums."""
-        return torch.cat([frames.sum(1), frames.sum(2)], dim=1)
-
-    def _axis(self, profile: torch.Tensor, grid: torch.Tensor) -> torch.Tensor:
-        logits = self.detect(profile) * self.log_scale.exp()  # (B, L, C)
-        return (torch.softmax(logits, dim=1) * grid[None, :, None]).sum(1)  # (B, C)
-
-    def forward(self, profiles: torch.Tensor) -> torch.Tensor:
-        profiles = profiles - self.centre
-        cols, rows = profiles[:, :self.width], profiles[:, self.width:]
-        return torch.cat([self._axis(cols, self.xs), self._axis(rows, self.ys)], dim=1)
-
-
 RGB_ENCODERS = ("flatten", "keypoints")
-# Colour detectors of the keypoints encoder: the agent needs one (the goal, when drawn, another).
-# n=16, centred, thesis method, seed 0: 4 scored 0.991 at iteration 600 and 16 scored 0.991 at
-# 500, but on n=36 (batch 4096) 16 made a step 3x as long.
-KEYPOINTS = 4
 
 
 def rgb_features(encoder: str, size: int, channels: int) -> tuple[nn.Module, int]:
@@ -97,7 +39,9 @@ def rgb_features(encoder: str, size: int, channels: int) -> tuple[nn.Module, int
             nn.Conv2d(channels, channels, 3, stride=2, padding=1), nn.ReLU(), nn.Flatten()), \
             channels * math.ceil(size / 2) ** 2
     if encoder == "keypoints":
-        return AxisSoftArgmax(KEYPOINTS, size, size), 2 * KEYPOINTS
+        # centred: uncentred, on n=16 (thesis method, seed 0) it scored 0.78 at iteration 600
+        # (16 detectors), centred 0.991 (4 detectors)
+        return keypoints.AxisSoftArgmax(keypoints.KEYPOINTS, size, size), 2 * keypoints.KEYPOINTS
     raise ValueError(f"rgb encoder must be one of {', '.join(RGB_ENCODERS)}; got {encoder!r}")
 
 
@@ -125,7 +69,7 @@ class SpectralNetwork(nn.Module):
         if self.obs in ("onehot", "vector"):
             return x.float()
         if self.profiled:
-            return AxisSoftArgmax.profiles(x.float() / 255.0)
+            return keypoints.profiles(x.float() / 255.0)
         return x.permute(0, 3, 1, 2).float() / 255.0
 
     def calibrate(self, x: torch.Tensor) -> None:

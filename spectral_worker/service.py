@@ -150,8 +150,8 @@ class SpectralService:
         self.evaluation = ExactEvaluation(self.room_cfg, args.eval_goals) if args.eval_every else None
         self.evals: list[dict] = []
         whitens = getattr(getattr(self.trainer, "method", None), "whitens", True)
-        self.spec = spectral_spec(args.obs, self.obs_shape, room.size, self.cfg.k, self.cfg.hidden, whiten=bool(whitens),
-                                  encoder=self.cfg.encoder)
+        self.spec = spectral_spec(args.obs, self.obs_shape, room.size, self.cfg.k, self.cfg.hidden,
+                                  whiten=bool(whitens), encoder=self.cfg.encoder)
         self.latest = LatestFrame()  # the weights frame the now-queryable serves
         self.timers = {"ingest_s": 0.0, "train_s": 0.0, "eval_s": 0.0, "waiting_s": 0.0}
         self.resume()

@@ -8,7 +8,8 @@ from learner.trust_region import assign, flat, slices_of
 
 SHAPES = {"coords": (4,), "onehot": (2, 16, 16), "rgb": (16, 16, 3)}
 # (obs, encoder): every pairing a spec may name; None is the obs' default
-KINDS = [("coords", None), ("onehot", None), ("onehot", "cnn"), ("rgb", None)]
+KINDS = [("coords", None), ("onehot", None), ("onehot", "cnn"), ("onehot", "keypoints"), ("rgb", None),
+         ("rgb", "keypoints")]
 
 
 def _obs(kind, n=6, seed=0):
@@ -81,6 +82,35 @@ def test_onehot_cnn_reads_the_planes_as_an_image_and_bad_pairings_are_refused():
     m = build_model(policy_spec("onehot", SHAPES["onehot"], 16, options=2, encoder="cnn"))
     assert m.gate.conv1.in_channels == 2 and m.options.conv1.in_channels == 2 * 2
     assert build_model(policy_spec("onehot", SHAPES["onehot"], 16)).gate.conv is False
-    for obs, enc in [("coords", "cnn"), ("rgb", "mlp"), ("onehot", "transformer")]:
+    for obs, enc in [("coords", "cnn"), ("coords", "keypoints"), ("rgb", "mlp"), ("onehot", "transformer")]:
         with pytest.raises(ValueError, match="encoder"):
             build_model(policy_spec(obs, SHAPES[obs], 16, encoder=enc))
+
+
+def test_onehot_keypoints_find_the_agent_and_the_goal():
+    m = build_model(policy_spec("onehot", SHAPES["onehot"], 16, options=2, encoder="keypoints"))
+    planes = np.zeros((1, 2, 16, 16), np.uint8)
+    planes[0, 0, 3, 12] = 1  # agent at row 3, column 12
+    planes[0, 1, 15, 0] = 1  # goal at row 15, column 0
+    x = m.preprocess(planes)
+    assert x.shape == (1, 32, 2)
+    enc = m.options.keypoints[1]
+    with torch.no_grad():
+        enc.detect.weight.zero_()
+        enc.detect.weight[0, 0] = enc.detect.weight[1, 1] = 1.0  # detector 0 reads the agent plane, 1 the goal
+        enc.log_scale.fill_(4.0)
+    xy = enc(x)[0]  # x of every detector, then y
+    grid = np.linspace(-1, 1, 16)
+    assert xy[[0, 1, 4, 5]].tolist() == pytest.approx([grid[12], grid[0], grid[3], grid[15]], abs=1e-3)
+
+
+def test_keypoints_centres_are_set_by_the_first_batch_and_travel_with_the_weights():
+    m = build_model(policy_spec("rgb", SHAPES["rgb"], 16, options=2, encoder="keypoints"))
+    x, later = m.preprocess(_obs("rgb", seed=0)), m.preprocess(_obs("rgb", seed=1))
+    m.calibrate(x)
+    m.calibrate(later)
+    for enc in [*m.gate.keypoints, *m.options.keypoints, *m.values.keypoints]:
+        assert torch.allclose(enc.centre, x.mean(0)) and enc.calibrated.item() == 1.0
+    other = build_model(m.spec)
+    load_weights(other, decode(encode(to_weights(m, m.spec, version=1))))
+    assert torch.equal(other.option_logp(later), m.option_logp(later))

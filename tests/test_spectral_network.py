@@ -2,7 +2,8 @@ import numpy as np
 import pytest
 import torch
 
-from spectral_worker.network import (KEYPOINTS, AxisSoftArgmax, CholeskyLayer, SpectralNetwork, eigenoption_reward,
+from protocol.keypoints import KEYPOINTS, AxisSoftArgmax, profiles
+from spectral_worker.network import (CholeskyLayer, SpectralNetwork, eigenoption_reward,
                                      safe_cholesky, sequential_quotient)
 from spectral_worker.train import SpectralConfig, SpectralTrainer
 from tests.factories import FullPath
@@ -82,9 +83,9 @@ def test_axis_soft_argmax_reports_where_a_colour_is():
     frames[:, :, 2] = 0.0
     frames[0, 4, 1] = torch.tensor([1.0, 0.0, 0.0])  # row 4 of 0..4 (y = +1), column 1 of 0..6 (x = -2/3)
     frames[1, 0, 6] = torch.tensor([1.0, 0.0, 0.0])  # y = -1, x = +1
-    xy = layer(AxisSoftArgmax.profiles(frames))
+    xy = layer(profiles(frames))
     assert torch.allclose(xy, torch.tensor([[-2 / 3, 1.0], [1.0, -1.0]]), atol=1e-3)
-    assert torch.allclose(layer(AxisSoftArgmax.profiles(torch.full((1, 5, 7, 3), 0.5))), torch.zeros(1, 2), atol=1e-6)
+    assert torch.allclose(layer(profiles(torch.full((1, 5, 7, 3), 0.5))), torch.zeros(1, 2), atol=1e-6)
 
 
 def test_keypoints_encoder_tells_neighbouring_agent_cells_apart():

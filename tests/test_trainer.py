@@ -42,14 +42,16 @@ def test_same_seed_same_result_and_other_seed_differs():
     assert not torch.equal(p1, p3)
 
 
-def test_checkpoint_then_resume_gives_the_same_next_update(tmp_path):
-    cfg = TrainConfig(algo="trhpo", seed=5, **SMALL)
+@pytest.mark.parametrize("obs,encoder", [("coords", None), ("onehot", "keypoints")])  # keypoints: centres are state
+def test_checkpoint_then_resume_gives_the_same_next_update(tmp_path, obs, encoder):
+    cfg = TrainConfig(algo="trhpo", seed=5, **{**SMALL, "obs": obs, "encoder": encoder})
     straight = Trainer(cfg)
     for _ in range(2):
         straight.train_update()
     checkpoint.save(tmp_path / "ck.pt", straight.state_dict())
     expected = straight.train_update()
-    resumed = Trainer(TrainConfig(algo="trhpo", seed=99, **{**SMALL}))  # other seed: everything comes from the file
+    # another seed: everything comes from the file
+    resumed = Trainer(TrainConfig(algo="trhpo", seed=99, **{**SMALL, "obs": obs, "encoder": encoder}))
     with pytest.raises(ValueError, match="seed"):
         resumed.load_state_dict(checkpoint.load(tmp_path / "ck.pt"))
     resumed = Trainer(cfg)

@@ -1,0 +1,70 @@
+"""Keypoints: where learned colour detectors fire in an image, as coordinates.
+
+The encoder that both the policy and the spectral network can put in front of
+their MLP for image-like observations (rgb frames, onehot planes). A detector
+is a 1×1 convolution: a linear map of one pixel's channels. Its response map
+goes through a soft-argmax along each axis, over the map summed across the
+other axis, so a detector that fires on one object (the agent's colour, the
+agent's plane) reports that object's column and row in [-1, 1]. The MLP
+behind it then sees coordinates, in which neighbouring cells are neighbours,
+rather than a flattened image in which two neighbouring states share almost
+nothing.
+
+Because a detector is linear, summing its responses along a row equals
+applying it to the row's summed channels. ``profiles`` therefore reduces an
+image to its W column sums and H row sums once, in preprocessing, and every
+forward pass costs that of (W + H) × P numbers instead of a C-channel map at
+full resolution (on n=36 rgb a full map made one spectral thesis step take
+40 s instead of about 1 s).
+
+Profiles are centred on a mean profile, set once from the first batch the
+network trains on (a data-dependent initialisation kept as a buffer, so it
+travels with the weights). Uncentred, an rgb row's sum is dominated by how
+many walls it crosses, and the detector must first learn to be blind to
+every background colour.
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+# Detectors per network: the agent needs one, the goal (when drawn) another. Spectral
+# network, n=16 rgb, thesis method, seed 0: 4 scored 0.991 at iteration 600 and 16 scored
+# 0.991 at 500, but on n=36 (batch 4096) 16 made a step 3× as long.
+KEYPOINTS = 4
+
+
+def profiles(images: torch.Tensor) -> torch.Tensor:
+    """(B, H, W, P) channels-last images → (B, W + H, P): the column sums, then the row sums."""
+    return torch.cat([images.sum(1), images.sum(2)], dim=1)
+
+
+class AxisSoftArgmax(nn.Module):
+    """(B, W + H, P) profiles → (B, 2C): where each of C learned detectors fires, x then y, in [-1, 1]."""
+
+    def __init__(self, channels: int, height: int, width: int, planes: int = 3):
+        super().__init__()
+        self.width = width
+        self.detect = nn.Linear(planes, channels, bias=False)  # a bias shifts every logit alike: softmax ignores it
+        self.log_scale = nn.Parameter(torch.zeros(channels))  # per-detector inverse temperature, log
+        self.register_buffer("xs", torch.linspace(-1, 1, width))
+        self.register_buffer("ys", torch.linspace(-1, 1, height))
+        self.register_buffer("centre", torch.zeros(width + height, planes))
+        self.register_buffer("calibrated", torch.zeros(1))  # 1 once centred (a 1-vector: the wire carries no scalars)
+
+    @torch.no_grad()
+    def calibrate(self, profile: torch.Tensor) -> None:
+        """Centre on these profiles' mean, once: later calls (and a restored state) keep the first centre."""
+        if not self.calibrated.item():
+            self.centre.copy_(profile.mean(0))
+            self.calibrated.fill_(1.0)
+
+    def _axis(self, profile: torch.Tensor, grid: torch.Tensor) -> torch.Tensor:
+        logits = self.detect(profile) * self.log_scale.exp()  # (B, L, C)
+        return (torch.softmax(logits, dim=1) * grid[None, :, None]).sum(1)  # (B, C)
+
+    def forward(self, profile: torch.Tensor) -> torch.Tensor:
+        profile = profile - self.centre
+        cols, rows = profile[:, :self.width], profile[:, self.width:]
+        return torch.cat([self._axis(cols, self.xs), self._axis(rows, self.ys)], dim=1)
