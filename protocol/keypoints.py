@@ -22,6 +22,17 @@ network trains on (a data-dependent initialisation kept as a buffer, so it
 travels with the weights). Uncentred, an rgb row's sum is dominated by how
 many walls it crosses, and the detector must first learn to be blind to
 every background colour.
+
+With ``rate`` > 0 the positions are also standardised, by a running mean and
+standard deviation that every ``calibrate`` call moves at that rate (the
+spectral network calls it on each iteration's state batch, as its Cholesky
+layer moves its covariance). Before the detectors sharpen, the positions
+barely move with the agent: on n=36 rgb their standard deviation was 0.004
+at initialisation, and within 50 thesis steps the network drove the
+quotient to 0 on float32 round-off (the score stayed at 0.125 for 900
+iterations). Standardised, it scored 0.893 at iteration 80. The policy
+keeps ``rate`` 0: its centre is set once, and its inputs then never move
+under an update's old log-probabilities.
 """
 
 from __future__ import annotations
@@ -41,30 +52,46 @@ def profiles(images: torch.Tensor) -> torch.Tensor:
 
 
 class AxisSoftArgmax(nn.Module):
-    """(B, W + H, P) profiles → (B, 2C): where each of C learned detectors fires, x then y, in [-1, 1]."""
+    """(B, W + H, P) profiles → (B, 2C): where each of C learned detectors fires, x then y.
 
-    def __init__(self, channels: int, height: int, width: int, planes: int = 3):
+    In [-1, 1], or standardised when ``rate`` > 0 (module doc).
+    """
+
+    def __init__(self, channels: int, height: int, width: int, planes: int = 3, rate: float = 0.0):
         super().__init__()
-        self.width = width
+        self.width, self.rate = width, rate
         self.detect = nn.Linear(planes, channels, bias=False)  # a bias shifts every logit alike: softmax ignores it
         self.log_scale = nn.Parameter(torch.zeros(channels))  # per-detector inverse temperature, log
         self.register_buffer("xs", torch.linspace(-1, 1, width))
         self.register_buffer("ys", torch.linspace(-1, 1, height))
         self.register_buffer("centre", torch.zeros(width + height, planes))
         self.register_buffer("calibrated", torch.zeros(1))  # 1 once centred (a 1-vector: the wire carries no scalars)
+        self.register_buffer("mean", torch.zeros(2 * channels))
+        self.register_buffer("scale", torch.ones(2 * channels))
 
     @torch.no_grad()
     def calibrate(self, profile: torch.Tensor) -> None:
-        """Centre on these profiles' mean, once: later calls (and a restored state) keep the first centre."""
-        if not self.calibrated.item():
+        """Centre on these profiles' mean, once (later calls and a restored state keep it); with ``rate``,
+        set the positions' mean and spread from this batch, then move them at ``rate`` on each later call."""
+        first = not self.calibrated.item()
+        if first:
             self.centre.copy_(profile.mean(0))
             self.calibrated.fill_(1.0)
+        if self.rate > 0:
+            f = self._positions(profile)
+            a = 1.0 if first else self.rate
+            self.mean.mul_(1 - a).add_(a * f.mean(0))
+            self.scale.mul_(1 - a).add_(a * f.std(0).clamp_min(1e-6))
 
     def _axis(self, profile: torch.Tensor, grid: torch.Tensor) -> torch.Tensor:
         logits = self.detect(profile) * self.log_scale.exp()  # (B, L, C)
         return (torch.softmax(logits, dim=1) * grid[None, :, None]).sum(1)  # (B, C)
 
-    def forward(self, profile: torch.Tensor) -> torch.Tensor:
+    def _positions(self, profile: torch.Tensor) -> torch.Tensor:
         profile = profile - self.centre
         cols, rows = profile[:, :self.width], profile[:, self.width:]
         return torch.cat([self._axis(cols, self.xs), self._axis(rows, self.ys)], dim=1)
+
+    def forward(self, profile: torch.Tensor) -> torch.Tensor:
+        f = self._positions(profile)
+        return (f - self.mean) / self.scale if self.rate > 0 else f

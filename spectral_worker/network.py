@@ -41,7 +41,8 @@ def rgb_features(encoder: str, size: int, channels: int) -> tuple[nn.Module, int
     if encoder == "keypoints":
         # centred: uncentred, on n=16 (thesis method, seed 0) it scored 0.78 at iteration 600
         # (16 detectors), centred 0.991 (4 detectors)
-        return keypoints.AxisSoftArgmax(keypoints.KEYPOINTS, size, size), 2 * keypoints.KEYPOINTS
+        # standardised positions at the Cholesky layer's default rate (protocol/keypoints.py says why)
+        return keypoints.AxisSoftArgmax(keypoints.KEYPOINTS, size, size, rate=0.05), 2 * keypoints.KEYPOINTS
     raise ValueError(f"rgb encoder must be one of {', '.join(RGB_ENCODERS)}; got {encoder!r}")
 
 

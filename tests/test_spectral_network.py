@@ -127,3 +127,18 @@ def test_keypoints_centre_is_set_once_and_travels_with_the_weights():
     load_weights(fresh, to_weights(model, spec, version=1))
     assert fresh["net"].features.calibrated.item() == 1.0
     assert torch.allclose(fresh["net"](x), net(x))
+
+
+def test_running_standardisation_of_the_positions():
+    layer = AxisSoftArgmax(2, 6, 6, rate=0.5)
+    rng = np.random.default_rng(0)
+    x = profiles(torch.as_tensor(rng.random((40, 6, 6, 3)), dtype=torch.float32))
+    layer.calibrate(x)  # the first call sets mean and spread from the batch
+    out = layer(x).detach()
+    assert torch.allclose(out.mean(0), torch.zeros(4), atol=1e-5)
+    assert torch.allclose(out.std(0), torch.ones(4), atol=1e-4)
+    raw = layer._positions(x * 3).detach()
+    before = layer.mean.clone()
+    layer.calibrate(x * 3)  # later calls move at the rate
+    assert torch.allclose(layer.mean, 0.5 * before + 0.5 * raw.mean(0), atol=1e-6)
+    assert torch.equal(AxisSoftArgmax(2, 6, 6).scale, torch.ones(4))  # rate 0: positions as they are
