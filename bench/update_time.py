@@ -38,7 +38,7 @@ def measure(algo: str, args) -> dict:
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--obs", default="onehot", choices=["coords", "onehot", "rgb"])
-    p.add_argument("--encoder", default=None, choices=["mlp", "cnn"], help="default: mlp, cnn for rgb")
+    p.add_argument("--encoder", default=None, choices=["mlp", "cnn", "keypoints"], help="default: mlp, cnn for rgb")
     p.add_argument("--updates", type=int, default=6)
     p.add_argument("--threads", type=int, default=1)
     args = p.parse_args()
