@@ -210,7 +210,7 @@ def policy_update(model, batch: Batch, cfg: TrainConfig) -> dict:
     can broadcast it and fit the values while the actors collect.
     """
     tr = TrustRegionConfig(cfg.max_kl, cfg.damping, cfg.cg_iters, 0.5, cfg.max_backtracks, cfg.damped_step)
-    model.calibrate(batch.x)  # the first batch sets the keypoints encoders' centres; a no-op after
+    model.calibrate(batch.x)  # keypoints encoders: centres from the first batch, positions' running statistics
     with torch.no_grad():
         gate_old = model.gate_logp(batch.x)
         opt_old = model.option_logp(batch.x)

@@ -31,8 +31,10 @@ barely move with the agent: on n=36 rgb their standard deviation was 0.004
 at initialisation, and within 50 thesis steps the network drove the
 quotient to 0 on float32 round-off (the score stayed at 0.125 for 900
 iterations). Standardised, it scored 0.893 at iteration 80. The policy
-keeps ``rate`` 0: its centre is set once, and its inputs then never move
-under an update's old log-probabilities.
+calls ``calibrate`` on each update's batch before it takes the old
+log-probabilities, so the inputs stay fixed within an update and move
+between updates, as running observation normalisation does in other
+policy-gradient implementations.
 """
 
 from __future__ import annotations

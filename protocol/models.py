@@ -35,6 +35,10 @@ from .keypoints import KEYPOINTS, AxisSoftArgmax, profiles
 from .messages import ModelSpec, Weights
 
 NUM_ACTIONS = 4
+# The keypoints encoders' standardisation rate (protocol/keypoints.py), per update. TRHPO on n=16
+# rgb, seed 0, γ=0.95: without it success 0.83 at best (287k steps) and 0.58 at 3M; with it
+# 1.00 and steps/optimal 1.7 at 696k.
+KEYPOINT_RATE = 0.05
 
 
 ENCODERS = ("mlp", "cnn", "keypoints")
@@ -126,7 +130,8 @@ class EnsembleNet(nn.Module):
         self.keypoints = None
         if encoder == "keypoints":
             n = spec["size"]
-            self.keypoints = nn.ModuleList(AxisSoftArgmax(KEYPOINTS, n, n, planes) for _ in range(members))
+            self.keypoints = nn.ModuleList(AxisSoftArgmax(KEYPOINTS, n, n, planes, rate=KEYPOINT_RATE)
+                                           for _ in range(members))
             d_in = 2 * KEYPOINTS
         elif self.conv:
             c, n = spec["channels"], spec["size"]
@@ -140,7 +145,7 @@ class EnsembleNet(nn.Module):
         self.out = EnsembleLinear(members, dims[-1], d_out, gain=out_gain)
 
     def calibrate(self, x: torch.Tensor) -> None:
-        """The keypoints encoder's centre, from a preprocessed batch (once; a no-op for other encoders)."""
+        """The keypoints encoders' centre (from the first batch) and running statistics; a no-op for other encoders."""
         for enc in self.keypoints or ():
             enc.calibrate(x)
 
@@ -217,7 +222,7 @@ class HierarchicalPolicy(nn.Module):
         return x.permute(0, 3, 1, 2).float() / 255.0
 
     def calibrate(self, x: torch.Tensor) -> None:
-        """Data-dependent initialisation from a preprocessed batch: the keypoints encoders' centres (once)."""
+        """Data-dependent initialisation from a preprocessed batch: the keypoints encoders' statistics."""
         for net in (self.gate, self.options, self.values):
             net.calibrate(x)
 

@@ -108,9 +108,11 @@ def test_keypoints_centres_are_set_by_the_first_batch_and_travel_with_the_weight
     m = build_model(policy_spec("rgb", SHAPES["rgb"], 16, options=2, encoder="keypoints"))
     x, later = m.preprocess(_obs("rgb", seed=0)), m.preprocess(_obs("rgb", seed=1))
     m.calibrate(x)
+    first = m.options.keypoints[0].mean.clone()
     m.calibrate(later)
     for enc in [*m.gate.keypoints, *m.options.keypoints, *m.values.keypoints]:
         assert torch.allclose(enc.centre, x.mean(0)) and enc.calibrated.item() == 1.0
+    assert not torch.equal(m.options.keypoints[0].mean, first)  # the positions' statistics move per update
     other = build_model(m.spec)
     load_weights(other, decode(encode(to_weights(m, m.spec, version=1))))
     assert torch.equal(other.option_logp(later), m.option_logp(later))
