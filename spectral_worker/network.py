@@ -39,9 +39,8 @@ def rgb_features(encoder: str, size: int, channels: int) -> tuple[nn.Module, int
             nn.Conv2d(channels, channels, 3, stride=2, padding=1), nn.ReLU(), nn.Flatten()), \
             channels * math.ceil(size / 2) ** 2
     if encoder == "keypoints":
-        # centred: uncentred, on n=16 (thesis method, seed 0) it scored 0.78 at iteration 600
-        # (16 detectors), centred 0.991 (4 detectors)
-        # standardised positions at the Cholesky layer's default rate (protocol/keypoints.py says why)
+        # centred (uncentred, n=16, thesis method, seed 0: 0.78 at iteration 600 with 16 detectors;
+        # centred, 0.991 with 4) and standardised at the Cholesky layer's default rate (see keypoints.py)
         return keypoints.AxisSoftArgmax(keypoints.KEYPOINTS, size, size, rate=0.05), 2 * keypoints.KEYPOINTS
     raise ValueError(f"rgb encoder must be one of {', '.join(RGB_ENCODERS)}; got {encoder!r}")
 
@@ -74,7 +73,7 @@ class SpectralNetwork(nn.Module):
         return x.permute(0, 3, 1, 2).float() / 255.0
 
     def calibrate(self, x: torch.Tensor) -> None:
-        """Data-dependent initialisation from a preprocessed state batch (the keypoints encoder's centre)."""
+        """Data-dependent initialisation from a preprocessed state batch (the keypoints encoder's statistics)."""
         if self.profiled:
             self.features.calibrate(x)
 

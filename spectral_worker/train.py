@@ -199,7 +199,7 @@ class SpectralTrainer:
         u_obs, v_obs = sampler.sample_edges(cfg.edge_batch, self.rng)
         batch = Batch(net.preprocess(sampler.sample_states(cfg.state_batch, self.rng)),
                       net.preprocess(u_obs), net.preprocess(v_obs), float(sampler.edges_per_state))
-        net.calibrate(batch.states)  # a no-op after the first batch
+        net.calibrate(batch.states)  # keypoints: centre from the first batch, running statistics of the positions
         info = self.method(batch)
         self.iterations += 1
         self.samples += cfg.state_batch + 2 * cfg.edge_batch
