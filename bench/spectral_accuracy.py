@@ -12,6 +12,7 @@ all states, which separates the representation from the Cholesky layer's lag.
 
     python bench/spectral_accuracy.py                       # the full matrix (long: hours on 2 cores)
     python bench/spectral_accuracy.py --rooms n16 --obs coords --seeds 1
+    python bench/spectral_accuracy.py --rooms n36 --obs rgb --workers 2   # seeds and methods in 2 processes
 """
 
 from __future__ import annotations
@@ -20,6 +21,8 @@ import argparse
 import statistics
 import sys
 import time
+from concurrent.futures import ProcessPoolExecutor
+from multiprocessing import get_context
 from pathlib import Path
 
 import torch
@@ -87,6 +90,32 @@ def run_one(room_name: str, obs: str, method: str, seed: int, args) -> dict:
             "wall_s": wall, "samples": trainer.samples, "iterations": iterations, "curve": curve}
 
 
+def observations(room_name: str, args) -> list[str]:
+    return [OBS_OVERRIDE[room_name]] if room_name in OBS_OVERRIDE else args.obs.split(",")
+
+
+def seeds(args) -> range:
+    return range(args.first_seed, args.first_seed + args.seeds)
+
+
+def _run_job(job: tuple, args) -> dict:
+    torch.set_num_threads(args.threads)
+    return run_one(*job, args)
+
+
+def run_all(args) -> dict[tuple, dict]:
+    """Every (room, obs, method, seed) run; the thesis runs are queued first, as they take longest."""
+    jobs = [(room, obs, method, seed) for room in args.rooms.split(",") for obs in observations(room, args)
+            for method in args.methods.split(",") for seed in seeds(args)]
+    jobs.sort(key=lambda j: j[2] != "thesis")
+    if args.workers == 1:
+        return {job: run_one(*job, args) for job in jobs}
+    # spawn: a fresh interpreter per worker, so no torch thread pool is inherited through fork
+    with ProcessPoolExecutor(args.workers, mp_context=get_context("spawn")) as pool:
+        futures = {job: pool.submit(_run_job, job, args) for job in jobs}
+        return {job: f.result() for job, f in futures.items()}
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--rooms", default="n16,n36,classic", help="comma list of " + ", ".join(ROOMS))
@@ -114,15 +143,20 @@ def main() -> None:
     p.add_argument("--decay-test", choices=("window", "reference"), default=None,
                    help="thesis method: what decides a window without improvement: window means, or a fixed batch "
                         f"(default {SpectralConfig.decay_test}, classic {ROOM_THESIS['classic']['decay_test']})")
-    p.add_argument("--threads", type=int, default=1)
+    p.add_argument("--threads", type=int, default=1, help="torch threads per run")
+    p.add_argument("--workers", type=int, default=1,
+                   help="runs (method, seed) at once, each in its own spawned process")
     p.add_argument("--name", default="spectral_accuracy", help="results file bench/results/<name>.json")
     args = p.parse_args()
+    if args.workers < 1:
+        p.error(f"--workers must be at least 1, got {args.workers}")
     torch.set_num_threads(args.threads)
+    results = run_all(args)
     figures, rows, targets = {}, [], []
     for room_name in args.rooms.split(","):
-        for obs in ([OBS_OVERRIDE[room_name]] if room_name in OBS_OVERRIDE else args.obs.split(",")):
+        for obs in observations(room_name, args):
             for method in args.methods.split(","):
-                runs = [run_one(room_name, obs, method, seed, args) for seed in range(args.first_seed, args.first_seed + args.seeds)]
+                runs = [results[(room_name, obs, method, seed)] for seed in seeds(args)]
                 key = f"{room_name}.{obs}.{method}"
                 mean = {m: statistics.fmean(r[m] for r in runs) for m in
                         ("mean_score", "whitened", "subspace", "orthonormality_error", "eigenvalue_error", "wall_s")}
