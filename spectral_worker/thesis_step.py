@@ -11,7 +11,11 @@ One iteration, on a state batch and an edge batch:
    step s, and it is scaled onto the bound, β = sqrt(2δ / sᵀ(G + εD)s), as
    TRPO scales its step;
 4. Armijo backtracking along βs on the quotient (sufficient decrease
-   c₁·t·g₀ᵀβs); if no trial passes, θ stays at θ_t;
+   c₁·t·g₀ᵀβs); if no trial passes, θ stays at θ_t. A trial whose outputs
+   have collapsed (``independence`` below ``min_independence``) fails too:
+   with its relative jitter the sampled quotient of columns that are
+   combinations of the others is about 0, below the true optimum, so Armijo
+   alone would take the collapse as the best step there is;
 5. Grassmann correction: the distance d_g(Ŷ) = Σ_i (σ_i − 1)² of Ŷ/√m to the
    Grassmann manifold, its gradient p made orthogonal to s, and a short
    backtracking search along −p that must lower d_g and keep at least
@@ -69,12 +73,30 @@ class ThesisStepConfig:
     patience: int = 10  # iterations without improvement before the rates are lowered
     decay: float = 0.8
     min_change: float = 1e-6
+    # smallest eigenvalue of the outputs' correlation matrix a trial may reach (unless θ_t is lower
+    # already). The quotient's jitter (1e-9 of the mean variance) makes a collapsed column score 0
+    # below about 1e-9; healthy outputs, held near orthonormal by step 5, sit near 1
+    min_independence: float = 1e-6
 
 
 def grassmann_distance(y: torch.Tensor) -> torch.Tensor:
     """d_g(Y) = Σ_i (σ_i − 1)² over the singular values σ of Y/√m (0 iff YᵀY/m = I)."""
     eig = torch.linalg.eigvalsh(y.T @ y / y.shape[0])
     return ((eig.clamp_min(0) + 1e-12).sqrt() - 1).pow(2).sum()
+
+
+@torch.no_grad()
+def independence(y: torch.Tensor) -> float:
+    """Smallest eigenvalue of the (uncentred) correlation matrix of the columns of ``y``.
+
+    1 for orthogonal columns, 0 when one is a combination of the others, such as
+    a column that has collapsed onto the constant one. Scale-free, as the
+    quotient is.
+    """
+    y = y.double()
+    a = y.T @ y / y.shape[0]
+    inv = a.diagonal().clamp_min(1e-300).rsqrt()
+    return float(torch.linalg.eigvalsh(a * inv[:, None] * inv[None, :])[0].clamp_min(0))
 
 
 class _Flat:
@@ -171,12 +193,16 @@ class ThesisStep:
         full = s * (2 * self.max_change / sgs) ** 0.5
         slope = float(g0.dot(full))
         f1 = f0
+        floor = min(cfg.min_independence, independence(outputs()))
         with torch.no_grad():
             for i in range(cfg.backtracks):
                 t = 0.5 ** i
                 flat.set(theta + t * full)
                 trial = float(quotient())
                 if trial <= f0 + cfg.armijo_c * t * slope and trial == trial:
+                    if independence(outputs()) < floor:
+                        info["collapsed_trials"] = info.get("collapsed_trials", 0) + 1
+                        continue
                     info.update(accepted=True, backtracks=i, step_fraction=t)
                     f1 = trial
                     break

@@ -6,7 +6,7 @@ import torch
 
 from spectral_worker.baselines import Batch
 from spectral_worker.network import sequential_quotient
-from spectral_worker.thesis_step import ThesisStep, grassmann_distance
+from spectral_worker.thesis_step import ThesisStep, ThesisStepConfig, grassmann_distance, independence
 from spectral_worker.train import SpectralConfig, SpectralTrainer
 from tests.factories import FullPath
 
@@ -120,6 +120,39 @@ def test_config_rejects_unknown_methods_and_bad_rates():
         SpectralConfig(patience=0)
     with pytest.raises(ValueError, match="damping=0"):
         SpectralConfig(damping=0.0)
+
+
+def test_independence_is_one_for_orthogonal_columns_and_zero_for_a_collapsed_one():
+    y = torch.linalg.qr(torch.randn(64, 4, dtype=torch.float64))[0] * torch.tensor([1.0, 3.0, 0.1, 7.0])
+    assert independence(y) == pytest.approx(1.0, abs=1e-9)  # scale-free
+    y[:, 2] = 2.0 * y[:, 0] - y[:, 1]
+    assert independence(y) < 1e-12
+
+
+@pytest.mark.parametrize("guarded", [True, False])
+def test_thesis_step_refuses_to_collapse_a_column_onto_the_constant(guarded):
+    """A quotient that rewards collapse, as the jittered sampled quotient does near it: the
+    second output is w·1 + (1−w)·f and the objective 1 − w. Unguarded, the steps drive
+    the column onto the constant; guarded, none that crosses the floor is accepted."""
+    f = torch.linspace(-1, 1, 32).unsqueeze(1)
+    theta = torch.nn.Parameter(torch.zeros(1))
+    floor = 1e-6 if guarded else 0.0
+    step = ThesisStep([theta], ThesisStepConfig(min_independence=floor, max_change=1.0))
+
+    def outputs():
+        w = torch.sigmoid(theta)
+        return torch.cat([torch.ones(32, 1), w + (1 - w) * f], 1)
+
+    def quotient():
+        return 1 - torch.sigmoid(theta).sum()
+
+    collapsed = 0
+    for _ in range(300):
+        collapsed += step.step(quotient, outputs).get("collapsed_trials", 0)
+    if guarded:
+        assert independence(outputs()) >= floor and collapsed > 0
+    else:
+        assert independence(outputs()) < 1e-6 and collapsed == 0
 
 
 def test_batch_carries_edges_per_state():

@@ -123,6 +123,29 @@ def test_published_weights_rebuild_the_worker_outputs_and_a_restart_resumes(tmp_
         service(tmp_path, "--k", "3")  # another network: refused, not silently replaced
 
 
+def test_training_survives_the_rest_of_the_room_arriving_in_a_burst(tmp_path):
+    """Training starts on the 18 states of one short message; the other 15 arrive at once at
+    iteration 15. The outputs must not collapse onto the constant (the process once did, under
+    load, scoring 0.25 from iteration 40), and the score over the whole room must rise."""
+    from spectral_worker.thesis_step import independence
+
+    svc = service(tmp_path, "--eval-every", "20")
+    msgs = walk(steps=16)
+    svc.receive(encode(next(msgs)))
+    assert svc.ready_to_train() and svc.store.num_states < ROOM.num_free
+    for it in range(120):
+        if it == 15:
+            for _ in range(40):
+                svc.receive(encode(next(msgs)))
+        svc.step()
+    assert svc.store.num_states == ROOM.num_free
+    scores = [e["mean_score"] for e in svc.evals]
+    assert scores[-1] > scores[0] + 0.1, scores
+    with torch.no_grad():
+        raw = svc.trainer.net(svc.trainer.net.preprocess(svc.evaluation.observations[0]))
+    assert independence(raw) > 1e-3
+
+
 # the process ----------------------------------------------------------------------------------------
 class Feeder:
     """Publishes the walk's edge messages every ``period`` seconds from a thread until stopped."""
