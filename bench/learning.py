@@ -13,6 +13,7 @@ as ``greedy_*``. Runs:
     trpo-n36-s0, trhpo-n36-s0     n=36 stochastic, --n36-steps (30M)
 
     python bench/learning.py [--seeds 3] [--only trpo-s0,trhpo-s0] [--workers 2] [--extra=--gamma --extra=0.95]
+    python bench/learning.py --reuse ...   # read back finished runs, resume unfinished ones
 """
 
 from __future__ import annotations
@@ -47,20 +48,42 @@ def runs(args) -> dict[str, list[str]]:
     return out
 
 
+def expected_config(flags: list[str]) -> dict:
+    """The config.json that ``python -m learner.local <flags>`` writes."""
+    from learner.local import build_parser, config_from
+
+    return json.loads(json.dumps(config_from(build_parser().parse_args([*flags, "--out", "unused"])).to_dict()))
+
+
+def previous_run(out: Path, flags: list[str]) -> str | None:
+    """"finished" or "resumable" when ``out`` holds a run of exactly these flags, else None."""
+    try:
+        same = json.loads((out / "config.json").read_text()) == expected_config(flags)
+        rows = json.loads((out / "curve.json").read_text()) if (out / "curve.json").exists() else []
+    except (OSError, ValueError):
+        return None
+    if not same:
+        return None
+    want = int(flags[flags.index("--total-steps") + 1])
+    batch = expected_config(flags)["batch_steps"]
+    if rows and rows[-1]["env_steps"] + batch > want:
+        return "finished"
+    return "resumable" if (out / "checkpoint.pt").exists() else None
+
+
 def run_one(name: str, flags: list[str], folder: Path, reuse: bool = False) -> list[dict]:
+    """Runs one learner.local; with ``reuse``, a finished run of the same config is read back and an
+    unfinished one continues from its checkpoint (so a 30M-step run can span sessions)."""
     out = folder / name
     log = folder / f"{name}.log"
-    done = out / "curve.json"
-    if reuse and done.exists() and (out / "config.json").exists():
-        same = json.loads((out / "config.json").read_text())
-        rows = json.loads(done.read_text())
-        want = int(flags[flags.index("--total-steps") + 1])
-        if rows and same.get("total_steps") == want and rows[-1]["env_steps"] + same["batch_steps"] > want:
-            print(f"reuse {name}: {done}", flush=True)
-            return rows
-    print(f"start {name}: python -m learner.local {' '.join(flags)}", flush=True)
-    with open(log, "w") as f:
-        proc = subprocess.run([sys.executable, "-m", "learner.local", *flags, "--out", str(out)], cwd=ROOT,
+    found = previous_run(out, flags) if reuse else None
+    if found == "finished":
+        print(f"reuse {name}: {out / 'curve.json'}", flush=True)
+        return json.loads((out / "curve.json").read_text())
+    resume = ["--resume"] if found == "resumable" else []
+    print(f"{'resume' if resume else 'start'} {name}: python -m learner.local {' '.join(flags + resume)}", flush=True)
+    with open(log, "a" if resume else "w") as f:
+        proc = subprocess.run([sys.executable, "-m", "learner.local", *flags, *resume, "--out", str(out)], cwd=ROOT,
                               stdout=f, stderr=subprocess.STDOUT)
     if proc.returncode != 0:
         raise RuntimeError(f"{name} failed (exit {proc.returncode}); see {log}")
@@ -87,7 +110,8 @@ def main() -> None:
     p.add_argument("--n36-steps", type=int, default=30_000_000)
     p.add_argument("--only", default=None, help="comma-separated run names")
     p.add_argument("--workers", type=int, default=2)
-    p.add_argument("--reuse", action="store_true", help="reuse finished runs found under bench/results/learning")
+    p.add_argument("--reuse", action="store_true", help="read back finished runs under bench/results/learning whose config.json matches, and "
+                        "resume unfinished ones from their checkpoints")
     p.add_argument("--extra", action="append", default=None, metavar="ARG",
                    help="one more learner.local argument for every run, repeatable: --extra=--gamma --extra=0.95")
     args = p.parse_args()

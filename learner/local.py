@@ -128,6 +128,8 @@ def train(cfg: TrainConfig, out: Path, resume: bool = False, target_success: flo
     (out / "config.json").write_text(json.dumps(cfg.to_dict(), indent=1) + "\n")
     progress = Progress(cfg.total_steps, stream)
     start_steps = trainer.env_steps
+    if resume:
+        _keep_first_lines(out / "updates.jsonl", trainer.updates)
     per_update = open(out / "updates.jsonl", "a" if resume else "w")
     while trainer.env_steps + cfg.batch_steps <= cfg.total_steps:
         stats = trainer.train_update()
@@ -152,6 +154,15 @@ def train(cfg: TrainConfig, out: Path, resume: bool = False, target_success: flo
         plot_curves(out / "curve.png", {cfg.algo: trainer.curve},
                     f"{cfg.algo} on {cfg.layout} n={cfg.size} {cfg.mode} ({cfg.obs})")
     return trainer
+
+
+def _keep_first_lines(path: Path, n: int) -> None:
+    """updates.jsonl has one line per update; a run stopped between two checkpoints wrote lines for
+    updates that the resumed run does again, so only the checkpoint's first ``n`` are kept."""
+    if path.exists():
+        lines = path.read_text().splitlines(keepends=True)
+        if len(lines) > n:
+            path.write_text("".join(lines[:n]))
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -80,9 +80,13 @@ def test_cli_writes_curve_plot_and_checkpoint_and_resumes(tmp_path, capsys):
     rows = json.loads((tmp_path / "curve.json").read_text())
     assert [r["update"] for r in rows] == [2, 4]
     assert {"success_rate", "mean_steps", "ratio_to_optimal", "mi"} <= rows[0].keys()
+    with open(tmp_path / "updates.jsonl", "a") as f:  # an update done after the checkpoint, then stopped
+        f.write('{"gate.kl": 0.5}\n')
     assert local_main(args + ["--total-steps", "2048", "--resume"]) == 0
     rows = json.loads((tmp_path / "curve.json").read_text())
     assert [r["update"] for r in rows] == [2, 4, 6, 8]
+    updates = (tmp_path / "updates.jsonl").read_text().splitlines()
+    assert len(updates) == 8 and '{"gate.kl": 0.5}' not in updates
     out = capsys.readouterr().out
     assert "resumed from" in out and "upd 8" in out
 
