@@ -159,10 +159,9 @@ class Feeder:
         self.thread.start()
 
     def _run(self):
-        # 64 steps per message: the first already holds all 33 states and 49 of the 50 edges. With 16
-        # (18 states), the rest of the room sometimes arrived in one burst after training had begun and
-        # the thesis step collapsed the non-constant outputs to constants (score 0.25 from iteration 40;
-        # 2 runs in 5 under load, at this stop and the last): a known weakness, noted on issue #5
+        # 64 steps per message: the first already holds all 33 states and 49 of the 50 edges, so this
+        # test does not depend on how the load spreads the room over iterations. A room that arrives
+        # in a burst mid-training is test_training_survives_the_rest_of_the_room_arriving_in_a_burst
         for msg in walk(steps=64):
             if self.halt.wait(self.period):
                 return
