@@ -3,7 +3,7 @@
 Both use the same encoder and a 16k-step batch on n=16 stochastic; each
 trains for a few updates (the first, a warm-up, is not counted).
 
-    python bench/update_time.py [--obs onehot] [--encoder mlp|cnn] [--updates 6] [--threads 1]
+    python bench/update_time.py [--obs onehot] [--encoder mlp|cnn|keypoints] [--updates 6] [--threads 1]
 """
 
 from __future__ import annotations
@@ -18,6 +18,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from bench.report import target, write  # noqa: E402
 from learner.config import TrainConfig  # noqa: E402
 from learner.trainer import Trainer  # noqa: E402
+from protocol.models import default_encoder  # noqa: E402
 
 
 def measure(algo: str, args) -> dict:
@@ -38,7 +39,8 @@ def measure(algo: str, args) -> dict:
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--obs", default="onehot", choices=["coords", "onehot", "rgb"])
-    p.add_argument("--encoder", default=None, choices=["mlp", "cnn", "keypoints"], help="default: mlp, cnn for rgb")
+    p.add_argument("--encoder", default=None, choices=["mlp", "cnn", "keypoints"],
+                   help="default: the policy's (mlp for coords, keypoints for onehot and rgb)")
     p.add_argument("--updates", type=int, default=6)
     p.add_argument("--threads", type=int, default=1)
     args = p.parse_args()
@@ -46,9 +48,9 @@ def main() -> None:
     figures = {f"{algo}_{k}": v for algo, r in res.items() for k, v in r.items()}
     figures["trhpo_over_trpo_update_s"] = res["trhpo"]["update_s"] / res["trpo"]["update_s"]
     rows = [[algo, r["update_s"], r["acting_s"], r["steps_per_s"]] for algo, r in res.items()]
-    encoder = args.encoder or ("cnn" if args.obs == "rgb" else "mlp")
+    encoder = args.encoder or default_encoder(args.obs)
     print(f"16,384-step batch, n=16 stochastic, obs={args.obs}, encoder={encoder}, {args.threads} torch thread(s)")
-    name = "update_time" if args.obs == "onehot" and encoder == "mlp" else f"update_time_{args.obs}_{encoder}"
+    name = "update_time" if args.obs == "onehot" and encoder == default_encoder("onehot") else f"update_time_{args.obs}_{encoder}"
     write(name, figures, [target("trhpo_over_trpo_update_s", "<=", 2.0)], rows,
           ["algo", "update s", "acting s", "env-steps/s of learning"])
 

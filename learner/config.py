@@ -42,7 +42,7 @@ class TrainConfig:
     value_minibatch: int = 2048
     hidden: tuple[int, ...] = (64, 64)
     channels: int = 16
-    encoder: str | None = None  # mlp, cnn or keypoints; None: mlp for coords and onehot, cnn for rgb
+    encoder: str | None = None  # mlp, cnn or keypoints; None: mlp for coords, keypoints for onehot and rgb
     # run
     num_envs: int = 64
     batch_steps: int = 4096  # env steps per update (num_envs × rollout length)

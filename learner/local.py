@@ -60,9 +60,9 @@ def build_parser() -> argparse.ArgumentParser:
     alg.add_argument("--value-epochs", type=int, default=d.value_epochs)
     alg.add_argument("--hidden", type=int, nargs="+", default=list(d.hidden))
     alg.add_argument("--encoder", choices=("mlp", "cnn", "keypoints"), default=d.encoder,
-                     help="observation encoder (default: mlp for coords and onehot, cnn for rgb); "
-                          "cnn on onehot reads the agent and goal planes as a 2-channel image; keypoints gives the MLP "
-                          "the positions of learned detectors (protocol/keypoints.py)")
+                     help="observation encoder (default: mlp for coords, keypoints for onehot and rgb); keypoints "
+                          "gives the MLP the positions of learned detectors (protocol/keypoints.py); mlp on onehot "
+                          "flattens the planes; cnn on onehot reads them as a 2-channel image")
     run = p.add_argument_group("run")
     run.add_argument("--num-envs", type=int, default=d.num_envs)
     run.add_argument("--batch-steps", type=int, default=d.batch_steps, help="env steps per update")

@@ -56,6 +56,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--kl-bound", choices=KL_BOUNDS, default=d.kl_bound)
     p.add_argument("--gamma", type=float, default=d.gamma)
     p.add_argument("--gae-lambda", type=float, default=d.gae_lambda)
+    p.add_argument("--encoder", choices=("mlp", "cnn", "keypoints"), default=d.encoder,
+                   help="the policy's observation encoder (default: mlp for coords, keypoints for onehot and rgb)")
     p.add_argument("--batch-steps", type=int, default=d.batch_steps, help="env steps per update")
     p.add_argument("--max-lag", type=int, default=0, help="accept chunks this many versions behind")
     p.add_argument("--total-updates", type=int, default=200, help="stop after this many updates")
@@ -83,7 +85,7 @@ class LearnerService:
         self.cfg = TrainConfig(size=args.size, mode=args.mode, obs=args.obs, layout=args.layout,
                                max_steps=args.max_steps, algo=args.algo, options=args.options,
                                option_duration=args.option_duration, mi_weight=args.mi_weight, max_kl=args.max_kl,
-                               kl_bound=args.kl_bound, gamma=args.gamma, gae_lambda=args.gae_lambda,
+                               kl_bound=args.kl_bound, gamma=args.gamma, gae_lambda=args.gae_lambda, encoder=args.encoder,
                                batch_steps=args.batch_steps, num_envs=1, total_steps=args.batch_steps,
                                eval_episodes=args.eval_episodes, seed=args.seed, threads=args.threads)
         self.trainer = Trainer(self.cfg)  # its env is only used for evaluation and checkpoint state

@@ -45,12 +45,22 @@ ENCODERS = ("mlp", "cnn", "keypoints")
 
 
 def default_encoder(obs: str) -> str:
+    """The encoder a new spec gets: keypoints for onehot and rgb. TRHPO on n=16 stochastic (γ=0.95)
+    reached 95% success within 1.2× optimal after 1.02, 1.15 and 1.11M steps from onehot planes
+    (seeds 0-2) and 1.19M from rgb frames; the MLP was at 1.89× after 3M (seed 0), and the CNN
+    learned 36× slower."""
+    return "mlp" if obs == "coords" else "keypoints"
+
+
+def legacy_encoder(obs: str) -> str:
+    """The encoder of a spec written before specs named theirs: what it was built with then."""
     return "cnn" if obs == "rgb" else "mlp"
 
 
 def policy_spec(obs: str, obs_shape, size: int, options: int = 4, hidden=(64, 64), channels: int = 16,
                 encoder: str | None = None) -> ModelSpec:
-    """``encoder``: mlp (coords, onehot), cnn or keypoints (rgb, onehot); default by ``obs``."""
+    """``encoder``: mlp (coords, onehot), cnn or keypoints (rgb, onehot); default by ``obs``
+    (``default_encoder``)."""
     return ModelSpec(arch="hierarchical", params={
         "obs": obs, "obs_shape": [int(d) for d in obs_shape], "size": int(size), "options": int(options),
         "actions": NUM_ACTIONS, "hidden": [int(h) for h in hidden], "channels": int(channels),
@@ -123,7 +133,7 @@ class EnsembleNet(nn.Module):
     def __init__(self, spec: dict, members: int, d_out: int, out_gain: float):
         super().__init__()
         self.members = members
-        encoder = spec.get("encoder", default_encoder(spec["obs"]))
+        encoder = spec.get("encoder", legacy_encoder(spec["obs"]))
         self.conv = encoder == "cnn"
         hidden = list(spec["hidden"])
         planes = 3 if spec["obs"] == "rgb" else 2  # rgb channels, or onehot's agent and goal planes
@@ -202,7 +212,7 @@ class HierarchicalPolicy(nn.Module):
             raise ValueError(f"model spec is missing {', '.join(sorted(missing))}")
         if p["obs"] not in ("coords", "onehot", "rgb"):
             raise ValueError(f"model spec obs {p['obs']!r} must be coords, onehot or rgb")
-        self.encoder = p.get("encoder", default_encoder(p["obs"]))
+        self.encoder = p.get("encoder", legacy_encoder(p["obs"]))
         check_encoder(p["obs"], self.encoder)
         self.spec = spec
         self.k, self.obs_kind, self.size = int(p["options"]), p["obs"], int(p["size"])

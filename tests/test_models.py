@@ -8,8 +8,7 @@ from learner.trust_region import assign, flat, slices_of
 
 SHAPES = {"coords": (4,), "onehot": (2, 16, 16), "rgb": (16, 16, 3)}
 # (obs, encoder): every pairing a spec may name; None is the obs' default
-KINDS = [("coords", None), ("onehot", None), ("onehot", "cnn"), ("onehot", "keypoints"), ("rgb", None),
-         ("rgb", "keypoints")]
+KINDS = [("coords", None), ("onehot", None), ("onehot", "mlp"), ("onehot", "cnn"), ("rgb", None), ("rgb", "cnn")]
 
 
 def _obs(kind, n=6, seed=0):
@@ -68,10 +67,24 @@ def test_weights_travel_through_the_codec():
     assert torch.equal(other.option_logp(x), m.option_logp(x))
 
 
+def test_specs_name_the_default_encoder_and_old_specs_build_what_they_were_built_with():
+    from protocol import ModelSpec
+
+    for obs, want in [("coords", "mlp"), ("onehot", "keypoints"), ("rgb", "keypoints")]:
+        spec = policy_spec(obs, SHAPES[obs], 16, options=2)
+        assert spec.params["encoder"] == want and build_model(spec).encoder == want
+        old = {k: v for k, v in spec.params.items() if k != "encoder"}  # written before specs named it
+        assert build_model(ModelSpec(arch="hierarchical", params=old)).encoder == ("cnn" if obs == "rgb" else "mlp")
+
+
 def test_weights_that_do_not_fit_are_refused():
-    m = build_model(policy_spec("onehot", SHAPES["onehot"], 16, options=4))
-    small = build_model(policy_spec("onehot", SHAPES["onehot"], 16, options=2))
+    m = build_model(policy_spec("onehot", SHAPES["onehot"], 16, options=4, encoder="mlp"))
+    small = build_model(policy_spec("onehot", SHAPES["onehot"], 16, options=2, encoder="mlp"))
     with pytest.raises(ValueError, match="shape"):
+        load_weights(small, to_weights(m, m.spec, 1))
+    m = build_model(policy_spec("onehot", SHAPES["onehot"], 16, options=4))  # keypoints: one encoder per option
+    small = build_model(policy_spec("onehot", SHAPES["onehot"], 16, options=2))
+    with pytest.raises(ValueError, match=r"unexpected \['options\.keypoints\.2"):
         load_weights(small, to_weights(m, m.spec, 1))
     with pytest.raises(ValueError, match="arch"):
         from protocol import ModelSpec

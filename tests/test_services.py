@@ -50,6 +50,13 @@ def test_learner_sorts_what_arrives(learner):
     assert any('"bad_chunk"' in line for line in learner.log._stream.lines)
 
 
+def test_learner_encoder_flag_reaches_the_published_spec(tmp_path):
+    args = learner_parser().parse_args(SMALL + ["--obs", "onehot", "--run-dir", str(tmp_path)])
+    assert LearnerService(args, EventLog("learner", Lines()), StopSignal()).trainer.model.spec.params["encoder"] == "keypoints"
+    args = learner_parser().parse_args(SMALL + ["--obs", "onehot", "--encoder", "mlp", "--run-dir", str(tmp_path)])
+    assert LearnerService(args, EventLog("learner", Lines()), StopSignal()).trainer.model.spec.params["encoder"] == "mlp"
+
+
 def test_learner_drops_stale_chunks_unless_within_the_lag(tmp_path):
     args = learner_parser().parse_args(SMALL + ["--max-lag", "1", "--run-dir", str(tmp_path)])
     svc = LearnerService(args, EventLog("learner", Lines()), StopSignal())
