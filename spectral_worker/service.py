@@ -334,6 +334,8 @@ class SpectralService:
         it = self.iterations
         if not np.isfinite(self.last_stats["loss"]):
             self.counts["nonfinite_loss"] += 1
+        # line-search trials refused because the outputs would have collapsed (thesis_step.py)
+        self.counts["collapsed_trials"] += self.last_stats.get("collapsed_trials", 0)
         if a.eval_every and it % a.eval_every == 0:
             self.evaluate()
         if it % a.publish_every == 0 or self.finished:
