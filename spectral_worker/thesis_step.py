@@ -193,8 +193,8 @@ class ThesisStep:
         full = s * (2 * self.max_change / sgs) ** 0.5
         slope = float(g0.dot(full))
         f1 = f0
-        floor = min(cfg.min_independence, independence(outputs()))
         with torch.no_grad():
+            floor = min(cfg.min_independence, independence(outputs()))
             for i in range(cfg.backtracks):
                 t = 0.5 ** i
                 flat.set(theta + t * full)
