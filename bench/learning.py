@@ -57,16 +57,15 @@ def expected_config(flags: list[str]) -> dict:
 
 def previous_run(out: Path, flags: list[str]) -> str | None:
     """"finished" or "resumable" when ``out`` holds a run of exactly these flags, else None."""
+    want = expected_config(flags)
     try:
-        same = json.loads((out / "config.json").read_text()) == expected_config(flags)
+        same = json.loads((out / "config.json").read_text()) == want
         rows = json.loads((out / "curve.json").read_text()) if (out / "curve.json").exists() else []
     except (OSError, ValueError):
         return None
     if not same:
         return None
-    want = int(flags[flags.index("--total-steps") + 1])
-    batch = expected_config(flags)["batch_steps"]
-    if rows and rows[-1]["env_steps"] + batch > want:
+    if rows and rows[-1]["env_steps"] + want["batch_steps"] > want["total_steps"]:
         return "finished"
     return "resumable" if (out / "checkpoint.pt").exists() else None
 
