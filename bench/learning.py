@@ -10,7 +10,11 @@ as ``greedy_*``. Runs:
     trpo-s<seed>, trhpo-s<seed>   n=16 stochastic, onehot, --total-steps (3M)
     trhpo-lam0-s0                 the λ=0 ablation
     trhpo-rgb-s0                  rgb observations (learning from the screen), keypoints encoder
-    trpo-n36-s0, trhpo-n36-s0     n=36 stochastic, --n36-steps (30M)
+    trpo-n36-s0, trhpo-n36-s0     n=36 stochastic, up to --n36-steps (30M); they stop at the
+                                  target (80% success), and evaluate 128 episodes every 100
+                                  updates without the greedy policy: an episode that fails
+                                  runs to the 12,000-step limit, so evaluations every 10
+                                  updates took 8x the training time
 
     python bench/learning.py [--seeds 3] [--only trpo-s0,trhpo-s0] [--workers 2] [--extra=--gamma --extra=0.95]
     python bench/learning.py --reuse ...   # read back finished runs, resume unfinished ones
@@ -31,10 +35,15 @@ from bench.report import RESULTS, target, write  # noqa: E402
 from learner.curves import plot_curves  # noqa: E402
 
 
+N36_SUCCESS = 0.8  # the n=36 target; those runs stop once they reach it
+
+
 def runs(args) -> dict[str, list[str]]:
-    base = ["--mode", "stochastic", "--threads", "1", "--eval-every", "10", "--eval-greedy", *(args.extra or [])]
-    n16 = base + ["--size", "16", "--obs", "onehot", "--total-steps", str(args.total_steps)]
-    n36 = base + ["--size", "36", "--obs", "onehot", "--total-steps", str(args.n36_steps)]
+    base = ["--mode", "stochastic", "--threads", "1"]
+    n16 = base + ["--eval-every", "10", "--eval-greedy", *(args.extra or []), "--size", "16", "--obs", "onehot",
+                  "--total-steps", str(args.total_steps)]
+    n36 = base + ["--eval-every", "100", "--eval-episodes", "128", *(args.extra or []), "--size", "36",
+                  "--obs", "onehot", "--total-steps", str(args.n36_steps), "--target-success", str(N36_SUCCESS)]
     out = {}
     for s in range(args.seeds):
         out[f"trpo-s{s}"] = n16 + ["--algo", "trpo", "--seed", str(s)]
@@ -48,16 +57,25 @@ def runs(args) -> dict[str, list[str]]:
     return out
 
 
+def parsed(flags: list[str]):
+    from learner.local import build_parser
+
+    return build_parser().parse_args([*flags, "--out", "unused"])
+
+
 def expected_config(flags: list[str]) -> dict:
     """The config.json that ``python -m learner.local <flags>`` writes."""
-    from learner.local import build_parser, config_from
+    from learner.local import config_from
 
-    return json.loads(json.dumps(config_from(build_parser().parse_args([*flags, "--out", "unused"])).to_dict()))
+    return json.loads(json.dumps(config_from(parsed(flags)).to_dict()))
 
 
 def previous_run(out: Path, flags: list[str]) -> str | None:
-    """"finished" or "resumable" when ``out`` holds a run of exactly these flags, else None."""
+    """"finished" or "resumable" when ``out`` holds a run of exactly these flags, else None.
+
+    A run is finished when its budget is spent, or when it stopped at ``--target-success``."""
     want = expected_config(flags)
+    stop_at = parsed(flags).target_success
     try:
         same = json.loads((out / "config.json").read_text()) == want
         rows = json.loads((out / "curve.json").read_text()) if (out / "curve.json").exists() else []
@@ -65,7 +83,8 @@ def previous_run(out: Path, flags: list[str]) -> str | None:
         return None
     if not same:
         return None
-    if rows and rows[-1]["env_steps"] + want["batch_steps"] > want["total_steps"]:
+    if rows and (rows[-1]["env_steps"] + want["batch_steps"] > want["total_steps"]
+                 or (stop_at is not None and rows[-1]["success_rate"] >= stop_at)):
         return "finished"
     return "resumable" if (out / "checkpoint.pt").exists() else None
 
@@ -127,7 +146,7 @@ def main() -> None:
     figures, rows = {}, []
     for name, curve in curves.items():
         last = curve[-1]
-        reach = first_reaching(curve, 0.95, 1.2) if "n36" not in name else first_reaching(curve, 0.8, None)
+        reach = first_reaching(curve, 0.95, 1.2) if "n36" not in name else first_reaching(curve, N36_SUCCESS, None)
         figures.update({f"{name}.final_success": last["success_rate"], f"{name}.final_ratio": last["ratio_to_optimal"],
                         f"{name}.steps_to_target": reach, f"{name}.final_mi": last.get("mi", 0.0),
                         f"{name}.final_usage_entropy": last.get("usage_entropy", 0.0)})
@@ -136,7 +155,7 @@ def main() -> None:
             greedy_rows = [{"env_steps": r["env_steps"], "success_rate": r["greedy_success_rate"],
                             "ratio_to_optimal": r["greedy_ratio_to_optimal"]} for r in curve]
             greedy_reach = (first_reaching(greedy_rows, 0.95, 1.2) if "n36" not in name
-                            else first_reaching(greedy_rows, 0.8, None))
+                            else first_reaching(greedy_rows, N36_SUCCESS, None))
             figures.update({f"{name}.greedy_final_success": last["greedy_success_rate"],
                             f"{name}.greedy_final_ratio": last["greedy_ratio_to_optimal"],
                             f"{name}.greedy_steps_to_target": greedy_reach})

@@ -20,7 +20,10 @@ class TrainConfig:
     algo: str = "trhpo"
     options: int = 4  # k; TRPO uses one
     option_duration: int = 8  # τ: the gate decides every τ steps
-    mi_weight: float = 0.01  # λ on Î(O; X)
+    # λ on Î(O; X). 0.05, not 0.01: on n=16 stochastic onehot (keypoints) λ=0.01 let seed 2 drop two of
+    # its four options and seed 1 one (usage < 0.1%); λ=0.05 kept all four on that seed and reached the
+    # target as fast (bench/learning.py, see README).
+    mi_weight: float = 0.05
     entropy_weight: float = 0.0  # β on the mean entropy of each option's action distribution over its states
     mi_over: str = "state_action"  # X = (s, a) as in the thesis; "state": Î(O; S) of the gate alone
     # δ of each option (and of TRPO's policy). 0.01, not 0.02: on n=16 stochastic onehot TRHPO reached

@@ -7,10 +7,11 @@ from bench.learning import expected_config, previous_run
 FLAGS = ["--size", "8", "--mode", "stochastic", "--batch-steps", "256", "--num-envs", "8", "--total-steps", "1024"]
 
 
-def _run(folder, flags, last_steps, checkpoint=False):
+def _run(folder, flags, last_steps, checkpoint=False, success=0.5):
     folder.mkdir()
     (folder / "config.json").write_text(json.dumps(expected_config(flags)))
-    (folder / "curve.json").write_text(json.dumps([{"env_steps": 512}, {"env_steps": last_steps}]))
+    rows = [{"env_steps": 512, "success_rate": 0.1}, {"env_steps": last_steps, "success_rate": success}]
+    (folder / "curve.json").write_text(json.dumps(rows))
     if checkpoint:
         (folder / "checkpoint.pt").write_bytes(b"")
 
@@ -24,3 +25,12 @@ def test_finished_unfinished_and_different_runs_are_told_apart(tmp_path):
     _run(tmp_path / "lost", FLAGS, 768)  # no checkpoint to go on from
     assert previous_run(tmp_path / "lost", FLAGS) is None
     assert previous_run(tmp_path / "absent", FLAGS) is None
+
+
+def test_a_run_that_stopped_at_its_target_success_is_finished(tmp_path):
+    stopping = FLAGS + ["--target-success", "0.8"]
+    _run(tmp_path / "reached", stopping, 768, checkpoint=True, success=0.85)
+    assert previous_run(tmp_path / "reached", stopping) == "finished"
+    _run(tmp_path / "short", stopping, 768, checkpoint=True, success=0.6)
+    assert previous_run(tmp_path / "short", stopping) == "resumable"
+    assert previous_run(tmp_path / "reached", FLAGS) == "resumable"  # without a target it goes on
