@@ -70,6 +70,14 @@ def expected_config(flags: list[str]) -> dict:
     return json.loads(json.dumps(config_from(parsed(flags)).to_dict()))
 
 
+def _trained_alike(a: dict, b: dict) -> bool:
+    from learner.config import UNUSED_BY_TRPO
+
+    if a.get("algo") == b.get("algo") == "trpo":
+        a, b = ({k: v for k, v in c.items() if k not in UNUSED_BY_TRPO} for c in (a, b))
+    return a == b
+
+
 def previous_run(out: Path, flags: list[str]) -> str | None:
     """"finished" or "resumable" when ``out`` holds a run of exactly these flags, else None.
 
@@ -77,7 +85,7 @@ def previous_run(out: Path, flags: list[str]) -> str | None:
     want = expected_config(flags)
     stop_at = parsed(flags).target_success
     try:
-        same = json.loads((out / "config.json").read_text()) == want
+        same = _trained_alike(json.loads((out / "config.json").read_text()), want)
         rows = json.loads((out / "curve.json").read_text()) if (out / "curve.json").exists() else []
     except (OSError, ValueError):
         return None

@@ -8,6 +8,11 @@ ALGOS = ("trpo", "trhpo")
 KL_BOUNDS = ("plain", "adaptive")
 
 
+# Settings that plain TRPO never reads (its one option has no gate and no Î term), so two TRPO
+# configs that differ only in these train the same policy.
+UNUSED_BY_TRPO = ("mi_weight", "mi_over", "gate_max_kl")
+
+
 @dataclass
 class TrainConfig:
     # environment

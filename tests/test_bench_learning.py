@@ -34,3 +34,11 @@ def test_a_run_that_stopped_at_its_target_success_is_finished(tmp_path):
     _run(tmp_path / "short", stopping, 768, checkpoint=True, success=0.6)
     assert previous_run(tmp_path / "short", stopping) == "resumable"
     assert previous_run(tmp_path / "reached", FLAGS) == "resumable"  # without a target it goes on
+
+
+def test_trpo_runs_that_differ_only_in_settings_trpo_never_reads_are_the_same_run(tmp_path):
+    _run(tmp_path / "trpo", FLAGS + ["--algo", "trpo", "--mi-weight", "0.01"], 1024)
+    assert previous_run(tmp_path / "trpo", FLAGS + ["--algo", "trpo", "--mi-weight", "0.05"]) == "finished"
+    assert previous_run(tmp_path / "trpo", FLAGS + ["--algo", "trpo", "--max-kl", "0.02"]) is None
+    _run(tmp_path / "trhpo", FLAGS + ["--algo", "trhpo", "--mi-weight", "0.01"], 1024)
+    assert previous_run(tmp_path / "trhpo", FLAGS + ["--algo", "trhpo", "--mi-weight", "0.05"]) is None

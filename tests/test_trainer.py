@@ -30,6 +30,19 @@ def test_short_training_improves_steps_to_goal(algo):
     assert stats["kl_hier"] <= stats["kl_hier_bound"] + 1e-6
 
 
+def test_trpo_trains_the_same_whatever_the_settings_it_never_reads():
+    from learner.config import UNUSED_BY_TRPO
+
+    def run(**unused):
+        t = Trainer(TrainConfig(algo="trpo", seed=0, **SMALL, **unused))
+        for _ in range(2):
+            t.train_update()
+        return _params(t.model)
+    assert set(UNUSED_BY_TRPO) == {"mi_weight", "mi_over", "gate_max_kl"}
+    assert torch.equal(run(), run(mi_weight=0.5, mi_over="state", gate_max_kl=0.3))
+    assert not torch.equal(run(), run(max_kl=0.05))  # a setting TRPO reads does change it
+
+
 def test_same_seed_same_result_and_other_seed_differs():
     def run(seed):
         t = Trainer(TrainConfig(algo="trhpo", seed=seed, **SMALL))
