@@ -10,11 +10,11 @@ as ``greedy_*``. Runs:
     trpo-s<seed>, trhpo-s<seed>   n=16 stochastic, onehot, --total-steps (3M)
     trhpo-lam0-s0                 the λ=0 ablation
     trhpo-rgb-s0                  rgb observations (learning from the screen), keypoints encoder
-    trpo-n36-s0, trhpo-n36-s0     n=36 stochastic, up to --n36-steps (30M); they stop at the
-                                  target (80% success), and evaluate 128 episodes every 100
-                                  updates without the greedy policy: an episode that fails
-                                  runs to the 12,000-step limit, so evaluations every 10
-                                  updates took 8x the training time
+    trpo-n36-s0, trhpo-n36-s0     n=36 stochastic, up to --n36-steps (30M), 1,024 envs and
+                                  64k-step batches (N36_FLAGS); they stop at the target (80%
+                                  success) and evaluate 256 episodes every 5 updates without
+                                  the greedy policy: an episode that fails runs to the
+                                  12,000-step limit, so evaluations cost more than training
 
     python bench/learning.py [--seeds 3] [--only trpo-s0,trhpo-s0] [--workers 2] [--extra=--gamma --extra=0.95]
     python bench/learning.py --reuse ...   # read back finished runs, resume unfinished ones
@@ -36,13 +36,18 @@ from learner.curves import plot_curves  # noqa: E402
 
 
 N36_SUCCESS = 0.8  # the n=36 target; those runs stop once they reach it
+# n=36: a random walk finds the goal about once in 5,000 steps, so a 4,096-step batch of 64 envs held
+# about one reward and every trust-region step followed noise: success fell from 0.71 (untrained) to
+# 0.11 by 1.6M steps, with or without γ=0.99 or β=0.03. 1,024 envs × 64 steps per update, with
+# β=0.01 to keep the options exploring, reached 0.93 after two updates.
+N36_FLAGS = ["--num-envs", "1024", "--batch-steps", "65536", "--entropy-weight", "0.01"]
 
 
 def runs(args) -> dict[str, list[str]]:
     base = ["--mode", "stochastic", "--threads", "1"]
     n16 = base + ["--eval-every", "10", "--eval-greedy", *(args.extra or []), "--size", "16", "--obs", "onehot",
                   "--total-steps", str(args.total_steps)]
-    n36 = base + ["--eval-every", "100", "--eval-episodes", "128", *(args.extra or []), "--size", "36",
+    n36 = base + ["--eval-every", "5", "--eval-episodes", "256", *(args.extra or []), *N36_FLAGS, "--size", "36",
                   "--obs", "onehot", "--total-steps", str(args.n36_steps), "--target-success", str(N36_SUCCESS)]
     out = {}
     for s in range(args.seeds):
@@ -122,6 +127,18 @@ def run_one(name: str, flags: list[str], folder: Path, reuse: bool = False) -> l
     return rows
 
 
+def untrained_success(flags: list[str]) -> float:
+    """Success rate of the run's policy before its first update, evaluated as the run evaluates:
+    the baseline a target on n=36 must beat, since a random walk often finds the goal there."""
+    import torch
+
+    from learner.local import config_from
+    from learner.trainer import Trainer
+
+    torch.set_num_threads(1)
+    return Trainer(config_from(parsed(flags))).evaluate()["success_rate"]
+
+
 def first_reaching(rows: list[dict], success: float, ratio: float | None) -> float:
     for r in rows:
         if r["success_rate"] >= success and (ratio is None or r["ratio_to_optimal"] <= ratio):
@@ -170,6 +187,9 @@ def main() -> None:
         rows.append([name, last["env_steps"], last["success_rate"], last["ratio_to_optimal"], reach,
                      last.get("greedy_success_rate", nan), last.get("greedy_ratio_to_optimal", nan),
                      last.get("usage_entropy", 0.0)])
+    for name in (n for n in curves if "n36" in n):
+        figures[f"{name}.untrained_success"] = untrained_success(plan[name])
+        print(f"{name}: untrained policy's success {figures[f'{name}.untrained_success']:.3f}", flush=True)
     png = folder / "learning.png"
     plot_curves(png, curves, "four rooms, stochastic: TRPO vs TRHPO")
     print(f"plot: {png}")
