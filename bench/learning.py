@@ -127,16 +127,16 @@ def run_one(name: str, flags: list[str], folder: Path, reuse: bool = False) -> l
     return rows
 
 
-def untrained_success(flags: list[str]) -> float:
-    """Success rate of the run's policy before its first update, evaluated as the run evaluates:
-    the baseline a target on n=36 must beat, since a random walk often finds the goal there."""
+def untrained(flags: list[str]) -> dict:
+    """The run's policy before its first update, evaluated as the run evaluates: the baseline a
+    target on n=36 must beat, since a random walk often finds the goal within its step limit."""
     import torch
 
     from learner.local import config_from
     from learner.trainer import Trainer
 
     torch.set_num_threads(1)
-    return Trainer(config_from(parsed(flags))).evaluate()["success_rate"]
+    return Trainer(config_from(parsed(flags))).evaluate()
 
 
 def first_reaching(rows: list[dict], success: float, ratio: float | None) -> float:
@@ -188,8 +188,11 @@ def main() -> None:
                      last.get("greedy_success_rate", nan), last.get("greedy_ratio_to_optimal", nan),
                      last.get("usage_entropy", 0.0)])
     for name in (n for n in curves if "n36" in n):
-        figures[f"{name}.untrained_success"] = untrained_success(plan[name])
-        print(f"{name}: untrained policy's success {figures[f'{name}.untrained_success']:.3f}", flush=True)
+        before = untrained(plan[name])
+        figures[f"{name}.untrained_success"] = before["success_rate"]
+        figures[f"{name}.untrained_ratio"] = before["ratio_to_optimal"]
+        print(f"{name}: untrained policy's success {before['success_rate']:.3f}, steps/opt "
+              f"{before['ratio_to_optimal']:.2f}", flush=True)
     png = folder / "learning.png"
     plot_curves(png, curves, "four rooms, stochastic: TRPO vs TRHPO")
     print(f"plot: {png}")
