@@ -35,6 +35,7 @@ from bench.report import RESULTS, target, write  # noqa: E402
 from learner.curves import plot_curves  # noqa: E402
 
 
+MIN_USAGE = 0.05  # an option "in use" keeps at least a fifth of its fair share 1/k (k=4)
 N36_SUCCESS = 0.8  # the n=36 target; those runs stop once they reach it
 # n=36: a random walk finds the goal about once in 5,000 steps, so a 4,096-step batch of 64 envs held
 # about one reward and every trust-region step followed noise: success fell from 0.71 (untrained) to
@@ -139,6 +140,13 @@ def untrained(flags: list[str]) -> dict:
     return Trainer(config_from(parsed(flags))).evaluate()
 
 
+def option_usage(out: Path, last: int = 10) -> list[float]:
+    """Each option's share of the steps over the run's last ``last`` updates (updates.jsonl)."""
+    rows = [json.loads(line) for line in (out / "updates.jsonl").read_text().splitlines()[-last:]]
+    k = sum(1 for key in rows[-1] if key.startswith("usage") and key[5:].isdigit())
+    return [sum(r[f"usage{o}"] for r in rows) / len(rows) for o in range(k)]
+
+
 def first_reaching(rows: list[dict], success: float, ratio: float | None) -> float:
     for r in rows:
         if r["success_rate"] >= success and (ratio is None or r["ratio_to_optimal"] <= ratio):
@@ -193,6 +201,10 @@ def main() -> None:
         figures[f"{name}.untrained_ratio"] = before["ratio_to_optimal"]
         print(f"{name}: untrained policy's success {before['success_rate']:.3f}, steps/opt "
               f"{before['ratio_to_optimal']:.2f}", flush=True)
+    for name in (n for n in curves if n.startswith("trhpo")):
+        usage = option_usage(folder / name)
+        figures[f"{name}.min_option_usage"] = min(usage)
+        print(f"{name}: option usage over the last 10 updates {' / '.join(f'{u:.3f}' for u in usage)}", flush=True)
     png = folder / "learning.png"
     plot_curves(png, curves, "four rooms, stochastic: TRPO vs TRHPO")
     print(f"plot: {png}")
@@ -200,6 +212,8 @@ def main() -> None:
     for s in range(args.seeds):
         if f"trhpo-s{s}" in curves:
             targets.append(target(f"trhpo-s{s}.steps_to_target", "<=", args.total_steps))
+            # "with the default λ all k options stay in use"
+            targets.append(target(f"trhpo-s{s}.min_option_usage", ">=", MIN_USAGE))
     if "trhpo-n36-s0" in curves:
         targets.append(target("trhpo-n36-s0.steps_to_target", "<=", 30_000_000))
     write("learning", figures, targets, rows,

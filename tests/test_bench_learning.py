@@ -2,7 +2,7 @@
 
 import json
 
-from bench.learning import expected_config, previous_run
+from bench.learning import expected_config, option_usage, previous_run
 
 FLAGS = ["--size", "8", "--mode", "stochastic", "--batch-steps", "256", "--num-envs", "8", "--total-steps", "1024"]
 
@@ -42,3 +42,10 @@ def test_trpo_runs_that_differ_only_in_settings_trpo_never_reads_are_the_same_ru
     assert previous_run(tmp_path / "trpo", FLAGS + ["--algo", "trpo", "--max-kl", "0.02"]) is None
     _run(tmp_path / "trhpo", FLAGS + ["--algo", "trhpo", "--mi-weight", "0.01"], 1024)
     assert previous_run(tmp_path / "trhpo", FLAGS + ["--algo", "trhpo", "--mi-weight", "0.05"]) is None
+
+
+def test_option_usage_averages_each_options_share_over_the_last_updates(tmp_path):
+    lines = [{"usage0": 0.9, "usage1": 0.1}] * 5 + [{"usage0": 0.5, "usage1": 0.5}] * 10
+    (tmp_path / "updates.jsonl").write_text("".join(json.dumps(r) + "\n" for r in lines))
+    assert option_usage(tmp_path) == [0.5, 0.5]
+    assert option_usage(tmp_path, last=15) == [(5 * 0.9 + 10 * 0.5) / 15, (5 * 0.1 + 10 * 0.5) / 15]
