@@ -25,9 +25,10 @@ class TrainConfig:
     algo: str = "trhpo"
     options: int = 4  # k; TRPO uses one
     option_duration: int = 8  # τ: the gate decides every τ steps
-    # λ on Î(O; X). 0.05, not 0.01: on n=16 stochastic onehot (keypoints) λ=0.01 let seed 2 drop two of
-    # its four options and seed 1 one (usage < 0.1%); λ=0.05 kept all four on that seed and reached the
-    # target as fast (bench/learning.py, see README).
+    # λ on Î(O; X). n=16 stochastic onehot (keypoints), 3 seeds, usage entropy at 3M: λ=0 0.50 (seed 0),
+    # 0.01 0.92, 0.05 1.02, with the target reached at 1.0 to 1.4M steps either way. Neither 0.01 nor
+    # 0.05 keeps all four options in use on every seed (0.01 dropped one on seed 1 and two on seed 2,
+    # 0.05 one on seeds 0 and 1); 0.3 kept them but slowed seeds 1 and 2 (bench/learning.py).
     mi_weight: float = 0.05
     entropy_weight: float = 0.0  # β on the mean entropy of each option's action distribution over its states
     mi_over: str = "state_action"  # X = (s, a) as in the thesis; "state": Î(O; S) of the gate alone
