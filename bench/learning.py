@@ -38,9 +38,10 @@ from learner.curves import plot_curves  # noqa: E402
 MIN_USAGE = 0.05  # an option "in use" keeps at least a fifth of its fair share 1/k (k=4)
 N36_SUCCESS = 0.8  # the n=36 target; those runs stop once they reach it
 # n=36: a random walk finds the goal about once in 5,000 steps, so a 4,096-step batch of 64 envs held
-# about one reward and every trust-region step followed noise: success fell from 0.71 (untrained) to
-# 0.11 by 1.6M steps, with or without γ=0.99 or β=0.03. 1,024 envs × 64 steps per update, with
-# β=0.01 to keep the options exploring, reached 0.93 after two updates.
+# about one reward and every trust-region step followed noise: success fell to 0.02 to 0.47 within
+# 1.6M steps (TRHPO seed 0, γ 0.95 or 0.99, β 0 to 0.03). 1,024 envs × 64 steps per update, with
+# β=0.01 to keep the options exploring, reached 0.93 after two updates; with more updates success
+# fell back to about 0.72 by 1.3M while successful episodes got shorter (issue #3's notes).
 N36_FLAGS = ["--num-envs", "1024", "--batch-steps", "65536", "--entropy-weight", "0.01"]
 
 
@@ -71,9 +72,13 @@ def parsed(flags: list[str]):
 
 def expected_config(flags: list[str]) -> dict:
     """The config.json that ``python -m learner.local <flags>`` writes."""
+    return _config_of(parsed(flags))
+
+
+def _config_of(args) -> dict:
     from learner.local import config_from
 
-    return json.loads(json.dumps(config_from(parsed(flags)).to_dict()))
+    return json.loads(json.dumps(config_from(args).to_dict()))
 
 
 def _trained_alike(a: dict, b: dict) -> bool:
@@ -88,8 +93,8 @@ def previous_run(out: Path, flags: list[str]) -> str | None:
     """"finished" or "resumable" when ``out`` holds a run of exactly these flags, else None.
 
     A run is finished when its budget is spent, or when it stopped at ``--target-success``."""
-    want = expected_config(flags)
-    stop_at = parsed(flags).target_success
+    args = parsed(flags)
+    want, stop_at = _config_of(args), args.target_success
     try:
         same = _trained_alike(json.loads((out / "config.json").read_text()), want)
         rows = json.loads((out / "curve.json").read_text()) if (out / "curve.json").exists() else []
