@@ -28,8 +28,8 @@ class TrainConfig:
     # λ on Î(O; X). n=16 stochastic onehot (keypoints), 3 seeds, usage entropy at 3M: λ=0 0.50 (seed 0),
     # 0.01 0.92, 0.05 1.02, with the target reached at 1.0 to 1.4M steps either way. Neither 0.01 nor
     # 0.05 keeps all four options in use on every seed (0.01 dropped one on seed 1 and two on seed 2,
-    # 0.05 one on seeds 0 and 1). 0.3 is no cure: seed 0 kept all four, seed 1 still dropped one, and
-    # seeds 1 and 2 had not reached the target by 2.6M (bench/learning.py).
+    # 0.05 one on seeds 0 and 1). 0.3 is no cure: seed 0 kept all four, seed 1 still dropped two, and
+    # seeds 1 and 2 missed the target (2.15x and 2.27x optimal at 3M) (bench/learning.py).
     mi_weight: float = 0.05
     entropy_weight: float = 0.0  # β on the mean entropy of each option's action distribution over its states
     mi_over: str = "state_action"  # X = (s, a) as in the thesis; "state": Î(O; S) of the gate alone
