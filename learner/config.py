@@ -26,7 +26,7 @@ class TrainConfig:
     options: int = 4  # k; TRPO uses one
     option_duration: int = 8  # τ: the gate decides every τ steps
     # λ on Î(O; X). n=16 stochastic onehot (keypoints), 3 seeds, mean usage entropy at 3M: λ=0 0.50
-    # (seed 0), 0.01 0.92, 0.05 1.02, 0.1 1.17, with the target reached at 1.0 to 1.4M steps. Below 5%
+    # (seed 0), 0.01 0.92, 0.05 1.02, 0.1 1.18, with the target reached at 1.0 to 1.4M steps. Below 5%
     # of the steps: 0.01 left one option on seed 1 and two on seed 2, 0.05 one on seeds 0 and 1, 0.1
     # one on seed 1 (at 2.4%). 0.3 is no cure: seed 1 still dropped two, and seeds 1 and 2 missed the
     # target (2.15x and 2.27x optimal at 3M). bench/learning.py; issue #3's notes.
