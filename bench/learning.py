@@ -8,7 +8,8 @@ evaluation also runs the greedy policy (argmax of gate and options), reported
 as ``greedy_*``. Runs:
 
     trpo-s<seed>, trhpo-s<seed>   n=16 stochastic, onehot, --total-steps (3M)
-    trhpo-lam0-s0                 the λ=0 ablation
+    trhpo-eta0-s<seed>            η=0: λ·Î without the gate's usage term
+    trhpo-lam0-s0                 the ablation of both: λ=0, η=0
     trhpo-rgb-s0                  rgb observations (learning from the screen), keypoints encoder
     trpo-n36-s0, trhpo-n36-s0     n=36 stochastic, up to --n36-steps (30M), 1,024 envs and
                                   64k-step batches (N36_FLAGS); they stop at the target (80%
@@ -55,7 +56,9 @@ def runs(args) -> dict[str, list[str]]:
     for s in range(args.seeds):
         out[f"trpo-s{s}"] = n16 + ["--algo", "trpo", "--seed", str(s)]
         out[f"trhpo-s{s}"] = n16 + ["--algo", "trhpo", "--seed", str(s)]
-    out["trhpo-lam0-s0"] = n16 + ["--algo", "trhpo", "--mi-weight", "0", "--seed", "0"]
+    for s in range(args.seeds):
+        out[f"trhpo-eta0-s{s}"] = n16 + ["--algo", "trhpo", "--usage-weight", "0", "--seed", str(s)]
+    out["trhpo-lam0-s0"] = n16 + ["--algo", "trhpo", "--mi-weight", "0", "--usage-weight", "0", "--seed", "0"]
     # keypoints: the CNN would take about 3 h here, and keypoints learned (1.00, 1.18x optimal at 3M, seed 0)
     out["trhpo-rgb-s0"] = [a if a != "onehot" else "rgb" for a in n16] + ["--algo", "trhpo", "--seed", "0",
                                                                           "--encoder", "keypoints"]
@@ -81,9 +84,14 @@ def _config_of(args) -> dict:
     return json.loads(json.dumps(config_from(args).to_dict()))
 
 
+# Settings added after runs were saved, with the value that those runs trained with.
+PREDATING = {"usage_weight": 0.0}  # the gate had no usage term
+
+
 def _trained_alike(a: dict, b: dict) -> bool:
     from learner.config import UNUSED_BY_TRPO
 
+    a, b = ({**PREDATING, **c} for c in (a, b))
     if a.get("algo") == b.get("algo") == "trpo":
         a, b = ({k: v for k, v in c.items() if k not in UNUSED_BY_TRPO} for c in (a, b))
     return a == b
@@ -217,7 +225,7 @@ def main() -> None:
     for s in range(args.seeds):
         if f"trhpo-s{s}" in curves:
             targets.append(target(f"trhpo-s{s}.steps_to_target", "<=", args.total_steps))
-            # "with the default λ all k options stay in use"
+            # "with the default λ all k options stay in use" (and the default η)
             targets.append(target(f"trhpo-s{s}.min_option_usage", ">=", MIN_USAGE))
     if "trhpo-n36-s0" in curves:
         targets.append(target("trhpo-n36-s0.steps_to_target", "<=", 30_000_000))

@@ -10,7 +10,7 @@ KL_BOUNDS = ("plain", "adaptive")
 
 # Settings that plain TRPO never reads (its one option has no gate and no Î term), so two TRPO
 # configs that differ only in these train the same policy.
-UNUSED_BY_TRPO = ("mi_weight", "mi_over", "gate_max_kl")
+UNUSED_BY_TRPO = ("mi_weight", "mi_over", "gate_max_kl", "usage_weight")
 
 
 @dataclass
@@ -31,6 +31,12 @@ class TrainConfig:
     # one on seed 1 (at 2.4%). 0.3 is no cure: seed 1 still dropped two, and seeds 1 and 2 missed the
     # target (2.15x and 2.27x optimal at 3M). bench/learning.py; issue #3's notes.
     mi_weight: float = 0.1
+    # η on KL(u ‖ p̄) in the gate's objective: u uniform over the k options, p̄ the gate's mean choice
+    # over the batch's decision states. Its pull on p̄(o) is 1/(k p̄(o)), so it acts on an option that is
+    # dying, which λ·Î does not stop (learner/information.py). n=16 seed 1, where λ=0.1 alone left option 0
+    # at 2.9% of the steps by 328k: η=0.1 kept every option at >= 9.6% up to 800k, η=0.3 at >= 15.8%, and
+    # with η=0.3 steps/opt was 1.46 at 800k against 4.46 without. Three seeds: bench/learning.py.
+    usage_weight: float = 0.3
     entropy_weight: float = 0.0  # β on the mean entropy of each option's action distribution over its states
     mi_over: str = "state_action"  # X = (s, a) as in the thesis; "state": Î(O; S) of the gate alone
     # δ of each option (and of TRPO's policy). 0.01, not 0.02: on n=16 stochastic onehot TRHPO reached
@@ -78,7 +84,8 @@ class TrainConfig:
             self.options = 1
         checks = {
             "options": self.options >= 1, "option_duration": self.option_duration >= 1,
-            "mi_weight": self.mi_weight >= 0, "entropy_weight": self.entropy_weight >= 0, "max_kl": self.max_kl > 0,
+            "mi_weight": self.mi_weight >= 0, "usage_weight": self.usage_weight >= 0,
+            "entropy_weight": self.entropy_weight >= 0, "max_kl": self.max_kl > 0,
             "gate_max_kl": self.gate_max_kl is None or self.gate_max_kl > 0,
             "gamma": 0 < self.gamma <= 1, "gae_lambda": 0 <= self.gae_lambda <= 1,
             "num_envs": self.num_envs >= 1, "fisher_subsample": self.fisher_subsample >= 1,

@@ -34,6 +34,19 @@ def mutual_information(gate_logp: torch.Tensor, action_logp: torch.Tensor) -> In
     return Information(h_o - h_o_x, h_o, h_o_x)
 
 
+def usage_shortfall(gate_logp: torch.Tensor) -> torch.Tensor:
+    """KL(u ‖ p̄) of the uniform u over k options from the gate's mean p̄(o) = mean_s π_g(o | s).
+
+    0 when every option is picked equally often, and unbounded as any one
+    option's share goes to 0: its gradient on p̄(o) is 1 / (k p̄(o)), so it
+    pulls hardest on the option that is dying and barely on the others, unlike
+    Ĥ(O), whose pull −log p̄(o) grows only logarithmically.
+    """
+    k = gate_logp.shape[1]
+    log_mean = torch.logsumexp(gate_logp, dim=0) - torch.log(torch.tensor(float(gate_logp.shape[0])))
+    return -(log_mean.mean() + torch.log(torch.tensor(float(k))))
+
+
 def categorical_kl(logp_old: torch.Tensor, logp_new: torch.Tensor) -> torch.Tensor:
     """KL(old ‖ new) over the last axis."""
     return (logp_old.exp() * (logp_old - logp_new)).sum(dim=-1)

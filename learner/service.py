@@ -52,6 +52,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--options", type=int, default=d.options)
     p.add_argument("--option-duration", type=int, default=d.option_duration)
     p.add_argument("--mi-weight", type=float, default=d.mi_weight)
+    p.add_argument("--usage-weight", type=float, default=d.usage_weight)
     p.add_argument("--max-kl", type=float, default=d.max_kl)
     p.add_argument("--kl-bound", choices=KL_BOUNDS, default=d.kl_bound)
     p.add_argument("--gamma", type=float, default=d.gamma)
@@ -84,7 +85,8 @@ class LearnerService:
         self.run_dir = args.run_dir or Path("runs") / self.keys.run_id
         self.cfg = TrainConfig(size=args.size, mode=args.mode, obs=args.obs, layout=args.layout,
                                max_steps=args.max_steps, algo=args.algo, options=args.options,
-                               option_duration=args.option_duration, mi_weight=args.mi_weight, max_kl=args.max_kl,
+                               option_duration=args.option_duration, mi_weight=args.mi_weight,
+                               usage_weight=args.usage_weight, max_kl=args.max_kl,
                                kl_bound=args.kl_bound, gamma=args.gamma, gae_lambda=args.gae_lambda, encoder=args.encoder,
                                batch_steps=args.batch_steps, num_envs=1, total_steps=args.batch_steps,
                                eval_episodes=args.eval_episodes, seed=args.seed, threads=args.threads)

@@ -91,7 +91,7 @@ class Trainer:
                 "generator": self.generator.get_state(), "torch_rng": torch.get_rng_state()}
 
     def load_state_dict(self, state: dict) -> None:
-        saved = dict(state["config"])
+        saved = {"usage_weight": 0.0, **state["config"]}  # checkpoints from before η trained without it
         saved["hidden"] = tuple(saved["hidden"])
         mine = self.cfg.to_dict()
         mine["hidden"] = tuple(mine["hidden"])

@@ -5,7 +5,8 @@ An update (design notes §1, "One update"):
 1. advantages from the current values: per-step option advantages, and
    segment-level gate advantages over the τ-step segments;
 2. a trust-region step for the gate: importance-sampled surrogate over the
-   decision steps plus λ·Î, mean KL over decision states ≤ δ_g;
+   decision steps plus λ·Î, minus η·KL(u ‖ p̄) of its mean usage p̄ from
+   uniform, mean KL over decision states ≤ δ_g;
 3. for each option in turn, with the parameters updated so far: surrogate over
    that option's own steps plus λ·Î, KL bound plain or adaptive ≤ δ;
 4. the values fitted by regression, separately.
@@ -23,7 +24,7 @@ import torch
 
 from .advantages import gate_gae, normalise, option_gae
 from .config import TrainConfig
-from .information import categorical_kl, hierarchical_kl, mutual_information
+from .information import categorical_kl, hierarchical_kl, mutual_information, usage_shortfall
 from .trust_region import StepResult, TrustRegionConfig, slices_of, trust_region_step
 
 
@@ -105,7 +106,10 @@ def gate_step(model, batch: Batch, opt_taken: torch.Tensor, gate_old: torch.Tens
         g = model.gate_logp(batch.x)
         ratio = torch.exp(g[dec].gather(1, od[:, None]).squeeze(1) - batch.logp_option[dec])
         taken = opt_taken if cfg.mi_over == "state_action" else torch.zeros_like(opt_taken)
-        return (ratio * adv).mean() + cfg.mi_weight * mutual_information(g, taken).mi
+        out = (ratio * adv).mean() + cfg.mi_weight * mutual_information(g, taken).mi
+        if cfg.usage_weight > 0:  # an option the gate stops picking gets no experience and never recovers
+            out = out - cfg.usage_weight * usage_shortfall(g[dec])
+        return out
 
     def kl():
         return categorical_kl(old_d, model.gate_logp(xd)).mean()
@@ -234,6 +238,7 @@ def diagnostics(model, batch: Batch, gate_old, opt_old) -> dict:
     usage = torch.bincount(batch.options, minlength=model.k).double() / batch.options.numel()
     ent = lambda lp: -(lp.exp() * lp).sum(-1).mean().item()  # noqa: E731
     out = {"mi": info.mi.item(), "h_o": info.h_o.item(), "h_o_given_x": info.h_o_given_x.item(),
+           "usage_shortfall": usage_shortfall(gate_new[batch.decisions]).item() if batch.decisions.any() else 0.0,
            "kl_hier": lhs.mean().item(), "kl_hier_bound": rhs.mean().item(),
            "usage_entropy": float(-(usage[usage > 0] * usage[usage > 0].log()).sum()) + 0.0,  # + 0.0: no "-0.0" for k=1
            "entropy_option": ent(opt_new.gather(1, batch.options.view(-1, 1, 1).expand(-1, 1, opt_new.shape[2])).squeeze(1)),

@@ -49,3 +49,13 @@ def test_option_usage_averages_each_options_share_over_the_last_updates(tmp_path
     (tmp_path / "updates.jsonl").write_text("".join(json.dumps(r) + "\n" for r in lines))
     assert option_usage(tmp_path) == [0.5, 0.5]
     assert option_usage(tmp_path, last=15) == [(5 * 0.9 + 10 * 0.5) / 15, (5 * 0.1 + 10 * 0.5) / 15]
+
+
+def test_a_saved_config_from_before_the_usage_term_ran_without_it(tmp_path):
+    old = FLAGS + ["--algo", "trhpo", "--usage-weight", "0"]
+    _run(tmp_path / "old", old, 1024)
+    config = json.loads((tmp_path / "old" / "config.json").read_text())
+    del config["usage_weight"]
+    (tmp_path / "old" / "config.json").write_text(json.dumps(config))
+    assert previous_run(tmp_path / "old", old) == "finished"
+    assert previous_run(tmp_path / "old", FLAGS + ["--algo", "trhpo", "--usage-weight", "0.3"]) is None

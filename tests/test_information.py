@@ -80,3 +80,30 @@ def test_mi_is_differentiable_and_bounded():
     assert gate.grad.abs().sum() > 0 and opt.grad.abs().sum() > 0
     post = option_posterior(torch.log_softmax(gate, -1), torch.log_softmax(opt, -1)).exp()
     assert torch.allclose(post.sum(1), torch.ones(32, dtype=torch.float64))
+
+
+def test_usage_shortfall_is_the_kl_of_uniform_from_the_gates_mean_choice():
+    from learner.information import usage_shortfall
+
+    gen = torch.Generator().manual_seed(0)
+    gate = torch.log_softmax(3 * torch.randn(50, 4, generator=gen), dim=1)
+    p_bar = gate.exp().mean(0)
+    expected = (0.25 * torch.log(0.25 / p_bar)).sum()
+    assert torch.allclose(usage_shortfall(gate), expected, atol=1e-6)
+    # deterministic per state, but every option picked equally often: no shortfall
+    even = torch.log(torch.eye(4).repeat(3, 1).clamp_min(1e-30))
+    assert abs(usage_shortfall(even).item()) < 1e-6
+
+
+def test_usage_shortfall_pulls_hardest_towards_the_rarest_option():
+    from learner.information import usage_shortfall
+
+    logits = torch.tensor([[-3.0, 1.0, 0.5, 0.0]] * 8, requires_grad=True)  # option 0 is dying
+    usage_shortfall(torch.log_softmax(logits, dim=1)).backward()
+    ascent = -logits.grad[0]  # the direction that lowers the shortfall
+    assert ascent.argmax().item() == 0 and ascent[0] > 0 > ascent[1]
+    # Ĥ(O), the part of Î that asks for even usage, pulls the dying option up far less
+    logits2 = logits.detach().clone().requires_grad_(True)
+    p = torch.softmax(logits2, dim=1).mean(0)
+    (-(p * p.log()).sum()).backward()
+    assert ascent[0] > 3 * logits2.grad[0, 0]

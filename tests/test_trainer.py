@@ -38,8 +38,8 @@ def test_trpo_trains_the_same_whatever_the_settings_it_never_reads():
         for _ in range(2):
             t.train_update()
         return _params(t.model)
-    assert set(UNUSED_BY_TRPO) == {"mi_weight", "mi_over", "gate_max_kl"}
-    assert torch.equal(run(), run(mi_weight=0.5, mi_over="state", gate_max_kl=0.3))
+    assert set(UNUSED_BY_TRPO) == {"mi_weight", "mi_over", "gate_max_kl", "usage_weight"}
+    assert torch.equal(run(), run(mi_weight=0.5, mi_over="state", gate_max_kl=0.3, usage_weight=0.7))
     assert not torch.equal(run(), run(max_kl=0.05))  # a setting TRPO reads does change it
 
 
@@ -146,3 +146,32 @@ def test_entropy_weight_and_damped_step_options_train():
         assert np.isfinite(stats["option0.gain"]) and stats["kl_hier"] <= stats["kl_hier_bound"] + 1e-6
     with pytest.raises(ValueError, match="entropy_weight"):
         TrainConfig(entropy_weight=-1.0)
+
+
+def test_usage_weight_moves_the_gate_towards_an_option_it_has_stopped_picking():
+    import copy
+
+    base = Trainer(TrainConfig(algo="trhpo", seed=0, mi_weight=0.0, usage_weight=0.0, **SMALL))
+    with torch.no_grad():
+        base.model.gate.out.bias[0, 0] = -4.0  # the gate almost never picks option 0
+    probe = base.model.preprocess(base.actor.collect(8).obs.reshape(-1, *base.env.single_observation_space.shape))
+    share = lambda t: t.model.gate_logp(probe).exp()[:, 0].mean().item()  # noqa: E731
+    before = share(base)
+    shares = {}
+    for eta in (0.0, 1.0):
+        t = copy.deepcopy(base)
+        t.cfg = TrainConfig(algo="trhpo", seed=0, mi_weight=0.0, usage_weight=eta, **SMALL)
+        stats = t.train_update()
+        shares[eta] = share(t)
+        assert stats["gate.kl"] <= t.cfg.delta_gate * 1.5 and np.isfinite(stats["usage_shortfall"])
+    assert shares[1.0] > 1.5 * before and shares[1.0] > 1.5 * shares[0.0]
+    with pytest.raises(ValueError, match="usage_weight"):
+        TrainConfig(usage_weight=-0.1)
+
+
+def test_a_checkpoint_from_before_the_usage_term_resumes_only_without_it():
+    state = Trainer(TrainConfig(algo="trhpo", seed=0, usage_weight=0.0, **SMALL)).state_dict()
+    del state["config"]["usage_weight"]
+    with pytest.raises(ValueError, match="usage_weight"):
+        Trainer(TrainConfig(algo="trhpo", seed=0, usage_weight=0.3, **SMALL)).load_state_dict(state)
+    Trainer(TrainConfig(algo="trhpo", seed=0, usage_weight=0.0, **SMALL)).load_state_dict(state)
