@@ -1,7 +1,8 @@
 """Seconds per update and env-steps/s of learning: TRPO vs TRHPO (k=4), one run.
 
 Both use the same encoder and a 16k-step batch on n=16 stochastic; each
-trains for a few updates (the first, a warm-up, is not counted).
+trains for a few updates (the first, a warm-up, is not counted), the two
+alternating update by update.
 
     python bench/update_time.py [--obs onehot] [--encoder mlp|cnn|keypoints] [--updates 6] [--threads 1]
 """
@@ -21,19 +22,25 @@ from learner.trainer import Trainer  # noqa: E402
 from protocol.models import default_encoder  # noqa: E402
 
 
-def measure(algo: str, args) -> dict:
-    trainer = Trainer(TrainConfig(algo=algo, obs=args.obs, encoder=args.encoder, options=4, batch_steps=16384,
-                                  num_envs=64, threads=args.threads, seed=0))
-    trainer.train_update()
-    updates, acting, walls = [], [], []
+def measure(args) -> dict[str, dict]:
+    """Both trainers warmed up, then their updates alternated, so that a change in the machine's load
+    hits TRPO and TRHPO alike."""
+    trainers = {algo: Trainer(TrainConfig(algo=algo, obs=args.obs, encoder=args.encoder, options=4,
+                                          batch_steps=16384, num_envs=64, threads=args.threads, seed=0))
+                for algo in ("trpo", "trhpo")}
+    for trainer in trainers.values():
+        trainer.train_update()
+    samples = {algo: {"update_s": [], "acting_s": [], "wall_s": []} for algo in trainers}
     for _ in range(args.updates):
-        t0 = time.perf_counter()
-        stats = trainer.train_update()
-        walls.append(time.perf_counter() - t0)
-        updates.append(stats["update_s"])
-        acting.append(stats["acting_s"])
-    return {"update_s": statistics.median(updates), "acting_s": statistics.median(acting),
-            "steps_per_s": 16384 / statistics.median(walls)}
+        for algo, trainer in trainers.items():
+            t0 = time.perf_counter()
+            stats = trainer.train_update()
+            samples[algo]["wall_s"].append(time.perf_counter() - t0)
+            samples[algo]["update_s"].append(stats["update_s"])
+            samples[algo]["acting_s"].append(stats["acting_s"])
+    median = statistics.median
+    return {algo: {"update_s": median(s["update_s"]), "acting_s": median(s["acting_s"]),
+                   "steps_per_s": 16384 / median(s["wall_s"])} for algo, s in samples.items()}
 
 
 def main() -> None:
@@ -44,7 +51,7 @@ def main() -> None:
     p.add_argument("--updates", type=int, default=6)
     p.add_argument("--threads", type=int, default=1)
     args = p.parse_args()
-    res = {algo: measure(algo, args) for algo in ("trpo", "trhpo")}
+    res = measure(args)
     figures = {f"{algo}_{k}": v for algo, r in res.items() for k, v in r.items()}
     figures["trhpo_over_trpo_update_s"] = res["trhpo"]["update_s"] / res["trpo"]["update_s"]
     rows = [[algo, r["update_s"], r["acting_s"], r["steps_per_s"]] for algo, r in res.items()]

@@ -175,3 +175,13 @@ def test_a_checkpoint_from_before_the_usage_term_resumes_only_without_it():
     with pytest.raises(ValueError, match="usage_weight"):
         Trainer(TrainConfig(algo="trhpo", seed=0, usage_weight=0.3, **SMALL)).load_state_dict(state)
     Trainer(TrainConfig(algo="trhpo", seed=0, usage_weight=0.0, **SMALL)).load_state_dict(state)
+
+
+def test_learning_plot_styles_group_seeds_of_a_family():
+    from learner.curves import _style
+
+    labels = ["trpo-s0", "trhpo-s0", "trpo-s1", "trhpo-rgb-s0"]
+    a, b, c, d = (_style(n, labels, 50) for n in labels)
+    assert a["color"] == c["color"] and a["ls"] != c["ls"]  # one family, two seeds
+    assert len({a["color"], b["color"], d["color"]}) == 3 and "marker" not in a
+    assert _style("trpo-s0", labels, 1)["marker"] == "o"  # a run that stopped after one evaluation
