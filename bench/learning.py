@@ -42,7 +42,9 @@ N36_SUCCESS = 0.8  # the n=36 target; those runs stop once they reach it
 # about one reward and every trust-region step followed noise: success fell to 0.02 to 0.47 within
 # 1.6M steps (TRHPO seed 0, γ 0.95 or 0.99, β 0 to 0.03). 1,024 envs × 64 steps per update, with
 # β=0.01 to keep the options exploring, reached 0.93 after two updates; with more updates success
-# fell back to about 0.72 by 1.3M while successful episodes got shorter (issue #3's notes).
+# fell back to about 0.72 by 1.3M while successful episodes got shorter (issue #3's notes). With the
+# default η=1 as well: 0.996, 0.859, 0.742, 0.742 at 0.33, 0.66, 0.98, 1.31M; γ 0.997 or 0.999 fell
+# the same way, δ=0.003 and β=0.05 more slowly (0.81 and 0.80 at 1.31M).
 N36_FLAGS = ["--num-envs", "1024", "--batch-steps", "65536", "--entropy-weight", "0.01"]
 
 

@@ -35,9 +35,9 @@ class TrainConfig:
     # over the batch's decision states. Its pull on p̄(o) is 1/(k p̄(o)), so it acts on an option that is
     # dying, which λ·Î does not stop (learner/information.py). n=16 stochastic onehot (keypoints), λ=0.1,
     # share of the rarest option over the last 10 updates at 3M, seeds 0, 1, 2: η=0 0.111, 0.024, 0.115;
-    # η=0.3 0.040, 0.155 (seed 2 not run); η=1 0.192, 0.196, 0.180. Near even usage its pull cancels,
-    # so it costs no learning speed: η=1 reached the n=16 target at 1.23M, 1.27M, 0.86M steps (η=0:
-    # 1.27M, 1.19M, 1.43M).
+    # η=0.3 0.040, 0.155 (seed 2 stopped at 0.8M); η=1 0.192, 0.196, 0.180. Near even usage its pull cancels,
+    # and on onehot it cost no learning speed: η=1 reached the n=16 target at 1.23M, 1.27M, 0.86M steps
+    # (η=0: 1.27M, 1.19M, 1.43M). From rgb (seed 0) it was slower: 1.56M against 1.06M.
     usage_weight: float = 1.0
     entropy_weight: float = 0.0  # β on the mean entropy of each option's action distribution over its states
     mi_over: str = "state_action"  # X = (s, a) as in the thesis; "state": Î(O; S) of the gate alone
