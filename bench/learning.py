@@ -86,12 +86,8 @@ def _config_of(args) -> dict:
     return json.loads(json.dumps(config_from(args).to_dict()))
 
 
-# Settings added after runs were saved, with the value that those runs trained with.
-PREDATING = {"usage_weight": 0.0}  # the gate had no usage term
-
-
 def _trained_alike(a: dict, b: dict) -> bool:
-    from learner.config import UNUSED_BY_TRPO
+    from learner.config import PREDATING, UNUSED_BY_TRPO
 
     a, b = ({**PREDATING, **c} for c in (a, b))
     if a.get("algo") == b.get("algo") == "trpo":

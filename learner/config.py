@@ -12,6 +12,10 @@ KL_BOUNDS = ("plain", "adaptive")
 # configs that differ only in these train the same policy.
 UNUSED_BY_TRPO = ("mi_weight", "mi_over", "gate_max_kl", "usage_weight")
 
+# Settings added after configs were first saved (checkpoints, run folders), with the value those older
+# runs trained with: a saved config that lacks one means this.
+PREDATING = {"usage_weight": 0.0}  # the gate had no usage term
+
 
 @dataclass
 class TrainConfig:

@@ -8,6 +8,7 @@ and Î = Ĥ(O) − Ĥ(O | X) ∈ [0, log k].
 
 from __future__ import annotations
 
+import math
 from typing import NamedTuple
 
 import torch
@@ -42,9 +43,9 @@ def usage_shortfall(gate_logp: torch.Tensor) -> torch.Tensor:
     pulls hardest on the option that is dying and barely on the others, unlike
     Ĥ(O), whose pull −log p̄(o) grows only logarithmically.
     """
-    k = gate_logp.shape[1]
-    log_mean = torch.logsumexp(gate_logp, dim=0) - torch.log(torch.tensor(float(gate_logp.shape[0])))
-    return -(log_mean.mean() + torch.log(torch.tensor(float(k))))
+    n, k = gate_logp.shape
+    log_mean = torch.logsumexp(gate_logp, dim=0) - math.log(n)
+    return -(log_mean.mean() + math.log(k))
 
 
 def categorical_kl(logp_old: torch.Tensor, logp_new: torch.Tensor) -> torch.Tensor:

@@ -15,7 +15,7 @@ from actors.fourrooms import FourRoomsVectorEnv
 from actors.rollout import HierarchicalActor
 from protocol.models import build_model, policy_spec
 
-from .config import TrainConfig
+from .config import PREDATING, TrainConfig
 from .evaluate import evaluate
 from .trhpo import update
 
@@ -91,7 +91,7 @@ class Trainer:
                 "generator": self.generator.get_state(), "torch_rng": torch.get_rng_state()}
 
     def load_state_dict(self, state: dict) -> None:
-        saved = {"usage_weight": 0.0, **state["config"]}  # checkpoints from before η trained without it
+        saved = {**PREDATING, **state["config"]}
         saved["hidden"] = tuple(saved["hidden"])
         mine = self.cfg.to_dict()
         mine["hidden"] = tuple(mine["hidden"])
