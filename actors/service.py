@@ -239,16 +239,20 @@ class ActorService:
         return False
 
     def _step(self, edges: list) -> dict:
+        # Edges are between agent cells, not full states: the goal is part of the state and never
+        # changes within an episode, so in stochastic mode full-state edges split the graph into one
+        # copy of the room per goal (177 for n=16), whose lowest eigenspace is per-goal constants (a
+        # worker on them scored 0.125, per_vector [1, 0, ..., 0]). Hashes and observations are built
+        # for the distinct edges only, at publish time.
         env = self.env
-        h0, obs0 = env.state_hashes(), self.actor.obs
+        a0 = env.agent
         rec = self.actor.step()
         if self.args.edges:
-            h1, obs1 = env.state_hashes(), self.actor.obs.copy()
-            info = rec["info"]
-            if "final_obs" in info:
-                done = info["_final_obs"]
-                h1[done], obs1[done] = info["final_state_hash"][done], info["final_obs"][done]
-            edges.append((h0, h1, obs0, obs1))
+            a1, info = env.agent, rec["info"]
+            if "final_agent" in info:  # a finished env has already reset: its last cell is in the info
+                done = info["_final_agent"]
+                a1[done] = info["final_agent"][done]
+            edges.append((a0, a1))
         return rec
 
     def publish(self, records: list, edges: list, version: int) -> None:
@@ -263,13 +267,12 @@ class ActorService:
         self.counts["chunks_sent"] += 1
         self.counts["steps_sent"] += chunk.num_steps
         if edges:
-            h0, h1, o0, o1 = (np.concatenate(parts) for parts in zip(*edges))
-            _, first = np.unique(np.stack([h0, h1], axis=1), axis=0, return_index=True)
-            first.sort()
-            msg = StateEdges(actor_id=self.actor_id, seq=self.counts["chunks_sent"] - 1, hash_s=h0[first],
-                             hash_next=h1[first], obs=o0[first], next_obs=o1[first])
+            a0, a1 = (np.concatenate(parts) for parts in zip(*edges))
+            h0, h1, o0, o1 = self.env.agent_edges(a0, a1)  # distinct within the chunk
+            msg = StateEdges(actor_id=self.actor_id, seq=self.counts["chunks_sent"] - 1, hash_s=h0,
+                             hash_next=h1, obs=o0, next_obs=o1)
             self.edge_pub.put(encode(msg))
-            self.counts["edges_sent"] += int(first.size)
+            self.counts["edges_sent"] += int(h0.size)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -1,12 +1,20 @@
 """Scoring the worker's network against the exact spectrum of the room it learns.
 
 The worker only ever sees sampled edges; this side uses the environment's
-exact graph, which it may since it only measures. In deterministic mode the
-states are the agent cells for the one fixed goal, so the learned functions
-are scored over them directly. In stochastic mode the state graph has one
-component per goal, each a copy of the room's graph, so the functions are
-scored per fixed goal over the agent cells, for a few goals spread over the
-room, and the figures averaged.
+exact graph, which it may since it only measures. The actors send edges
+between agent cells with goal-free observations (actors/service.py), so the
+graph the worker learns is the room's own graph in every mode, and its
+functions are scored once, over all agent cells, against that graph's exact
+spectrum.
+
+Why not full states: in stochastic mode the goal is part of the state and
+never changes within an episode, so the graph over (agent, goal) states is
+one disconnected copy of the room per goal (177 of them for n=16), and its
+lowest eigenspace is the per-goal constants. A worker deployed on such edges ran
+3,328 iterations over 31k states and ended at mean_score 0.125 with
+per_vector [1, 0, 0, 0, 0, 0, 0, 0]: it had learned only the constant. (That
+is also why there is no per-goal averaging, nor an ``--eval-goals``, any
+more.)
 """
 
 from __future__ import annotations
@@ -22,33 +30,24 @@ FIGURES = ("mean_score", "subspace_similarity", "orthonormality_error", "eigenva
 
 
 class ExactEvaluation:
-    def __init__(self, room_cfg: RoomConfig, goals: int = 4):
+    def __init__(self, room_cfg: RoomConfig):
         room = room_cfg.room()
-        if room_cfg.mode == "deterministic":
-            goal_flats = [room.flat(*room_cfg.fixed_cells()[1][0])]
-        else:
-            picks = np.unique(np.linspace(0, room.num_free - 1, max(1, goals)).round().astype(int))
-            goal_flats = [int(room.free_flat[i]) for i in picks]
-        self.goals = goal_flats
         self.spectrum = exact_spectrum(room)
         self.lap = laplacian(room).toarray()
-        self.observations = [ExactSampler(room, room_cfg.obs, g).obs for g in goal_flats]
+        self.obs = ExactSampler(room, room_cfg.obs, agent_only=True).obs  # (N, *agent view), cell-id order
         self.num_cells = room.num_free
 
     def __call__(self, trainer) -> dict:
-        """Figures averaged over the goals; ``whitened_mean_score`` scores the output after an exact
+        """The figures over the agent cells; ``whitened_mean_score`` scores the output after an exact
         whitening over all cells, which separates the representation's quality from the layer's lag."""
-        rows, whitened = [], []
-        for obs in self.observations:
-            f = trainer.evaluate_on(obs)
-            if not np.isfinite(f).all():
-                return {"mean_score": float("nan"), "finite": False}
-            rows.append(score(f, self.spectrum, self.lap))
-            try:
-                whitened.append(score(whiten(f), self.spectrum)["mean_score"])
-            except np.linalg.LinAlgError:  # rank-deficient outputs: nothing to whiten
-                whitened.append(float("nan"))
-        out = {name: float(np.mean([r[name] for r in rows])) for name in FIGURES}
-        out["whitened_mean_score"] = float(np.mean(whitened))
-        out["per_vector"] = [round(float(v), 4) for v in np.mean([r["per_vector"] for r in rows], axis=0)]
+        f = trainer.evaluate_on(self.obs)
+        if not np.isfinite(f).all():
+            return {"mean_score": float("nan"), "finite": False}
+        s = score(f, self.spectrum, self.lap)
+        out = {name: float(s[name]) for name in FIGURES}
+        try:
+            out["whitened_mean_score"] = float(score(whiten(f), self.spectrum)["mean_score"])
+        except np.linalg.LinAlgError:  # rank-deficient outputs: nothing to whiten
+            out["whitened_mean_score"] = float("nan")
+        out["per_vector"] = [round(float(v), 4) for v in s["per_vector"]]
         return out

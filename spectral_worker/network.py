@@ -45,8 +45,31 @@ def rgb_features(encoder: str, size: int, channels: int) -> tuple[nn.Module, int
     raise ValueError(f"rgb encoder must be one of {', '.join(RGB_ENCODERS)}; got {encoder!r}")
 
 
+class PlanePositions(nn.Module):
+    """The (row, col) centre of mass of each onehot plane, scaled to [0, 1]: (B, C, n, n) → (B, 2C).
+
+    For the agent's plane, with its one lit cell, that is the agent's cell as coordinates. Read
+    flat, a onehot plane gives the MLP one unrelated input per cell and no sense of which cells
+    are near; on the agent-only n=16 room (thesis method, k=8) the flattened plane had reached a
+    mean score of 0.88 after 1,150 iterations, and coordinates 0.95 after 400 (docs in README).
+    """
+
+    def __init__(self, size: int):
+        super().__init__()
+        self.register_buffer("grid", torch.arange(size, dtype=torch.float32) / max(size - 1, 1))
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        mass = x.sum(dim=(2, 3)).clamp_min(1e-6)  # (B, C); an empty plane gives 0, not NaN
+        rows = (x.sum(dim=3) * self.grid).sum(-1) / mass
+        cols = (x.sum(dim=2) * self.grid).sum(-1) / mass
+        return torch.cat([rows, cols], dim=1)
+
+
 class SpectralNetwork(nn.Module):
-    """k outputs, the first constant; ``obs`` is coords, onehot, rgb or vector (float features as given)."""
+    """k outputs, the first constant; ``obs`` is coords, onehot, rgb or vector (float features as given).
+
+    ``encoder`` (rgb and onehot): ``keypoints`` reads where things are (rgb: learned colour detectors;
+    onehot: each plane's position), ``flatten`` the raw pixels or planes."""
 
     def __init__(self, obs: str, obs_shape, size: int, k: int, hidden=(128, 128, 128), channels: int = 16,
                  encoder: str = "flatten"):
@@ -57,6 +80,8 @@ class SpectralNetwork(nn.Module):
         self.profiled = obs == "rgb" and encoder == "keypoints"
         if obs == "rgb":
             self.features, d_in = rgb_features(encoder, self.size, channels)
+        elif obs == "onehot" and encoder == "keypoints" and len(obs_shape) == 3:  # planes, not a flat onehot vector
+            self.features, d_in = PlanePositions(self.size), 2 * int(obs_shape[0])
         else:
             self.features = nn.Flatten()
             d_in = int(torch.tensor(obs_shape).prod())

@@ -12,6 +12,17 @@ ModelSpec) on ``weights/spectral`` and serves the latest on
 network against the exact spectrum of the room named by the env flags
 (``--size``, ``--layout``, ``--mode``, ``--obs``: the same as the actors').
 
+The states are agent cells, whatever the mode: the actors hash the agent's
+cell alone (``actors.fourrooms.agent_hash``) and send its goal-free view
+(``Observer.agent``), so the store and the network take
+``agent_observation_space(obs, room)`` (coords (2,), onehot (1, n, n), rgb
+(n, n, 3)), and a message of any other shape is refused and counted
+(``dropped_wrong_shape``). With the goal in the state, the stochastic room's
+graph is one disconnected copy of the room per goal, whose lowest
+eigenspace is the per-goal constants: a worker deployed on full-state edges
+ran 3,328 iterations over 31k states and ended at mean_score 0.125,
+per_vector [1, 0, 0, 0, 0, 0, 0, 0], having learned only the constant.
+
 Checkpoints are atomic, under ``<run-dir>/spectral/``; a restart resumes the
 trainer from there (the graph store refills from the stream). It announces
 itself with a liveliness token, answers ``health/spectral`` (``python -m
@@ -73,7 +84,8 @@ def build_parser() -> argparse.ArgumentParser:
                                        "reach them too.")
     g = p.add_argument_group("the world the actors run (the network's input; the exact spectrum for evaluation)")
     g.add_argument("--size", type=int, default=16, help="as the actors'")
-    g.add_argument("--mode", choices=MODES, default="stochastic", help="as the actors'")
+    g.add_argument("--mode", choices=MODES, default="stochastic",
+                   help="as the actors' (the graph is over agent cells in either mode)")
     g.add_argument("--obs", choices=OBS_KINDS, default="onehot", help="as the actors'")
     g.add_argument("--layout", choices=LAYOUTS, default="thesis", help="as the actors'")
     w = p.add_argument_group("worker")
@@ -83,7 +95,6 @@ def build_parser() -> argparse.ArgumentParser:
                    help="states to collect before training (capped at half the states the world has)")
     w.add_argument("--publish-every", type=int, default=50, help="iterations between weight broadcasts")
     w.add_argument("--eval-every", type=int, default=200, help="iterations between exact evaluations (0: never)")
-    w.add_argument("--eval-goals", type=int, default=4, help="stochastic mode: fixed goals to evaluate over")
     w.add_argument("--checkpoint-every", type=int, default=500, help="iterations between checkpoints")
     w.add_argument("--total-iterations", type=int, default=0,
                    help="stop training after this many (0: never); it keeps ingesting and serving until stopped")
@@ -104,7 +115,7 @@ def config_from(args: argparse.Namespace):
 
     from .train import SpectralConfig
 
-    for name in ("max_states", "min_states", "publish_every", "checkpoint_every", "queue_size", "threads", "eval_goals"):
+    for name in ("max_states", "min_states", "publish_every", "checkpoint_every", "queue_size", "threads"):
         if getattr(args, name) < 1:
             raise ValueError(f"--{name.replace('_', '-')} must be >= 1, got {getattr(args, name)}")
     for name in ("eval_every", "total_iterations", "nice"):
@@ -122,7 +133,7 @@ class SpectralService:
     def __init__(self, args, log: EventLog, stop: StopSignal):
         import torch
 
-        from actors.fourrooms.observe import observation_space
+        from actors.fourrooms.observe import agent_observation_space
         from protocol.models import spectral_spec
 
         from .exact_eval import ExactEvaluation
@@ -138,16 +149,16 @@ class SpectralService:
         self.run_dir = args.run_dir or Path("runs") / self.keys.run_id
         self.ckpt = self.run_dir / NAME / "checkpoint.pt"
         room = self.room_cfg.room()
-        space = observation_space(args.obs, room, self.room_cfg.num_goals)
+        space = agent_observation_space(args.obs, room)  # the actors send agent cells (module doc)
         self.obs_shape = tuple(space.shape)
         self.store = GraphStore(self.obs_shape, space.dtype, args.max_states, args.max_edges)
-        world = room.num_free if args.mode == "deterministic" else room.num_free ** 2
+        world = room.num_free
         # half the world at most: a policy need not visit every state, and then training would never begin
         self.min_states = max(1, min(args.min_states, world // 2, args.max_states))
         self.trainer = SpectralTrainer(args.obs, self.obs_shape, room.size, self.cfg)
         self.counts: Counter = Counter()
         self.by_actor: Counter = Counter()  # edges received per actor id
-        self.evaluation = ExactEvaluation(self.room_cfg, args.eval_goals) if args.eval_every else None
+        self.evaluation = ExactEvaluation(self.room_cfg) if args.eval_every else None
         self.evals: list[dict] = []
         whitens = getattr(getattr(self.trainer, "method", None), "whitens", True)
         self.spec = spectral_spec(args.obs, self.obs_shape, room.size, self.cfg.k, self.cfg.hidden,

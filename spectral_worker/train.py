@@ -36,9 +36,8 @@ class SpectralConfig:
     # 3×128 scored 0.998 at 1500 iterations where 2×128 stopped at 0.989; at iteration 900,
     # 3×128 had 0.998 and 2×256 0.990
     hidden: tuple[int, ...] = (128, 128, 128)
-    # rgb only (network.py): keypoints (colour detectors → soft-argmax → coordinates) or flatten (a
-    # strided CNN flattened into the MLP). n=16, thesis method, seed 0: flatten 0.499 at iteration 300
-    # and 0.698 at 1200 (gn_subsample 4); keypoints 0.955 at 300 and 0.991 at 600
+    # rgb and onehot (network.py): keypoints reads positions (rgb: colour detectors → soft-argmax;
+    # onehot: each plane's centre), flatten the raw input. Measured figures: README, "The spectral worker".
     encoder: str = "keypoints"
     seed: int = 0
     # thesis method (ThesisStepConfig)
@@ -101,6 +100,10 @@ class _Shuffled:
 class ExactSampler:
     """Uniform batches from a room's exact graph, observations for one fixed goal.
 
+    ``agent_only``: goal-free observations instead (``Observer.agent``: the agent's
+    (row, col), its plane alone, or the frame without the goal), which is what the
+    actors send the spectral worker and what its evaluation scores (exact_eval.py).
+
     ``shuffled``: draw states and edges in shuffled passes over all of them (each
     batch still uniform, but a state appears in a long batch in proportion to
     its share, not by chance). On a room much smaller than a batch, independent
@@ -110,11 +113,17 @@ class ExactSampler:
     iteration 400), so the benchmark keeps independent draws.
     """
 
-    def __init__(self, room: Layout, obs: str = "coords", goal_flat: int | None = None, shuffled: bool = False):
+    def __init__(self, room: Layout, obs: str = "coords", goal_flat: int | None = None, shuffled: bool = False,
+                 agent_only: bool = False):
         self.room = room
-        goal = int(room.free_flat[-1]) if goal_flat is None else goal_flat
         cells = room.free_flat
-        self.obs = Observer(obs, room)(cells, np.full((cells.size, 1), goal))
+        if agent_only:
+            if goal_flat is not None:
+                raise ValueError("agent_only observations have no goal; do not pass goal_flat")
+            self.obs = Observer(obs, room).agent(cells)
+        else:
+            goal = int(room.free_flat[-1]) if goal_flat is None else goal_flat
+            self.obs = Observer(obs, room)(cells, np.full((cells.size, 1), goal))
         w = adjacency(room).tocoo()
         keep = w.row < w.col
         self.src, self.dst = w.row[keep], w.col[keep]

@@ -6,8 +6,8 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 import actors
-from actors.fourrooms import FourRoomsEnv
-from actors.fourrooms.observe import AGENT, GOAL, WALL
+from actors.fourrooms import FourRoomsEnv, FourRoomsVectorEnv
+from actors.fourrooms.observe import AGENT, GOAL, WALL, Observer, agent_observation_space
 from tests.conftest import run_python
 
 UP, DOWN, LEFT, RIGHT = range(4)
@@ -129,6 +129,37 @@ def test_observations_agree_with_each_other():
     assert np.array_equal(x[ar, ac], AGENT) and all(np.array_equal(x[gr, gc], GOAL) for gr, gc in goals)
     assert np.array_equal(x[0, 0], WALL) and np.array_equal(x[8, 1], WALL)
     assert np.array_equal(rgb.render(), x)
+
+
+@pytest.mark.parametrize("kind", ["coords", "onehot", "rgb"])
+def test_agent_view_is_the_observation_without_the_goals(kind):
+    env = FourRoomsVectorEnv(num_envs=64, size=16, mode="stochastic", obs=kind, num_goals=2)
+    full, _ = env.reset(seed=0)
+    agent, goals, rows = env.agent, env.goals, np.arange(64)
+    space = agent_observation_space(kind, env.room)
+    assert env.single_agent_observation_space == space
+    view = Observer(kind, env.room).agent(agent)
+    assert view.shape == (64, *space.shape) and view.dtype == space.dtype and all(space.contains(v) for v in view)
+    r, c = np.divmod(agent, 16)
+    if kind == "coords":
+        assert space.shape == (2,) and np.array_equal(view, np.stack([r, c], axis=1))
+        assert np.array_equal(view, full[:, :2])
+    elif kind == "onehot":
+        assert space.shape == (1, 16, 16) and (view.reshape(64, -1).sum(axis=1) == 1).all()
+        assert (view[rows, 0, r, c] == 1).all() and np.array_equal(view[:, 0], full[:, 0])
+    else:
+        assert space.shape == (16, 16, 3)
+        expected = full.copy()
+        for j in range(goals.shape[1]):
+            gr, gc = np.divmod(goals[:, j], 16)
+            expected[rows, gr, gc] = 0  # floor where the goals were
+        assert np.array_equal(view, expected) and not (view == GOAL).all(axis=-1).any()
+        assert (view[rows, r, c] == AGENT).all() and (view[:, env.room.walls] == WALL).all()
+
+
+def test_agent_view_of_an_unknown_kind_is_refused():
+    with pytest.raises(ValueError, match="unknown observation kind"):
+        agent_observation_space("pixels", FourRoomsEnv(size=16).room)
 
 
 @pytest.mark.parametrize("kw, message", [

@@ -6,7 +6,8 @@ from collections import deque
 import numpy as np
 import pytest
 
-from actors.fourrooms import FourRoomsEnv, adjacency, distances, laplacian, make_layout, optimal_steps, state_hash
+from actors.fourrooms import (FourRoomsEnv, adjacency, agent_hash, distances, laplacian, make_layout, optimal_steps,
+                              state_hash)
 from actors.fourrooms.graph import ACTION_DELTAS
 
 
@@ -115,3 +116,27 @@ def test_state_hash_is_stable_across_processes():
 def test_state_hash_golden_values():
     for (n, agent, goal), value in GOLDEN.items():
         assert int(state_hash(n, np.array([agent]), np.array([[goal]]))[0]) == value
+
+
+def test_agent_hash_ignores_goals_and_tells_cells_and_sizes_apart():
+    room = make_layout("thesis", 36)
+    h = agent_hash(36, room.free_flat)
+    assert h.dtype == np.uint64 and h.shape == (room.num_free,) and np.unique(h).size == room.num_free
+    assert agent_hash(16, [17])[0] != agent_hash(18, [17])[0]
+    # states that differ only in their goals: distinct state hashes, one agent hash
+    agent, goals = np.array([17, 17, 17]), np.array([[30], [222], [40]])
+    assert np.unique(state_hash(16, agent, goals)).size == 3 and np.unique(agent_hash(16, agent)).size == 1
+    # it is the state hash of the cell with no goals, so state_hash's golden values vouch for its mixing
+    assert np.array_equal(agent_hash(16, agent), state_hash(16, agent, np.zeros((3, 0), np.int64)))
+
+
+@pytest.mark.timeout(120)
+def test_agent_hash_is_stable_across_processes():
+    code = ("import numpy as np; from actors.fourrooms import agent_hash; "
+            "print(int(agent_hash(16, np.array([17]))[0]))")
+    outs = set()
+    for seed in ("0", "1", "random"):
+        env = {**os.environ, "PYTHONHASHSEED": seed}
+        outs.add(subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env,
+                                timeout=60, check=True).stdout.strip())
+    assert outs == {str(int(agent_hash(16, np.array([17]))[0]))}

@@ -3,13 +3,16 @@
 import numpy as np
 import pytest
 
-from actors.fourrooms import FourRoomsVectorEnv
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
+
+from actors.fourrooms import FourRoomsVectorEnv, agent_hash
 from actors.rollout import HierarchicalActor
 from actors.service import ActorService, Latest
 from actors.service import build_parser as actor_parser
 from learner.service import LearnerService
 from learner.service import build_parser as learner_parser
-from protocol import encode
+from protocol import StateEdges, decode, encode
 from protocol.models import build_model, policy_spec, to_weights
 from protocol.runtime import EventLog, StopSignal
 from tests.factories import Lines
@@ -124,3 +127,66 @@ def test_learner_resumes_from_its_checkpoint_and_the_version_continues(tmp_path)
     import torch
     for a, b in zip(first.trainer.model.parameters(), again.trainer.model.parameters()):
         assert torch.equal(a, b)
+
+
+class _Capture:
+    def __init__(self):
+        self.frames = []
+
+    def put(self, frame):
+        self.frames.append(frame)
+
+
+def test_actor_edges_join_the_episodes_of_every_goal_into_one_room(tmp_path):
+    """Stochastic mode: the actor's edges are between agent cells, so the states of episodes with
+    different goals are the same states, and the spectral worker of the same world takes them."""
+    from spectral_worker.service import SpectralService
+    from spectral_worker.service import build_parser as spectral_parser
+
+    world = ["--size", "16", "--mode", "stochastic", "--obs", "onehot", "--rerun", "off"]
+    args = actor_parser().parse_args(world + ["--actor-id", "a0", "--num-envs", "16", "--max-steps", "40"])
+    svc = ActorService(args, EventLog("a0", Lines()), StopSignal())
+    svc.actor = HierarchicalActor(svc.env, build_model(policy_spec("onehot", (2, 16, 16), 16, 4)), 8, 0)
+    svc.traj_pub, svc.edge_pub = _Capture(), _Capture()
+    room, visited = svc.env.room, set()  # (agent cell, goal cell) states seen
+    for _ in range(4):
+        records, edges = [], []
+        for _ in range(32):
+            visited.update(zip(svc.env.agent.tolist(), svc.env.goals[:, 0].tolist()))
+            records.append(svc._step(edges))
+        svc.publish(records, edges, 0)
+    msgs = [decode(f, expect=StateEdges) for f in svc.edge_pub.frames]
+    assert len(msgs) == 4 and svc.counts["edges_sent"] == sum(m.hash_s.size for m in msgs)
+
+    cell_of = dict(zip(agent_hash(16, room.free_flat).tolist(), room.free_flat.tolist()))
+    for m in msgs:
+        assert m.obs.shape[1:] == (1, 16, 16) and m.obs.dtype == np.uint8
+        pairs = np.stack([m.hash_s, m.hash_next], axis=1)
+        assert np.unique(pairs, axis=0).shape[0] == m.hash_s.size  # distinct within the chunk
+        for h, o in ((m.hash_s, m.obs), (m.hash_next, m.next_obs)):  # each hash is its observation's cell
+            assert [cell_of[x] for x in h.tolist()] == o.reshape(o.shape[0], -1).argmax(axis=1).tolist()
+    hs = np.concatenate([np.concatenate([m.hash_s, m.hash_next]) for m in msgs])
+    ids = {h: i for i, h in enumerate(np.unique(hs).tolist())}
+    goals = {g for _, g in visited}
+    # far more (agent, goal) states than cells were visited, yet the edges name at most one state per cell
+    assert len(goals) > 10 and len(visited) > room.num_free >= len(ids) and set(ids) <= set(cell_of)
+    # and the cells visited under different goals are linked: the biggest component spans many goals' episodes
+    u = [ids[h] for m in msgs for h in m.hash_s.tolist()]
+    v = [ids[h] for m in msgs for h in m.hash_next.tolist()]
+    _, label = connected_components(coo_matrix((np.ones(len(u)), (u, v)), shape=(len(ids),) * 2), directed=False)
+    biggest = np.flatnonzero(label == np.bincount(label).argmax())
+    cells = {cell_of[h] for h, i in ids.items() if i in set(biggest.tolist())}
+    assert len({g for a, g in visited if a in cells}) > 10
+
+    # the worker of the same world takes every message; a full-state (agent and goal planes) one it refuses
+    worker = SpectralService(spectral_parser().parse_args(world + ["--run-dir", str(tmp_path), "--nice", "0"]),
+                             EventLog("spectral", Lines()), StopSignal())
+    for m in msgs:
+        worker.receive(encode(m))
+    three = np.arange(3, dtype=np.uint64)
+    full = StateEdges(actor_id="old", seq=0, hash_s=three, hash_next=three,
+                      obs=np.zeros((3, 2, 16, 16), np.uint8), next_obs=np.zeros((3, 2, 16, 16), np.uint8))
+    worker.receive(encode(full))
+    assert worker.counts["accepted"] == 4 and worker.counts["dropped_wrong_shape"] == 1
+    assert worker.store.num_states == len(ids)
+    assert any('"bad_edges"' in line and "(2, 16, 16)" in line for line in worker.log._stream.lines)

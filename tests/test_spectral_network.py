@@ -142,3 +142,19 @@ def test_running_standardisation_of_the_positions():
     layer.calibrate(x * 3)  # later calls move at the rate
     assert torch.allclose(layer.mean, 0.5 * before + 0.5 * raw.mean(0), atol=1e-6)
     assert torch.equal(AxisSoftArgmax(2, 6, 6).scale, torch.ones(4))  # rate 0: positions as they are
+
+
+def test_onehot_planes_are_read_as_the_agents_cell():
+    """keypoints on onehot planes gives the MLP the lit cell's (row, col), as coords would; flatten the raw plane."""
+    from spectral_worker.network import PlanePositions
+
+    n = 8
+    planes = torch.zeros(3, 1, n, n)
+    for b, (r, c) in enumerate([(1, 1), (3, 6), (6, 2)]):
+        planes[b, 0, r, c] = 1.0
+    pos = PlanePositions(n)(planes)
+    assert torch.allclose(pos, torch.tensor([[1, 1], [3, 6], [6, 2]], dtype=torch.float32) / (n - 1))
+    assert torch.equal(PlanePositions(n)(torch.zeros(1, 1, n, n)), torch.zeros(1, 2))  # empty: 0, not NaN
+    keyed = SpectralNetwork("onehot", (1, n, n), n, 4, (16,), encoder="keypoints")
+    flat = SpectralNetwork("onehot", (1, n, n), n, 4, (16,), encoder="flatten")
+    assert keyed.body[0].in_features == 2 and flat.body[0].in_features == n * n

@@ -30,29 +30,31 @@ SMALL = ["--size", "8", "--mode", "deterministic", "--obs", "coords", "--k", "4"
          "--state-batch", "256", "--edge-batch", "256", "--min-states", str(ROOM.num_free), "--rerun", "off"]
 
 
-def walk(num_envs=16, steps=64, seed=0, actor="walker-0"):
-    """StateEdges of a uniform random walk in the size-8 deterministic room, built as an actor builds them."""
-    env = FourRoomsVectorEnv(num_envs=num_envs, size=8, mode="deterministic", obs="coords")
-    obs, _ = env.reset(seed=seed)
+def walk(num_envs=16, steps=64, seed=0, actor="walker-0", **world):
+    """StateEdges of a uniform random walk (default: in the size-8 deterministic room), built as an actor
+    builds them: edges between the agent's cells (a finished episode's last cell from the info), in the
+    agent's goal-free view, distinct within each message."""
+    env = FourRoomsVectorEnv(num_envs=num_envs, **{"size": 8, "mode": "deterministic", "obs": "coords", **world})
+    env.reset(seed=seed)
     rng = np.random.default_rng(seed)
     seq = 0
     while True:
         parts = []
         for _ in range(steps):
-            h0, o0 = env.state_hashes(), obs
-            obs, _, _, _, info = env.step(rng.integers(4, size=num_envs))
-            h1, o1 = env.state_hashes(), obs.copy()
-            if "final_obs" in info:
-                done = info["_final_obs"]
-                h1[done], o1[done] = info["final_state_hash"][done], info["final_obs"][done]
-            parts.append((h0, h1, o0, o1))
-        h0, h1, o0, o1 = (np.concatenate(p) for p in zip(*parts))
+            a0 = env.agent
+            _, _, _, _, info = env.step(rng.integers(4, size=num_envs))
+            a1 = env.agent
+            if "final_agent" in info:
+                done = info["_final_agent"]
+                a1[done] = info["final_agent"][done]
+            parts.append((a0, a1))
+        h0, h1, o0, o1 = env.agent_edges(*(np.concatenate(p) for p in zip(*parts)))
         yield StateEdges(actor_id=actor, seq=seq, hash_s=h0, hash_next=h1, obs=o0, next_obs=o1)
         seq += 1
 
 
-def service(tmp_path, *extra):
-    args = build_parser().parse_args(SMALL + ["--run-dir", str(tmp_path), "--nice", "0", *extra])  # not this process
+def service(tmp_path, *extra, flags=SMALL):
+    args = build_parser().parse_args(flags + ["--run-dir", str(tmp_path), "--nice", "0", *extra])  # not this process
     svc = SpectralService(args, EventLog("spectral", Lines()), StopSignal())
     svc.tele = Telemetry("t", "spectral", "spectral", "off")
     svc.weights_pub = type("NoPub", (), {"put": lambda *a: None})()
@@ -83,18 +85,20 @@ def test_bad_settings_are_named(capsys, tmp_path):
 def test_input_is_decoded_strictly_and_counted(tmp_path):
     svc = service(tmp_path)
     svc.receive(b"not a frame")
+    # full states (agent and goal coordinates), as actors sent before edges were between agent cells
     wrong = StateEdges(actor_id="x", seq=0, hash_s=np.arange(3, dtype=np.uint64), hash_next=np.arange(3, dtype=np.uint64),
-                       obs=np.zeros((3, 6), np.int64), next_obs=np.zeros((3, 6), np.int64))
+                       obs=np.zeros((3, 4), np.int64), next_obs=np.zeros((3, 4), np.int64))
     svc.receive(encode(wrong))
     svc.receive(encode(to_weights(svc.published_modules(), svc.spec, 0)))  # a valid frame of another type
-    msgs = walk()
-    for _ in range(6):
-        svc.receive(encode(next(msgs)))
+    msgs = [m for m, _ in zip(walk(), range(6))]
+    for m in msgs:
+        svc.receive(encode(m))
     c = svc.counts
     assert c["received"] == 9 and c["dropped_malformed"] == 2 and c["dropped_wrong_shape"] == 1 and c["accepted"] == 6
-    assert svc.by_actor == {"walker-0": 6 * 16 * 64}
+    assert svc.by_actor == {"walker-0": sum(m.hash_s.size for m in msgs)}
     assert svc.store.num_states == ROOM.num_free and svc.ready_to_train()
-    assert sum('"bad_edges"' in line for line in svc.log._stream.lines) == 3
+    bad = [line for line in svc.log._stream.lines if '"bad_edges"' in line]
+    assert len(bad) == 3 and sum("(4,)" in line and "(2,)" in line for line in bad) == 1  # both shapes named
 
 
 def test_published_weights_rebuild_the_worker_outputs_and_a_restart_resumes(tmp_path):
@@ -108,7 +112,7 @@ def test_published_weights_rebuild_the_worker_outputs_and_a_restart_resumes(tmp_
     assert w.version == 10 and w.model.arch == "spectral" and {"chol.factor", "chol.sigma"} <= set(w.tensors)
     fresh = build_spectral(w.model)
     load_weights(fresh, w)
-    obs = svc.evaluation.observations[0]
+    obs = svc.evaluation.obs
     with torch.no_grad():
         y = fresh["chol"](fresh["net"](fresh["net"].preprocess(obs))).double().numpy()
     assert np.allclose(y, svc.trainer.evaluate_on(obs), atol=1e-5)
@@ -142,8 +146,52 @@ def test_training_survives_the_rest_of_the_room_arriving_in_a_burst(tmp_path):
     scores = [e["mean_score"] for e in svc.evals]
     assert scores[-1] > scores[0] + 0.1, scores
     with torch.no_grad():
-        raw = svc.trainer.net(svc.trainer.net.preprocess(svc.evaluation.observations[0]))
+        raw = svc.trainer.net(svc.trainer.net.preprocess(svc.evaluation.obs))
     assert independence(raw) > 1e-3
+
+
+@pytest.mark.parametrize("obs", ["coords", "onehot", "rgb"])
+def test_the_network_reads_the_agent_view_of_every_kind(tmp_path, obs):
+    """Store, network and published spec take the goal-free view (onehot: the agent plane alone)."""
+    from actors.fourrooms.observe import agent_observation_space
+
+    flags = ["--size", "8", "--mode", "stochastic", "--obs", obs, "--k", "3", "--hidden", "16",
+             "--state-batch", "64", "--edge-batch", "64", "--rerun", "off"]
+    svc = service(tmp_path, "--publish-every", "2", flags=flags)
+    shape = agent_observation_space(obs, ROOM).shape
+    assert svc.obs_shape == shape and svc.spec.params["obs_shape"] == list(shape) and svc.min_states <= ROOM.num_free
+    for m, _ in zip(walk(mode="stochastic", obs=obs), range(2)):
+        svc.receive(encode(m))
+    assert svc.counts["accepted"] == 2 and svc.store.num_states <= ROOM.num_free
+    for _ in range(2):
+        svc.step()
+    w = decode(svc.latest.get(), expect=Weights)
+    fresh = build_spectral(w.model)
+    load_weights(fresh, w)
+    with torch.no_grad():
+        y = fresh["chol"](fresh["net"](fresh["net"].preprocess(svc.evaluation.obs))).double().numpy()
+    assert y.shape == (ROOM.num_free, 3) and np.allclose(y, svc.trainer.evaluate_on(svc.evaluation.obs), atol=1e-5)
+
+
+def test_the_worker_learns_the_stochastic_room_beyond_the_constant(tmp_path):
+    """Stochastic mode, edges as the actors send them: the goals differ from episode to episode, but the
+    graph is the room's, so the worker learns its eigenvectors, not only the constant (on full states,
+    one disconnected copy of the room per goal, a deployed worker ended at the constant-only score)."""
+    room = make_layout("thesis", 16)
+    flags = ["--size", "16", "--mode", "stochastic", "--obs", "coords", "--k", "4", "--hidden", "64", "64",
+             "--state-batch", "256", "--edge-batch", "256", "--rerun", "off"]
+    svc = service(tmp_path, "--eval-every", "50", flags=flags)
+    for m, _ in zip(walk(num_envs=32, steps=32, size=16, mode="stochastic", max_steps=64), range(20)):
+        svc.receive(encode(m))
+    assert svc.ready_to_train() and svc.store.num_states <= room.num_free
+    svc.evaluate()
+    for _ in range(150):
+        svc.step()
+    scores = [e["mean_score"] for e in svc.evals]
+    # the constant alone scores 1/k = 0.25 (per_vector [1, 0, 0, 0]); measured (seed 0): 0.33 at
+    # iteration 0, 0.92 at 30, 0.95-0.98 from 60 on
+    assert scores[-1] > max(0.8, scores[0] + 0.3), scores
+    assert min(svc.evals[-1]["per_vector"][1:]) > 0.5, svc.evals[-1]
 
 
 # the process ----------------------------------------------------------------------------------------
@@ -224,7 +272,7 @@ def test_worker_learns_from_the_stream_publishes_and_stops_cleanly(tmp_path, por
     assert evals[0]["iteration"] == 0 and evals[-1]["iteration"] == 120
     assert evals[-1]["mean_score"] > evals[0]["mean_score"], [e["mean_score"] for e in evals]
     assert finished["eval"]["mean_score"] == evals[-1]["mean_score"]
-    obs = ExactEvaluation(RoomConfig(size=8, mode="deterministic", obs="coords")).observations[0]
+    obs = ExactEvaluation(RoomConfig(size=8, mode="deterministic", obs="coords")).obs
     with torch.no_grad():
         y = model["chol"](model["net"](model["net"].preprocess(obs))).double().numpy()
     assert score(y, exact_spectrum(ROOM))["mean_score"] == pytest.approx(evals[-1]["mean_score"], abs=1e-3)

@@ -4,8 +4,9 @@ import pytest
 from gymnasium.vector import AutoresetMode
 
 import actors
-from actors.fourrooms import FourRoomsEnv, FourRoomsVectorEnv, make_layout, optimal_steps, state_hash
+from actors.fourrooms import FourRoomsEnv, FourRoomsVectorEnv, agent_hash, make_layout, optimal_steps, state_hash
 from actors.fourrooms.graph import ACTION_DELTAS
+from actors.fourrooms.observe import Observer
 
 
 def _vec(num_envs=8, **kw):
@@ -120,6 +121,38 @@ def test_state_hashes_match_the_hash_function():
     env = _vec(num_envs=10)
     env.reset(seed=0)
     assert np.array_equal(env.state_hashes(), state_hash(16, env.agent, env.goals))
+
+
+def test_final_agent_is_the_last_cell_of_each_finished_episode():
+    env = _vec(num_envs=64, max_steps=30)
+    env.reset(seed=3)
+    rng, ended = np.random.default_rng(3), 0
+    for _ in range(200):
+        goals = env.goals
+        obs, _, term, trunc, info = env.step(rng.integers(0, 4, size=64))
+        done = term | trunc
+        if not done.any():
+            assert "final_agent" not in info
+            continue
+        final, last = info["final_obs"][done], info["final_agent"][done]
+        assert np.array_equal(info["_final_agent"], done) and (info["final_agent"][~done] == -1).all()
+        assert np.array_equal(last, final[:, 0] * 16 + final[:, 1])
+        assert (goals[term] == info["final_agent"][term, None]).any(axis=1).all()  # it ended on a goal
+        ended += int(done.sum())
+    assert ended > 64
+
+
+def test_agent_edges_are_the_distinct_transitions_in_the_agent_view():
+    env = _vec(num_envs=4, obs="onehot")
+    before, after = np.array([20, 20, 21, 20, 37, 21]), np.array([21, 21, 20, 20, 37, 20])
+    h0, h1, o0, o1 = env.agent_edges(before, after)
+    first = [0, 2, 3, 4]  # first occurrence of each distinct (cell, next cell)
+    assert np.array_equal(h0, agent_hash(16, before[first])) and np.array_equal(h1, agent_hash(16, after[first]))
+    view = Observer("onehot", env.room).agent
+    assert o0.shape == (4, *env.single_agent_observation_space.shape) == (4, 1, 16, 16)
+    assert np.array_equal(o0, view(before[first])) and np.array_equal(o1, view(after[first]))
+    with pytest.raises(ValueError, match="same size"):
+        env.agent_edges(before, after[:3])
 
 
 @pytest.mark.parametrize("actions, message", [

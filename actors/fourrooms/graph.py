@@ -95,3 +95,16 @@ def state_hash(size: int, agent_flat, goals_flat) -> np.ndarray:
     for j in range(goals.shape[1]):
         h = mix64(h ^ goals[:, j])
     return h
+
+
+def agent_hash(size: int, agent_flat) -> np.ndarray:
+    """Stable 64-bit hash of (grid size, agent cell), without the goals: the agent's own state.
+
+    The spectral worker's graph is over these (see ``actors/service.py``): the goal never
+    changes within an episode, so a graph over full states falls apart into one copy of the
+    room per goal. It is ``state_hash`` of the cell with no goals, so it is as stable, and
+    for a given size distinct cells get distinct hashes (splitmix64 is a bijection).
+    ``agent_flat``: (B,) flat cell indices. Returns (B,) uint64.
+    """
+    agent = np.asarray(agent_flat, dtype=np.uint64).reshape(-1)
+    return mix64(mix64(np.full(agent.shape, size, dtype=np.uint64)) ^ agent)

@@ -3,6 +3,12 @@
 Builders take flat cell indices, so the same code serves one env (B=1) and the
 batched env. Colours follow the thesis' screens: black floor, grey walls, the
 agent a white square, goals red squares.
+
+The agent view (``agent_observation_space``, ``Observer.agent``) is the same
+observation without the goals: ``coords`` the agent's (row, col), ``onehot``
+the agent plane alone, ``rgb`` the frame with no red squares. It is what the
+actors send the spectral worker, whose graph is over agent cells (see
+``actors/service.py``).
 """
 
 from __future__ import annotations
@@ -28,6 +34,18 @@ def observation_space(kind: str, room: Layout, num_goals: int) -> spaces.Space:
     raise ValueError(f"unknown observation kind {kind!r}")
 
 
+def agent_observation_space(kind: str, room: Layout) -> spaces.Space:
+    """The space of the goal-free agent view: (2,) int64, (1, n, n) uint8 or (n, n, 3) uint8."""
+    n = room.size
+    if kind == "coords":
+        return spaces.Box(0, n - 1, shape=(2,), dtype=np.int64)
+    if kind == "onehot":
+        return spaces.Box(0, 1, shape=(1, n, n), dtype=np.uint8)
+    if kind == "rgb":
+        return spaces.Box(0, 255, shape=(n, n, 3), dtype=np.uint8)
+    raise ValueError(f"unknown observation kind {kind!r}")
+
+
 class Observer:
     """Turns (agent, goals) flat indices into observations of one kind."""
 
@@ -42,6 +60,21 @@ class Observer:
     def __call__(self, agent: np.ndarray, goals: np.ndarray) -> np.ndarray:
         """agent: (B,) int; goals: (B, G) int; returns (B, *obs_shape)."""
         return self._build(agent, goals)
+
+    def agent(self, agent: np.ndarray) -> np.ndarray:
+        """The agent view, without goals: agent (B,) int; returns (B, *agent_observation_space.shape)."""
+        agent = np.asarray(agent, dtype=np.int64).reshape(-1)
+        b, n = agent.size, self._n
+        if self.kind == "coords":
+            return self._coords[agent]
+        if self.kind == "onehot":
+            out = np.zeros((b, n * n), dtype=np.uint8)
+            out[np.arange(b), agent] = 1
+            return out.reshape(b, 1, n, n)
+        out = np.empty((b, n * n, 3), dtype=np.uint8)
+        out[:] = self._background.reshape(1, n * n, 3)
+        out[np.arange(b), agent] = AGENT
+        return out.reshape(b, n, n, 3)
 
     def _coords_obs(self, agent, goals):
         b, g = goals.shape

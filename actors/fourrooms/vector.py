@@ -6,7 +6,17 @@ observation of the next episode, the last observation of the finished one is in
 ``infos["final_obs"]`` (rows masked by ``infos["_final_obs"]``), and its
 statistics in ``infos["episode"]`` (``r`` return, ``l`` length,
 ``optimal_steps`` the BFS distance from its start to its nearest goal), and
-the hash of its last state in ``infos["final_state_hash"]``.
+the hash of its last state in ``infos["final_state_hash"]`` and its last agent
+cell (flat index) in ``infos["final_agent"]`` (rows masked by ``_final_agent``).
+
+Agent view, for the spectral worker's state-graph edges: ``agent`` is each
+env's agent cell (read it before and after ``step``; for a finished env the
+cell after is ``infos["final_agent"]``, not the new episode's start), and
+``agent_edges(before, after)`` turns such cells into the distinct edges, with
+``agent_hash`` hashes and goal-free ``Observer.agent`` observations (of
+``single_agent_observation_space``). The goal never changes within an
+episode, so edges between full states would split the graph into one copy of
+the room per goal; between agent cells they make one room.
 
 The state is two integer arrays of flat cell indices (agent (B,), goals
 (B, G)), so a step is a handful of vectorised array operations whatever B is.
@@ -23,8 +33,8 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from .config import RoomConfig
-from .graph import ACTION_DELTAS, optimal_steps, state_hash
-from .observe import Observer, observation_space
+from .graph import ACTION_DELTAS, agent_hash, optimal_steps, state_hash
+from .observe import Observer, agent_observation_space, observation_space
 
 
 class FourRoomsVectorEnv(VectorEnv):
@@ -41,6 +51,7 @@ class FourRoomsVectorEnv(VectorEnv):
         self.room = room = self.config.room()
         g = self.config.num_goals
         self.single_observation_space = observation_space(self.config.obs, room, g)
+        self.single_agent_observation_space = agent_observation_space(self.config.obs, room)
         self.single_action_space = spaces.Discrete(4)
         self.observation_space = batch_space(self.single_observation_space, num_envs)
         self.action_space = batch_space(self.single_action_space, num_envs)
@@ -73,6 +84,21 @@ class FourRoomsVectorEnv(VectorEnv):
     def state_hashes(self) -> np.ndarray:
         """(B,) stable uint64 hash of each env's current state."""
         return state_hash(self.room.size, self._agent, self._goals)
+
+    def agent_edges(self, before, after) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """The distinct agent-cell transitions among ``before[i] -> after[i]`` (flat cells, any shape).
+
+        Returns (hash_s, hash_next, obs, next_obs): ``agent_hash`` hashes and agent-view
+        observations of each distinct (cell, next cell) pair, in order of first occurrence.
+        """
+        a0 = np.asarray(before, dtype=np.int64).reshape(-1)
+        a1 = np.asarray(after, dtype=np.int64).reshape(-1)
+        if a0.shape != a1.shape:
+            raise ValueError(f"before and after must have the same size, got {a0.size} and {a1.size}")
+        _, first = np.unique(a0 * self.room.size ** 2 + a1, return_index=True)
+        first.sort()
+        a0, a1, n = a0[first], a1[first], self.room.size
+        return agent_hash(n, a0), agent_hash(n, a1), self._observe.agent(a0), self._observe.agent(a1)
 
     # episodes ----------------------------------------------------------------
     def _begin(self, idx: np.ndarray) -> None:
@@ -127,6 +153,7 @@ class FourRoomsVectorEnv(VectorEnv):
         final[idx] = self._observe(self._agent[idx], self._goals[idx])
         final_hash = np.zeros(self.num_envs, dtype=np.uint64)
         final_hash[idx] = state_hash(self.room.size, self._agent[idx], self._goals[idx])
+        final_agent = np.where(done, self._agent, -1)
         zero = np.zeros(self.num_envs, dtype=np.int64)
         episode = {
             "r": np.where(done, rewards, 0).astype(np.float32),
@@ -135,7 +162,7 @@ class FourRoomsVectorEnv(VectorEnv):
         }
         self._begin(idx)
         return {"final_obs": final, "_final_obs": done, "final_state_hash": final_hash, "_final_state_hash": done,
-                "episode": episode, "_episode": done}
+                "final_agent": final_agent, "_final_agent": done, "episode": episode, "_episode": done}
 
     def _check_actions(self, actions) -> np.ndarray:
         a = np.asarray(actions)
