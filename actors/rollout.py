@@ -86,22 +86,29 @@ class HierarchicalActor:
         return self.fresh | (self.age >= self.tau)
 
     @torch.no_grad()
-    def step(self) -> dict:
-        """One step of every env; returns that step's record and the env's info."""
+    def step(self, active: np.ndarray | None = None) -> dict:
+        """One step of every env; returns that step's record and the env's info.
+
+        ``active`` (B,) bool: only those envs consult the policy (the others step with action 0 and
+        their records mean nothing); evaluation passes the envs whose episode is still running, so
+        the tail of a few long episodes costs a few rows of network, not the whole batch."""
         b = self.env.num_envs
-        rows = np.arange(b)
-        x = self.model.preprocess(self.obs)
-        decision = self.next_is_decision()
+        live = np.arange(b) if active is None else np.flatnonzero(active)
+        x = self.model.preprocess(self.obs if active is None else self.obs[live])
+        decision = self.next_is_decision() if active is None else self.next_is_decision() & active
         logp_option = np.zeros(b, dtype=np.float32)
         if decision.any():
-            gate = self.model.gate_logp(x[torch.from_numpy(decision)])
+            picks = decision if active is None else decision[live]
+            gate = self.model.gate_logp(x[torch.from_numpy(picks)])
             chosen = sample_categorical(self.rng, gate)
             self.option[decision] = chosen
             self.age[decision] = 0
             logp_option[decision] = gate[torch.arange(len(chosen)), torch.from_numpy(chosen)].numpy()
-        act_logp = self.model.option_logp(x)[torch.from_numpy(rows), torch.from_numpy(self.option)]
-        actions = sample_categorical(self.rng, act_logp)
-        logp_action = act_logp[torch.from_numpy(rows), torch.from_numpy(actions)].numpy()
+        act_logp = self.model.option_logp(x)[torch.arange(live.size), torch.from_numpy(self.option[live])]
+        actions = np.zeros(b, dtype=np.int64)
+        logp_action = np.zeros(b, dtype=np.float32)
+        actions[live] = sample_categorical(self.rng, act_logp)
+        logp_action[live] = act_logp[torch.arange(live.size), torch.from_numpy(actions[live])].numpy()
         record = {"obs": self.obs, "actions": actions, "options": self.option.copy(), "decisions": decision,
                   "logp_action": logp_action, "logp_option": logp_option}
         self.obs, rewards, term, trunc, info = self.env.step(actions)

@@ -14,7 +14,7 @@ import sys
 import time
 from pathlib import Path
 
-from protocol.runtime import EventLog, StopSignal
+from protocol.runtime import EventLog, StopSignal, read_events
 
 from .compose import ComposeError, load
 from .runner import Runner
@@ -57,8 +57,14 @@ def main(argv: list[str] | None = None) -> int:
         print(f"running {args.file} with {external}", flush=True)
         return subprocess.call([external, "-f", str(args.file), "up", *args.processes], env=env)
     runner = Runner(project, EventLog("deploy"), StopSignal(), env, tuple(args.follow), tuple(args.processes))
+    t0 = time.monotonic()
     code = runner.run()
+    print(f"wall time {time.monotonic() - t0:.0f} s from start to shutdown")
     run_dir = Path("runs") / env["EIGENHRL_RUN_ID"]
+    spectral = (read_events(run_dir / "logs" / "spectral.log", "eval") or [None])[-1]
+    if spectral:
+        print(f"spectral worker: iteration {spectral.get('iteration')}, {spectral.get('states')} states, "
+              f"block-aware mean_score {spectral.get('mean_score')}")
     if run_dir.exists():
         rrds = sorted(str(p) for p in run_dir.glob("*.rrd"))
         print(f"run {env['EIGENHRL_RUN_ID']}: logs in {run_dir / 'logs'}, checkpoints in {run_dir / 'learner'}")

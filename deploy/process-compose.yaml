@@ -8,7 +8,13 @@
 # (about 0.2 s of CPU), and probing every 2 s slowed the learner by up to a third on 2 cores.
 #
 # Processes take their settings from EIGENHRL_* environment variables (every flag
-# has one: EIGENHRL_SIZE, EIGENHRL_TOTAL_UPDATES, EIGENHRL_ZENOH_CONNECT, ...; see --help).
+# has one: EIGENHRL_SIZE, EIGENHRL_TOTAL_STEPS, EIGENHRL_ZENOH_CONNECT, ...; see --help).
+# The training settings are learner.config.TrainConfig's defaults, the ones bench/learning.py
+# met its n=16 targets with; only the stop rule is set here.
+#
+# Cores: the spectral worker keeps one thread busy all the time, so the learner is told
+# (EIGENHRL_HOST_BUSY=1) and takes the host's other cores (--threads 0, its default): one on a
+# 2-core host. The actors act with one thread each, while the learner waits for their chunks.
 version: "0.5"
 name: eigenhrl
 
@@ -42,6 +48,8 @@ processes:
     environment:
       - EIGENHRL_EXIT_WHEN_DONE=1
       - EIGENHRL_TARGET_SUCCESS=0.95
+      - EIGENHRL_TARGET_RATIO=1.2
+      - EIGENHRL_HOST_BUSY=1
     log_location: runs/${EIGENHRL_RUN_ID}/logs/learner.log
     depends_on:
       router:
@@ -82,6 +90,10 @@ processes:
   spectral:
     description: learns Laplacian eigenfunctions from the actors' state-graph edges; broadcasts versioned weights
     command: python -m spectral_worker
+    environment:
+      # its own EVAL_EVERY (iterations, not the learner's updates): the exact score of the room's
+      # 177 cells is cheap, and the run's report reads the live score from these evaluations
+      - EIGENHRL_EVAL_EVERY=25
     log_location: runs/${EIGENHRL_RUN_ID}/logs/spectral.log
     depends_on:
       router:

@@ -28,8 +28,9 @@ from protocol.runtime import EventLog, StopSignal
 from .compose import Process, Project
 
 
-SHOWN = ("version", "env_steps", "success_rate", "ratio_to_optimal", "mi", "usage_entropy", "actors", "actor",
-         "error", "received", "trained", "dropped_stale")
+SHOWN = ("version", "env_steps", "success_rate", "ratio_to_optimal", "mean_score", "mi", "usage_entropy", "actors",
+         "actor", "error", "received", "trained", "dropped_stale")
+CHATTY = ("weights", "applied", "eval")  # the progress line and the final report carry what matters of these
 
 
 def summarise(line: str) -> str | None:
@@ -39,10 +40,42 @@ def summarise(line: str) -> str | None:
     except ValueError:
         return line.rstrip()
     event = record.get("event")
-    if event in ("weights",):
+    if event in CHATTY:
         return None
+    if event == "update" and "steps_per_s" in record:
+        return progress_line(record)
+    if event == "finished" and "final" in record:
+        return final_report(record)
     parts = [f"{k}={_short(record[k])}" for k in SHOWN if k in record]
     return f"{event} " + " ".join(parts)
+
+
+def progress_line(r: dict) -> str:
+    """update, env steps, env-steps/s, success, steps/optimal (the last evaluation's) and the ETA of
+    the step budget (the run stops sooner once it reaches its target)."""
+    eta = r.get("eta_s")
+    succ, ratio = r.get("last_success"), r.get("last_ratio")
+    return (f"update {r['version']}/{r.get('total_updates', '?')}  {r['env_steps']:,} env steps  "
+            f"{r['steps_per_s']:,.0f} steps/s  success {_short(succ) if succ is not None else '-'}  "
+            f"steps/opt {_short(ratio) if ratio is not None else '-'}  "
+            f"ETA <= {_clock(eta) if eta is not None else '?'}  ({_clock(r.get('wall_s', 0))} so far)")
+
+
+def final_report(r: dict) -> str:
+    rows = []
+    for label in ("untrained", "final"):
+        e = r.get(label)
+        if e:
+            rows.append(f"  {label:9s} update {e['update']:>4}  {e['env_steps']:>10,} env steps  "
+                        f"success {e['success_rate']:.3f}  steps/opt {e['ratio_to_optimal']:.2f}")
+    verdict = "reached" if r.get("target_reached") else "NOT reached"
+    return (f"finished after {_clock(r.get('wall_s', 0))} of training: target ({r.get('target')}) {verdict}\n"
+            + "\n".join(rows))
+
+
+def _clock(seconds: float) -> str:
+    s = max(0, int(round(seconds)))
+    return f"{s // 60}m{s % 60:02d}s"
 
 
 def _short(v) -> str:
@@ -65,6 +98,7 @@ class Instance:
     finished: bool = False  # exited and will not be restarted
     log_file: object = None
     probe_thread: threading.Thread | None = None
+    probe_popen: subprocess.Popen | None = None  # the probe run in flight, if any
     stop_probe: threading.Event = field(default_factory=threading.Event)
 
 
@@ -82,6 +116,8 @@ class Runner:
             name: [Instance(project.processes[name], r, name if project.processes[name].replicas == 1 else f"{name}-{r}")
                    for r in range(project.processes[name].replicas)] for name in self.order}
         self._wake = threading.Event()
+        self._out = threading.Lock()
+        self._progress_shown = False
         self.exit_code = 0
 
     # conditions -------------------------------------------------------------------
@@ -139,8 +175,41 @@ class Runner:
                     continue
                 summary = summarise(line)
                 if summary:
-                    sys.stdout.write(f"[{inst.name}] {summary}\n")
-                    sys.stdout.flush()
+                    self._show(f"[{inst.name}] {summary}", summary.startswith("update "))
+
+    def _show(self, text: str, progress: bool = False) -> None:
+        """One line on stdout; on a terminal, progress lines overwrite each other."""
+        with self._out:
+            tty = sys.stdout.isatty()
+            if self._progress_shown and not progress:
+                sys.stdout.write("\n")
+            if progress and tty:
+                sys.stdout.write("\r" + text + "\x1b[K")
+            else:
+                sys.stdout.write(text + "\n")
+            self._progress_shown = progress and tty
+            sys.stdout.flush()
+
+    def _run_probe(self, inst: Instance, probe, env: dict) -> bool:
+        """One probe run; shutdown kills a probe still in flight, so none outlives the runner."""
+        popen = subprocess.Popen(["bash", "-c", probe.command], env=env, cwd=probe.working_dir,
+                                 stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+        inst.probe_popen = popen
+        try:
+            return popen.wait(probe.timeout) == 0
+        except subprocess.TimeoutExpired:
+            self._kill_group(popen)
+            return False
+        finally:
+            inst.probe_popen = None
+
+    @staticmethod
+    def _kill_group(popen: subprocess.Popen) -> None:
+        try:
+            os.killpg(popen.pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
+        popen.wait()
 
     def _probe(self, inst: Instance) -> None:
         probe, env = inst.spec.readiness, {**self.env, **inst.spec.environment, "PC_REPLICA_NUM": str(inst.replica)}
@@ -148,12 +217,7 @@ class Runner:
             return
         ok = bad = 0
         while not inst.stop_probe.is_set():
-            try:
-                passed = subprocess.run(["bash", "-c", probe.command], env=env, cwd=probe.working_dir,
-                                        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-                                        timeout=probe.timeout).returncode == 0
-            except subprocess.TimeoutExpired:
-                passed = False
+            passed = self._run_probe(inst, probe, env)
             ok, bad = (ok + 1, 0) if passed else (0, bad + 1)
             if ok >= probe.success_threshold and not inst.healthy:
                 inst.healthy = True
@@ -209,7 +273,7 @@ class Runner:
             self.stop.set()
 
     def shutdown(self) -> None:
-        """Stop everything, dependents first."""
+        """Stop everything, dependents first; then any probe still in flight."""
         for name in reversed(self.order):
             insts = [i for i in self.instances[name] if i.popen is not None and i.popen.poll() is None]
             for inst in insts:
@@ -226,6 +290,10 @@ class Runner:
                 self.log("stopped", process=inst.name, exit_code=inst.popen.returncode)
         for insts in self.instances.values():
             for inst in insts:
+                inst.stop_probe.set()
+                probe = inst.probe_popen
+                if probe is not None and probe.poll() is None:
+                    self._kill_group(probe)
                 if inst.log_file:
                     inst.log_file.close()
         self.log("down")

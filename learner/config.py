@@ -57,7 +57,8 @@ class TrainConfig:
     cg_iters: int = 10
     fisher_subsample: int = 5  # Fisher-vector products on every 5th sample, as OpenAI baselines' TRPO does
     max_backtracks: int = 10
-    gamma: float = 0.99
+    # the n=16 targets of bench/learning.py were met at 0.95 (README, 'Training in one process')
+    gamma: float = 0.95
     gae_lambda: float = 0.95
     value_lr: float = 1e-3
     value_epochs: int = 5
@@ -68,12 +69,14 @@ class TrainConfig:
     # run
     num_envs: int = 64
     batch_steps: int = 4096  # env steps per update (num_envs × rollout length)
-    total_steps: int = 1_000_000
-    eval_every: int = 5  # updates between evaluations
+    total_steps: int = 3_000_000  # the budget; bench/learning.py's n=16 runs had 3M
+    eval_every: int = 10  # updates between evaluations, as bench/learning.py's n=16 runs
     eval_episodes: int = 256
     eval_greedy: bool = False  # also evaluate the greedy policy (argmax of gate and options): greedy_* figures
     seed: int = 0
-    threads: int = 2  # torch threads of this process
+    # torch threads of this process. 1: alone it is a little slower than 2, but beside any busy process
+    # 2 threads collapse on libgomp's spin-waits, and 1 does not (bench/threads.py)
+    threads: int = 1
 
     def __post_init__(self) -> None:
         if self.algo not in ALGOS:

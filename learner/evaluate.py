@@ -53,7 +53,7 @@ def evaluate(model, env_options: dict, episodes: int, option_duration: int, seed
     success = np.zeros(episodes, dtype=bool)
     length = np.zeros(episodes, dtype=np.int64)
     for _ in range(env.config.step_limit):
-        info = actor.step()["info"]
+        info = actor.step(active=~done)["info"]
         if "episode" in info:
             new = info["_episode"] & ~done
             success[new] = info["episode"]["r"][new] > 0

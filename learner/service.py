@@ -28,50 +28,34 @@ import numpy as np
 from protocol import ProtocolError, TrajectoryChunk, decode, encode
 from protocol.keys import Keys
 from protocol.responder import LatestFrame, Responder, close_service, enqueue_payloads, health_responder
-from protocol.runtime import EventLog, StopSignal, incarnation, run_service
+from protocol.runtime import EventLog, StopSignal, fit_threads, incarnation, run_service
 from protocol.session import add_process_arguments, run_id_from, settings_from
 from protocol.telemetry import Telemetry
 
-from .config import ALGOS, KL_BOUNDS, TrainConfig
+from .cli import add_train_arguments, config_from, target_from
+from .stopping import report
 
 LOGGED = ("mi", "h_o", "h_o_given_x", "usage_entropy", "value_loss", "gate.kl", "gate.gain", "kl_hier",
           "kl_hier_bound", "entropy_option")
 
 
 def build_parser() -> argparse.ArgumentParser:
-    d = TrainConfig()
     p = argparse.ArgumentParser(prog="python -m learner", description=__doc__.split("\n\n")[0],
                                 formatter_class=argparse.ArgumentDefaultsHelpFormatter,
                                 epilog="Every flag can also be set as EIGENHRL_<FLAG> (e.g. EIGENHRL_MAX_LAG=1).")
-    p.add_argument("--size", type=int, default=16)
-    p.add_argument("--mode", default="stochastic")
-    p.add_argument("--obs", default="onehot")
-    p.add_argument("--layout", default="thesis")
-    p.add_argument("--max-steps", type=int, default=None)
-    p.add_argument("--algo", choices=ALGOS, default=d.algo)
-    p.add_argument("--options", type=int, default=d.options)
-    p.add_argument("--option-duration", type=int, default=d.option_duration)
-    p.add_argument("--mi-weight", type=float, default=d.mi_weight)
-    p.add_argument("--usage-weight", type=float, default=d.usage_weight)
-    p.add_argument("--max-kl", type=float, default=d.max_kl)
-    p.add_argument("--kl-bound", choices=KL_BOUNDS, default=d.kl_bound)
-    p.add_argument("--gamma", type=float, default=d.gamma)
-    p.add_argument("--gae-lambda", type=float, default=d.gae_lambda)
-    p.add_argument("--encoder", choices=("mlp", "cnn", "keypoints"), default=d.encoder,
-                   help="the policy's observation encoder (default: mlp for coords, keypoints for onehot and rgb)")
-    p.add_argument("--batch-steps", type=int, default=d.batch_steps, help="env steps per update")
-    p.add_argument("--max-lag", type=int, default=0, help="accept chunks this many versions behind")
-    p.add_argument("--total-updates", type=int, default=200, help="stop after this many updates")
-    p.add_argument("--target-success", type=float, default=None, help="stop once evaluation reaches it")
-    p.add_argument("--exit-when-done", action="store_true",
+    add_train_arguments(p, threads_help="torch threads; 0: the host's cores less --host-busy, at least 1")
+    p.set_defaults(threads=0)
+    g = p.add_argument_group("service")
+    g.add_argument("--host-busy", type=int, default=0,
+                   help="threads other processes keep busy on this host while the learner updates (the deploy "
+                        "file sets it: the spectral worker's); --threads 0 leaves them their cores")
+    g.add_argument("--max-lag", type=int, default=0, help="accept chunks this many versions behind")
+    g.add_argument("--total-updates", type=int, default=None,
+                   help="stop after this many updates (default: --total-steps / --batch-steps)")
+    g.add_argument("--exit-when-done", action="store_true",
                    help="exit when done (else keep serving, counting late chunks, until SIGTERM)")
-    p.add_argument("--eval-every", type=int, default=5)
-    p.add_argument("--eval-episodes", type=int, default=128)
-    p.add_argument("--checkpoint-every", type=int, default=10, help="updates between checkpoints")
-    p.add_argument("--queue-size", type=int, default=256, help="bounded input queue, in chunks")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--threads", type=int, default=2,
-                   help="torch threads; 2, since with on-policy batches the actors wait while the learner updates")
+    g.add_argument("--checkpoint-every", type=int, default=10, help="updates between checkpoints")
+    g.add_argument("--queue-size", type=int, default=256, help="bounded input queue, in chunks")
     add_process_arguments(p)
     return p
 
@@ -83,14 +67,13 @@ class LearnerService:
         self.args, self.log, self.stop = args, log, stop
         self.keys = Keys(run_id_from(args))
         self.run_dir = args.run_dir or Path("runs") / self.keys.run_id
-        self.cfg = TrainConfig(size=args.size, mode=args.mode, obs=args.obs, layout=args.layout,
-                               max_steps=args.max_steps, algo=args.algo, options=args.options,
-                               option_duration=args.option_duration, mi_weight=args.mi_weight,
-                               usage_weight=args.usage_weight, max_kl=args.max_kl,
-                               kl_bound=args.kl_bound, gamma=args.gamma, gae_lambda=args.gae_lambda, encoder=args.encoder,
-                               batch_steps=args.batch_steps, num_envs=1, total_steps=args.batch_steps,
-                               eval_episodes=args.eval_episodes, seed=args.seed, threads=args.threads)
+        self.cfg = config_from(args, threads=fit_threads(args.threads, args.host_busy))
+        self.target = target_from(args)
+        self.total_updates = args.total_updates or self.cfg.total_steps // self.cfg.batch_steps
+        if self.total_updates < 1:
+            raise ValueError(f"--total-updates must be >= 1, got {self.total_updates}")
         self.trainer = Trainer(self.cfg)  # its env is only used for evaluation and checkpoint state
+        self.started = (time.monotonic(), 0)  # (time, env steps) when this process first broadcast
         self.counts: Counter = Counter()
         self.seq_seen: dict[tuple[str, int], int] = {}
         self.actors: set[str] = set()
@@ -156,7 +139,9 @@ class LearnerService:
         if not self.trainer.curve:
             self.evaluate()  # the starting point of the learning curve
         self.broadcast()
-        self.log("ready", version=self.version, batch_steps=self.cfg.batch_steps, max_lag=self.args.max_lag)
+        self.started = (time.monotonic(), self.trainer.env_steps)
+        self.log("ready", version=self.version, batch_steps=self.cfg.batch_steps, max_lag=self.args.max_lag,
+                 threads=self.cfg.threads, target=self.target.describe(), total_updates=self.total_updates)
         idle_since = time.monotonic()
         while not self.stop.is_set():
             self._presence()
@@ -278,23 +263,34 @@ class LearnerService:
         figures.update(update_s=time.perf_counter() - t0, batch_staleness=float(max(stale)),
                        mean_return=successes / endings if endings else float("nan"),
                        dropped_stale=self.counts["dropped_stale"], missing_seq=self.counts["missing_seq"])
-        if self.version % self.args.eval_every == 0:
+        if self.version % self.cfg.eval_every == 0:
             ev = self.evaluate()
             figures.update(success_rate=ev["success_rate"], ratio_to_optimal=ev["ratio_to_optimal"],
                            mean_steps=ev["mean_steps"])
-            if self.args.target_success is not None and ev["success_rate"] >= self.args.target_success:
-                self.done = True
-        if self.version >= self.args.total_updates:
+            self.done = self.target.reached(self.trainer.curve)
+        if self.version >= self.total_updates:
             self.done = True
         self.tele.scalars(figures, update=self.version)
         self.log("update", version=self.version, chunks=len(chunks), steps=steps, versions_used=versions,
-                 env_steps=self.trainer.env_steps, **{k: round(v, 5) for k, v in figures.items()
-                                                    if isinstance(v, float) and np.isfinite(v)})
+                 env_steps=self.trainer.env_steps, **self.progress(),
+                 **{k: round(v, 5) for k, v in figures.items() if isinstance(v, float) and np.isfinite(v)})
         if self.version % self.args.checkpoint_every == 0 or self.done:
             self.save()
         if self.done:
             self.log("finished", version=self.version, env_steps=self.trainer.env_steps,
-                     curve=self.trainer.curve[-1] if self.trainer.curve else None)
+                     target=self.target.describe(), target_reached=self.target.reached(self.trainer.curve),
+                     wall_s=round(time.monotonic() - self.started[0], 1), **report(self.trainer.curve))
+
+    def progress(self) -> dict:
+        """Rate since this process broadcast its first weights, the ETA of the step budget, and the last evaluation."""
+        now, steps = time.monotonic(), self.trainer.env_steps
+        t0, s0 = self.started
+        rate = (steps - s0) / max(now - t0, 1e-9)
+        left = (self.total_updates - self.version) * self.cfg.batch_steps
+        last = self.trainer.curve[-1] if self.trainer.curve else {}
+        return {"steps_per_s": round(rate, 1), "eta_s": round(left / rate, 1) if rate > 0 else None,
+                "total_updates": self.total_updates, "last_success": last.get("success_rate"),
+                "last_ratio": last.get("ratio_to_optimal"), "wall_s": round(now - t0, 1)}
 
 
 def main(argv: list[str] | None = None) -> int:

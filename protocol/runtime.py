@@ -31,6 +31,23 @@ class EventLog:
             self._stream.flush()
 
 
+def read_events(path, event: str | None = None) -> list[dict]:
+    """The structured lines of an EventLog file (of one ``event``, if given); other lines are skipped."""
+    from pathlib import Path
+
+    out = []
+    path = Path(path)
+    if path.exists():
+        for line in path.read_text().splitlines():
+            try:
+                record = json.loads(line)
+            except ValueError:
+                continue
+            if isinstance(record, dict) and (event is None or record.get("event") == event):
+                out.append(record)
+    return out
+
+
 class StopSignal:
     """Set by SIGTERM or SIGINT; main loops wait on it instead of sleeping."""
 
@@ -52,6 +69,26 @@ class StopSignal:
 
     def wait(self, timeout: float | None = None) -> bool:
         return self._event.wait(timeout)
+
+
+def host_cores() -> int:
+    """The cores this process may run on (its affinity mask, not the machine's count)."""
+    return len(os.sched_getaffinity(0))
+
+
+def fit_threads(requested: int, busy_elsewhere: int = 0, cores: int | None = None) -> int:
+    """Torch threads for a process: ``requested`` if it is >= 1, else (0: auto) the cores left after
+    the ``busy_elsewhere`` threads that other processes on this host keep busy, and at least one.
+
+    A multi-threaded torch team that shares its cores with a busy thread spends its time in
+    libgomp's spin-waits, so the auto choice never lets the host's busy threads exceed its cores.
+    """
+    if requested < 0 or busy_elsewhere < 0:
+        raise ValueError(f"threads must be >= 0 (0: auto) and host busy threads >= 0; "
+                         f"got {requested} and {busy_elsewhere}")
+    if requested:
+        return requested
+    return max(1, (host_cores() if cores is None else cores) - busy_elsewhere)
 
 
 def incarnation() -> int:

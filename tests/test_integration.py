@@ -52,7 +52,8 @@ def _leftovers(run_id: str) -> list[int]:
     return found
 
 
-def test_full_topology_trains_and_shuts_down_cleanly(tmp_path):
+@pytest.mark.parametrize("mode", ["deterministic", "stochastic"])
+def test_full_topology_trains_and_shuts_down_cleanly(tmp_path, mode):
     deploy = yaml.safe_load((ROOT / "deploy" / "process-compose.yaml").read_text())
     learner_env = deploy["processes"]["learner"]["environment"]
     deploy["processes"]["learner"]["environment"] = [e for e in learner_env if "EXIT_WHEN_DONE" not in e and "TARGET" not in e]
@@ -62,7 +63,7 @@ def test_full_topology_trains_and_shuts_down_cleanly(tmp_path):
     run_id, port = "itest", free_port()
     env = {**os.environ, "EIGENHRL_RUN_ID": run_id,
            "EIGENHRL_ZENOH_CONNECT": f"tcp/127.0.0.1:{port}", "EIGENHRL_ZENOH_LISTEN": f"tcp/127.0.0.1:{port}",
-           "EIGENHRL_SIZE": "8", "EIGENHRL_MODE": "deterministic", "EIGENHRL_OBS": "coords",
+           "EIGENHRL_SIZE": "8", "EIGENHRL_MODE": mode, "EIGENHRL_OBS": "coords",
            "EIGENHRL_MAX_STEPS": "60", "EIGENHRL_BATCH_STEPS": "1024", "EIGENHRL_TOTAL_UPDATES": str(UPDATES),
            "EIGENHRL_EVAL_EVERY": "4", "EIGENHRL_EVAL_EPISODES": "64", "EIGENHRL_NUM_ENVS": "8",
            "EIGENHRL_CHUNK_STEPS": "64", "EIGENHRL_MAX_KL": "0.05", "EIGENHRL_METRICS_EVERY": "0.5"}
@@ -114,11 +115,13 @@ def test_full_topology_trains_and_shuts_down_cleanly(tmp_path):
     assert accounted == stopped["received"]
     assert stopped.get("missing_seq", 0) == 0 and stopped.get("dropped_malformed", 0) == 0
 
-    # the policy got better
+    # the policy got better (in the one fixed room of deterministic mode; a stochastic room needs far more
+    # than these few updates, and its learning is measured by bench/service_to_target.py)
     evals = [e for e in learner if e["event"] == "eval"]
     assert evals[0]["version"] == 0 and evals[-1]["version"] == UPDATES
-    assert evals[-1]["mean_steps"] < 0.7 * evals[0]["mean_steps"]
-    assert evals[-1]["success_rate"] >= evals[0]["success_rate"]
+    if mode == "deterministic":
+        assert evals[-1]["mean_steps"] < 0.7 * evals[0]["mean_steps"]
+        assert evals[-1]["success_rate"] >= evals[0]["success_rate"]
 
     # the Rerun recordings on disk hold the learner's and both actors' series
     run_dir = tmp_path / "runs" / run_id
@@ -138,6 +141,9 @@ def test_full_topology_trains_and_shuts_down_cleanly(tmp_path):
     evals = [e for e in spectral if e["event"] == "eval"]
     assert evals[0]["iteration"] == 0 and evals[-1]["iteration"] == SPECTRAL_ITERATIONS
     assert evals[-1]["mean_score"] > evals[0]["mean_score"], [e["mean_score"] for e in evals]
+    # more than the constant: in stochastic mode the graph of full states (goal included) split into one
+    # room per goal and the worker learned only per-goal constants; on the agent's own states it is one room
+    assert sum(v > 0.5 for v in evals[-1]["per_vector"][1:]) >= 1, evals[-1]
     versions = [e["version"] for e in spectral if e["event"] == "weights"]
     assert versions == list(range(10, SPECTRAL_ITERATIONS + 1, 10))
     assert len(read_scalars(run_dir / "spectral.rrd")["spectral/mean_score"]) == len(evals)

@@ -91,17 +91,50 @@ def test_cli_writes_curve_plot_and_checkpoint_and_resumes(tmp_path, capsys):
     for name in ("curve.csv", "curve.json", "curve.png", "checkpoint.pt", "config.json", "updates.jsonl"):
         assert (tmp_path / name).exists(), name
     rows = json.loads((tmp_path / "curve.json").read_text())
-    assert [r["update"] for r in rows] == [2, 4]
-    assert {"success_rate", "mean_steps", "ratio_to_optimal", "mi"} <= rows[0].keys()
+    assert [r["update"] for r in rows] == [0, 2, 4]  # the untrained policy first
+    assert {"success_rate", "mean_steps", "ratio_to_optimal", "mi"} <= rows[1].keys()
     with open(tmp_path / "updates.jsonl", "a") as f:  # an update done after the checkpoint, then stopped
         f.write('{"gate.kl": 0.5}\n')
     assert local_main(args + ["--total-steps", "2048", "--resume"]) == 0
     rows = json.loads((tmp_path / "curve.json").read_text())
-    assert [r["update"] for r in rows] == [2, 4, 6, 8]
+    assert [r["update"] for r in rows] == [0, 2, 4, 6, 8]
     updates = (tmp_path / "updates.jsonl").read_text().splitlines()
     assert len(updates) == 8 and '{"gate.kl": 0.5}' not in updates
     out = capsys.readouterr().out
     assert "resumed from" in out and "upd 8" in out
+    final = json.loads(out.strip().splitlines()[-1])
+    assert final["untrained"]["update"] == 0 and final["final"]["update"] == 8 and "wall_s" in final
+
+
+def test_cli_stops_once_both_bounds_hold_over_two_evaluations(tmp_path, capsys):
+    args = ["--size", "8", "--mode", "deterministic", "--obs", "coords", "--num-envs", "8", "--batch-steps", "256",
+            "--eval-every", "1", "--eval-episodes", "8", "--max-steps", "100", "--total-steps", "25600"]
+    # a bound every evaluation meets: the run stops at the second trained evaluation, not before
+    assert local_main(args + ["--out", str(tmp_path / "easy"), "--target-success", "0", "--target-ratio", "1000"]) == 0
+    rows = json.loads((tmp_path / "easy" / "curve.json").read_text())
+    assert [r["update"] for r in rows] == [0, 1, 2]
+    # a ratio no policy can reach: success alone does not stop it, it runs to the budget
+    assert local_main(args[:-1] + ["1024", "--out", str(tmp_path / "hard"), "--target-success", "0",
+                                   "--target-ratio", "1"]) == 0
+    rows = json.loads((tmp_path / "hard" / "curve.json").read_text())
+    assert rows[-1]["update"] == 4
+    final = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert final["target_reached"] is False and final["untrained"]["update"] == 0
+
+
+def test_target_needs_consecutive_trained_evaluations_and_checks_its_bounds():
+    from learner.stopping import Target
+
+    good, bad = {"success_rate": 0.97, "ratio_to_optimal": 1.1}, {"success_rate": 0.99, "ratio_to_optimal": 3.0}
+    t = Target(0.95, 1.2)
+    assert not t.reached([{"update": 0, **good}, {"update": 5, **good}])  # the untrained row does not count
+    assert not t.reached([{"update": 5, **good}, {"update": 10, **bad}, {"update": 15, **good}])
+    assert t.reached([{"update": 5, **bad}, {"update": 10, **good}, {"update": 15, **good}])
+    assert not Target().reached([{"update": 5, **good}] * 3)  # no target: never
+    for kwargs, name in (({"success": 1.5}, "target_success"), ({"ratio": 0.5}, "target_ratio"),
+                         ({"ratio": float("nan")}, "target_ratio")):
+        with pytest.raises(ValueError, match=name):
+            Target(**kwargs)
 
 
 def test_cli_help_and_bad_config():

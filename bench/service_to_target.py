@@ -1,0 +1,131 @@
+"""Wall time and env steps to the target: the deployed service against the in-process trainer.
+
+For each seed it runs, one after the other (never side by side, so each has
+the host to itself):
+
+- the service as the README's main job runs it: ``python -m deploy up`` with
+  the bundled runner and ``deploy/process-compose.yaml`` as shipped (router,
+  learner, two actors, spectral worker, Rerun recordings), with only the seed
+  and run id set;
+- ``python -m learner.local`` with the same settings (the TrainConfig
+  defaults and the deploy file's stop rule, success >= 0.95 and
+  steps/optimal <= 1.2 over two consecutive evaluations), alone.
+
+Wall time is from launch to the learner's ``finished`` event (service) or to
+the process' exit (in-process). The learner's median update time inside the
+service is compared with the in-process run's, which had nothing else
+running. The untrained policy's figures (each curve's update-0 evaluation)
+are reported beside the final ones, and so is the spectral worker's
+block-aware score when the learner finished.
+
+    python bench/service_to_target.py [--seeds 3] [--timeout 900]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from bench.report import RESULTS, target, write  # noqa: E402
+from protocol.runtime import read_events  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+DEPLOY = ROOT / "deploy" / "process-compose.yaml"
+STOP = {"success": 0.95, "ratio": 1.2}  # the deploy file's stop rule
+
+
+def run_service(seed: int, run_id: str, timeout: float) -> dict:
+    env = {**os.environ, "EIGENHRL_RUN_ID": run_id, "EIGENHRL_SEED": str(seed)}
+    log = RESULTS / "service_to_target" / f"{run_id}.deploy.log"
+    log.parent.mkdir(parents=True, exist_ok=True)
+    t0 = time.time()
+    with open(log, "w") as out:
+        proc = subprocess.run([sys.executable, "-m", "deploy", "up", "--engine", "builtin", "-f", str(DEPLOY)],
+                              cwd=ROOT, env=env, stdout=out, stderr=subprocess.STDOUT, timeout=timeout)
+    total = time.time() - t0
+    logs = ROOT / "runs" / run_id / "logs"
+    finished = read_events(logs / "learner.log", "finished")
+    if proc.returncode != 0 or not finished:
+        raise RuntimeError(f"service seed {seed} did not finish (exit {proc.returncode}); see {log} and {logs}")
+    fin = finished[-1]
+    updates = [e["update_s"] for e in read_events(logs / "learner.log", "update") if "update_s" in e]
+    spectral = [e for e in read_events(logs / "spectral.log", "eval") if e["ts"] <= fin["ts"] + 1e-3]
+    return {"wall_s": fin["ts"] - t0, "total_s": total, "env_steps": fin["env_steps"], "reached": fin["target_reached"],
+            "final": fin["final"], "untrained": fin["untrained"], "update_s": statistics.median(updates),
+            "spectral_score": spectral[-1]["mean_score"] if spectral else float("nan"),
+            "spectral_iterations": spectral[-1]["iteration"] if spectral else 0}
+
+
+def run_local(seed: int, out: Path, timeout: float) -> dict:
+    cmd = [sys.executable, "-m", "learner.local", "--seed", str(seed), "--out", str(out),
+           "--target-success", str(STOP["success"]), "--target-ratio", str(STOP["ratio"])]
+    t0 = time.time()
+    proc = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=timeout)
+    wall = time.time() - t0
+    if proc.returncode != 0:
+        raise RuntimeError(f"learner.local seed {seed} failed: {proc.stderr[-2000:]}")
+    final = json.loads(proc.stdout.strip().splitlines()[-1])
+    updates = [json.loads(line)["update_s"] for line in (out / "updates.jsonl").read_text().splitlines()]
+    return {"wall_s": wall, "env_steps": final["env_steps"], "reached": final["target_reached"],
+            "final": final["final"], "untrained": final["untrained"], "update_s": statistics.median(updates)}
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--seeds", type=int, default=3)
+    p.add_argument("--timeout", type=float, default=900, help="seconds one run may take before it counts as failed")
+    args = p.parse_args()
+    stamp = time.strftime("%Y%m%d-%H%M%S")
+    results = {}
+    for seed in range(args.seeds):
+        for kind in ("service", "local"):
+            print(f"seed {seed}: {kind} ...", flush=True)
+            if kind == "service":
+                r = run_service(seed, f"bench-stt-{stamp}-s{seed}", args.timeout)
+            else:
+                r = run_local(seed, RESULTS / "service_to_target" / f"local-{stamp}-s{seed}", args.timeout)
+            results[(kind, seed)] = r
+            print(f"  {r['wall_s']:.0f} s, {r['env_steps']:,} env steps, reached={r['reached']}, "
+                  f"final {r['final']}", flush=True)
+    figures, rows = {}, []
+    for (kind, seed), r in results.items():
+        for k in ("wall_s", "env_steps", "update_s"):
+            figures[f"{kind}.s{seed}.{k}"] = r[k]
+        figures[f"{kind}.s{seed}.reached"] = float(r["reached"])
+        for label in ("untrained", "final"):
+            figures[f"{kind}.s{seed}.{label}_success"] = r[label]["success_rate"]
+            figures[f"{kind}.s{seed}.{label}_ratio"] = r[label]["ratio_to_optimal"]
+        if kind == "service":
+            figures[f"service.s{seed}.spectral_score"] = r["spectral_score"]
+        rows.append([kind, seed, r["wall_s"], r["env_steps"], r["update_s"], r["untrained"]["success_rate"],
+                     r["untrained"]["ratio_to_optimal"], r["final"]["success_rate"], r["final"]["ratio_to_optimal"],
+                     r.get("spectral_score", "")])
+    mean = lambda kind, k: statistics.mean(r[k] for (kd, _), r in results.items() if kd == kind)  # noqa: E731
+    median_update = {kind: statistics.median(r["update_s"] for (kd, _), r in results.items() if kd == kind)
+                     for kind in ("service", "local")}
+    figures.update({
+        "service_mean_wall_s": mean("service", "wall_s"), "local_mean_wall_s": mean("local", "wall_s"),
+        "service_mean_env_steps": mean("service", "env_steps"), "local_mean_env_steps": mean("local", "env_steps"),
+        "service_over_local_wall": mean("service", "wall_s") / mean("local", "wall_s"),
+        "service_over_local_update_s": median_update["service"] / median_update["local"],
+        "all_reached": float(all(r["reached"] for r in results.values())),
+        "service_min_spectral_score": min(r["spectral_score"] for (kd, _), r in results.items() if kd == "service"),
+    })
+    print(f"n=16 stochastic onehot, TrainConfig defaults; stop: success >= {STOP['success']} and steps/opt <= "
+          f"{STOP['ratio']} over two consecutive evaluations; {args.seeds} seeds, runs one at a time")
+    write("service_to_target", figures,
+          [target("service_over_local_wall", "<=", 1.1), target("service_over_local_update_s", "<=", 1.25),
+           target("all_reached", ">=", 1.0), target("service_min_spectral_score", ">=", 0.95)],
+          rows, ["run", "seed", "wall s", "env steps", "median update s", "untrained succ", "untrained steps/opt",
+                 "final succ", "final steps/opt", "spectral score"])
+
+
+if __name__ == "__main__":
+    main()
