@@ -6,7 +6,9 @@ thread) and publishes, over Zenoh:
 - trajectory chunks of T steps on ``traj/<actor>``, tagged with actor id,
   incarnation (new at every start), sequence number and the policy version
   that produced every step of them;
-- the state-graph edges it saw (hash of s, hash of s', both observations),
+- the state-graph edges it saw between the agent's own cells (agent-cell hash of
+  s and s', and the agent's goal-free view of both: the goal is fixed within an
+  episode, so with it the graph would split into one room per goal),
   deduplicated within each chunk, on ``edges/<actor>``.
 
 At start it asks the learner for the current weights (``weights/policy/now``)

@@ -144,6 +144,7 @@ def test_full_topology_trains_and_shuts_down_cleanly(tmp_path, mode):
     # more than the constant: in stochastic mode the graph of full states (goal included) split into one
     # room per goal and the worker learned only per-goal constants; on the agent's own states it is one room
     assert sum(v > 0.5 for v in evals[-1]["per_vector"][1:]) >= 1, evals[-1]
+    assert done["states"] <= 33  # the size-8 room's free cells: the graph is over agent cells in every mode
     versions = [e["version"] for e in spectral if e["event"] == "weights"]
     assert versions == list(range(10, SPECTRAL_ITERATIONS + 1, 10))
     assert len(read_scalars(run_dir / "spectral.rrd")["spectral/mean_score"]) == len(evals)
