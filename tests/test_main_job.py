@@ -96,3 +96,29 @@ def test_runner_shows_one_progress_line_and_the_final_report():
     report = summarise(json.dumps(final))
     assert "reached" in report and "untrained" in report and "27.60" in report and "819,200" in report
     assert summarise(json.dumps({"event": "weights", "version": 3})) is None
+
+
+def test_the_shipped_deploy_file_keeps_the_busy_threads_within_two_cores(monkeypatch):
+    """On a 2-core host the learner's update and the spectral worker's training, both always busy, fit
+    the cores; the stop rule is the one the README names."""
+    import yaml
+
+    from spectral_worker.service import build_parser as spectral_parser
+    from tests.conftest import ROOT
+
+    doc = yaml.safe_load((ROOT / "deploy" / "process-compose.yaml").read_text())
+    env = lambda name: dict(e.split("=", 1) for e in doc["processes"][name].get("environment", []))  # noqa: E731
+    learner_env = env("learner")
+    assert learner_env["EIGENHRL_TARGET_SUCCESS"] == "0.95" and learner_env["EIGENHRL_TARGET_RATIO"] == "1.2"
+    for name in [k for k in __import__("os").environ if k.startswith("EIGENHRL_")]:
+        monkeypatch.delenv(name)
+    for key, value in {**env("spectral")}.items():
+        monkeypatch.setenv(key, value)
+    spectral_threads = spectral_parser().parse_args([]).threads
+    for key in env("spectral"):
+        monkeypatch.delenv(key)
+    for key, value in learner_env.items():
+        monkeypatch.setenv(key, value)
+    args = service_parser().parse_args([])
+    learner_threads = fit_threads(args.threads, args.host_busy, cores=2)
+    assert args.host_busy == spectral_threads and learner_threads + spectral_threads == 2
