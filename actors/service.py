@@ -241,11 +241,8 @@ class ActorService:
         return False
 
     def _step(self, edges: list) -> dict:
-        # Edges are between agent cells, not full states: the goal is part of the state and never
-        # changes within an episode, so in stochastic mode full-state edges split the graph into one
-        # copy of the room per goal (177 for n=16), whose lowest eigenspace is per-goal constants (a
-        # worker on them scored 0.125, per_vector [1, 0, ..., 0]). Hashes and observations are built
-        # for the distinct edges only, at publish time.
+        # Edges between agent cells, not full states (module docstring; README, "The spectral worker").
+        # Hashes and observations are built for the distinct edges only, at publish time.
         env = self.env
         a0 = env.agent
         rec = self.actor.step()

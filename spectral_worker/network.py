@@ -50,8 +50,7 @@ class PlanePositions(nn.Module):
 
     For the agent's plane, with its one lit cell, that is the agent's cell as coordinates. Read
     flat, a onehot plane gives the MLP one unrelated input per cell and no sense of which cells
-    are near; on the agent-only n=16 room (thesis method, k=8) the flattened plane had reached a
-    mean score of 0.88 after 1,150 iterations, and coordinates 0.95 after 400 (docs in README).
+    are near, and it learned far slower (README, "The spectral worker").
     """
 
     def __init__(self, size: int):
