@@ -23,7 +23,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from protocol.runtime import EventLog, StopSignal
+from protocol.runtime import EventLog, StopSignal, format_duration
 
 from .compose import Process, Project
 
@@ -58,7 +58,7 @@ def progress_line(r: dict) -> str:
     return (f"update {r['version']}/{r.get('total_updates', '?')}  {r['env_steps']:,} env steps  "
             f"{r['steps_per_s']:,.0f} steps/s  success {_short(succ) if succ is not None else '-'}  "
             f"steps/opt {_short(ratio) if ratio is not None else '-'}  "
-            f"ETA <= {_clock(eta) if eta is not None else '?'}  ({_clock(r.get('wall_s', 0))} so far)")
+            f"ETA <= {format_duration(eta) if eta is not None else '?'}  ({format_duration(r.get('wall_s', 0))} so far)")
 
 
 def final_report(r: dict) -> str:
@@ -69,13 +69,8 @@ def final_report(r: dict) -> str:
             rows.append(f"  {label:9s} update {e['update']:>4}  {e['env_steps']:>10,} env steps  "
                         f"success {e['success_rate']:.3f}  steps/opt {e['ratio_to_optimal']:.2f}")
     verdict = "reached" if r.get("target_reached") else "NOT reached"
-    return (f"finished after {_clock(r.get('wall_s', 0))} of training: target ({r.get('target')}) {verdict}\n"
+    return (f"finished after {format_duration(r.get('wall_s', 0))} of training: target ({r.get('target')}) {verdict}\n"
             + "\n".join(rows))
-
-
-def _clock(seconds: float) -> str:
-    s = max(0, int(round(seconds)))
-    return f"{s // 60}m{s % 60:02d}s"
 
 
 def _short(v) -> str:
@@ -205,10 +200,7 @@ class Runner:
 
     @staticmethod
     def _kill_group(popen: subprocess.Popen) -> None:
-        try:
-            os.killpg(popen.pid, signal.SIGKILL)
-        except ProcessLookupError:
-            pass
+        _killpg(popen.pid, signal.SIGKILL)
         popen.wait()
 
     def _probe(self, inst: Instance) -> None:
@@ -300,7 +292,12 @@ class Runner:
 
     @staticmethod
     def _signal(inst: Instance, sig: int) -> None:
-        try:
-            os.killpg(inst.popen.pid, sig)
-        except ProcessLookupError:
-            pass
+        _killpg(inst.popen.pid, sig)
+
+
+def _killpg(pid: int, sig: int) -> None:
+    """Signal a process group that may already be gone."""
+    try:
+        os.killpg(pid, sig)
+    except ProcessLookupError:
+        pass

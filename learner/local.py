@@ -16,6 +16,8 @@ import sys
 import time
 from pathlib import Path
 
+from protocol.runtime import format_duration
+
 from . import checkpoint
 from .cli import add_train_arguments, config_from, target_from
 from .config import TrainConfig
@@ -55,7 +57,7 @@ class Progress:
         evs = f"succ={ev['success_rate']:.2f} steps/opt={ev['ratio_to_optimal']:.2f} " if ev else ""
         if "greedy_success_rate" in ev:
             evs += f"greedy succ={ev['greedy_success_rate']:.2f} steps/opt={ev['greedy_ratio_to_optimal']:.2f} "
-        eta = format_seconds((self.total - stats["env_steps"]) / rate) if rate > 0 else "?"
+        eta = format_duration((self.total - stats["env_steps"]) / rate) if rate > 0 else "?"
         line = (f"[{bar}] {100 * done:5.1f}% {stats['env_steps']:,} steps {rate:,.0f}/s ETA<={eta} "
                 f"upd {stats['update_index']} {evs}{figures}")
         self.stream.write(("\r" + line + " " * 4) if self.tty else line + "\n")
@@ -64,11 +66,6 @@ class Progress:
     def close(self) -> None:
         if self.tty:
             self.stream.write("\n")
-
-
-def format_seconds(s: float) -> str:
-    s = max(0, int(round(s)))
-    return f"{s // 3600}h{s % 3600 // 60:02d}m" if s >= 3600 else f"{s // 60}m{s % 60:02d}s"
 
 
 CURVE_STATS = ("mi", "h_o", "h_o_given_x", "usage_entropy", "value_loss", "kl_hier", "kl_hier_bound", "train_success")

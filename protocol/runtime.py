@@ -71,6 +71,12 @@ class StopSignal:
         return self._event.wait(timeout)
 
 
+def format_duration(seconds: float) -> str:
+    """``4m05s``, or ``1h02m`` from an hour on: for progress lines and ETAs."""
+    s = max(0, int(round(seconds)))
+    return f"{s // 3600}h{s % 3600 // 60:02d}m" if s >= 3600 else f"{s // 60}m{s % 60:02d}s"
+
+
 def host_cores() -> int:
     """The cores this process may run on (its affinity mask, not the machine's count)."""
     return len(os.sched_getaffinity(0))

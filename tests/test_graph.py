@@ -102,15 +102,20 @@ def test_state_hash_ignores_goal_order_and_depends_on_size():
 GOLDEN = {(16, 17, 222): 0xE8CF821EB137C01F, (36, 37, 1258): 0xA4CCB14B80DEC975}
 
 
-def test_state_hash_is_stable_across_processes():
-    code = ("import numpy as np; from actors.fourrooms import state_hash; "
-            "print(int(state_hash(16, np.array([17]), np.array([[222]]))[0]))")
+def _same_in_every_process(expr: str) -> set[str]:
+    """What ``expr`` prints in fresh interpreters under different hash seeds."""
+    code = f"import numpy as np; from actors.fourrooms import agent_hash, state_hash; print(int({expr}))"
     outs = set()
     for seed in ("0", "1", "random"):
         env = {**os.environ, "PYTHONHASHSEED": seed}
         outs.add(subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env,
                                 timeout=60, check=True).stdout.strip())
-    assert outs == {str(int(state_hash(16, np.array([17]), np.array([[222]]))[0]))}
+    return outs
+
+
+def test_state_hash_is_stable_across_processes():
+    expr = "state_hash(16, np.array([17]), np.array([[222]]))[0]"
+    assert _same_in_every_process(expr) == {str(int(state_hash(16, np.array([17]), np.array([[222]]))[0]))}
 
 
 def test_state_hash_golden_values():
@@ -132,11 +137,4 @@ def test_agent_hash_ignores_goals_and_tells_cells_and_sizes_apart():
 
 @pytest.mark.timeout(120)
 def test_agent_hash_is_stable_across_processes():
-    code = ("import numpy as np; from actors.fourrooms import agent_hash; "
-            "print(int(agent_hash(16, np.array([17]))[0]))")
-    outs = set()
-    for seed in ("0", "1", "random"):
-        env = {**os.environ, "PYTHONHASHSEED": seed}
-        outs.add(subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env,
-                                timeout=60, check=True).stdout.strip())
-    assert outs == {str(int(agent_hash(16, np.array([17]))[0]))}
+    assert _same_in_every_process("agent_hash(16, np.array([17]))[0]") == {str(int(agent_hash(16, np.array([17]))[0]))}
