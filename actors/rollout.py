@@ -62,7 +62,11 @@ class Rollout:
 
 def sample_categorical(rng: np.random.Generator, logp: torch.Tensor) -> np.ndarray:
     """One draw per row of (B, n) log-probabilities, by inverse CDF with numpy's RNG."""
-    probs = logp.exp().double().numpy()
+    return sample_probs(rng, logp.exp().double().numpy())
+
+
+def sample_probs(rng: np.random.Generator, probs: np.ndarray) -> np.ndarray:
+    """One draw per row of (B, n) probabilities (float64), by inverse CDF with numpy's RNG."""
     cdf = np.cumsum(probs, axis=1)
     u = rng.random(probs.shape[0]) * cdf[:, -1]
     return np.minimum((cdf < u[:, None]).sum(axis=1), probs.shape[1] - 1)

@@ -1,4 +1,15 @@
-"""Evaluation against the exact optimum: success rate and steps / optimal steps."""
+"""Evaluation against the exact optimum: success rate and steps / optimal steps.
+
+The policy's distributions depend on the observation alone, and an
+observation on the agent's cell and the episode's goals alone. So the
+evaluation first tabulates the gate and the options at every free cell for
+each goal set its episodes drew (one batched forward pass), then steps the
+episodes with table look-ups. Stepping the network instead costs a forward
+pass per env step, and the few episodes that run to the step limit made
+that most of an evaluation's time (docs in the README, "Training in one
+process"). The draws are those of :class:`actors.rollout.HierarchicalActor`
+acting on the same envs: the same RNG, the same order.
+"""
 
 from __future__ import annotations
 
@@ -6,7 +17,9 @@ import numpy as np
 import torch
 
 from actors.fourrooms import FourRoomsVectorEnv
-from actors.rollout import HierarchicalActor
+from actors.rollout import sample_probs
+
+CHUNK = 4096  # table rows per forward pass: bounds the observations held at once
 
 
 def _argmax_logp(logp: torch.Tensor) -> torch.Tensor:
@@ -15,24 +28,35 @@ def _argmax_logp(logp: torch.Tensor) -> torch.Tensor:
     return torch.zeros_like(logp).masked_fill(~best, float("-inf"))
 
 
-class GreedyPolicy:
-    """A view of a hierarchical policy that acts greedily: argmax of the gate, then of the option.
+class PolicyTable:
+    """The gate's and the options' probabilities at every (goal set, free cell) of ``env``'s current episodes.
 
-    It wraps the model for :class:`HierarchicalActor` (which samples from the
-    returned log-probabilities; a one-hot distribution makes that the argmax).
+    ``greedy``: the one-hot distributions on the argmax instead.
     """
 
-    def __init__(self, model):
-        self.model = model
+    @torch.no_grad()
+    def __init__(self, model, env: FourRoomsVectorEnv, greedy: bool = False):
+        room = env.room
+        goal_sets, self.goal_set_of_env = np.unique(env.goals, axis=0, return_inverse=True)
+        self.goal_set_of_env = self.goal_set_of_env.reshape(-1)
+        cells = room.free_flat
+        self.cells = cells.size
+        self.row_of_cell = np.full(room.size ** 2, -1, dtype=np.int64)
+        self.row_of_cell[cells] = np.arange(cells.size)
+        agent = np.tile(cells, len(goal_sets))
+        goals = np.repeat(goal_sets, cells.size, axis=0)
+        mode = _argmax_logp if greedy else (lambda logp: logp)
+        gate, options = [], []
+        for s in range(0, agent.size, CHUNK):
+            x = model.preprocess(env._observe(agent[s:s + CHUNK], goals[s:s + CHUNK]))
+            gate.append(mode(model.gate_logp(x)).exp().double())
+            options.append(mode(model.option_logp(x)).exp().double())
+        self.gate = torch.cat(gate).numpy()  # (rows, k)
+        self.options = torch.cat(options).numpy()  # (rows, k, A)
 
-    def __getattr__(self, name):
-        return getattr(self.model, name)
-
-    def gate_logp(self, x: torch.Tensor) -> torch.Tensor:
-        return _argmax_logp(self.model.gate_logp(x))
-
-    def option_logp(self, x: torch.Tensor, option: int | None = None) -> torch.Tensor:
-        return _argmax_logp(self.model.option_logp(x, option))
+    def rows(self, envs: np.ndarray, agent: np.ndarray) -> np.ndarray:
+        """Table rows of envs ``envs`` with their agents on the flat cells ``agent``."""
+        return self.goal_set_of_env[envs] * self.cells + self.row_of_cell[agent]
 
 
 def evaluate(model, env_options: dict, episodes: int, option_duration: int, seed: int, greedy: bool = False) -> dict:
@@ -46,14 +70,30 @@ def evaluate(model, env_options: dict, episodes: int, option_duration: int, seed
     episodes (an unfinished episode counts its step limit); the optimum is the
     BFS distance from each start to its nearest goal.
     """
+    if option_duration < 1:
+        raise ValueError(f"option_duration must be >= 1, got {option_duration}")
     env = FourRoomsVectorEnv(num_envs=episodes, **env_options)
-    actor = HierarchicalActor(env, GreedyPolicy(model) if greedy else model, option_duration, seed)
+    rng = np.random.default_rng(seed)
+    env.reset(seed=seed)
+    table = PolicyTable(model, env, greedy)
     first_opt = env._opt.copy()
+    option = np.zeros(episodes, dtype=np.int64)
+    age = np.zeros(episodes, dtype=np.int64)  # steps since the last decision
     done = np.zeros(episodes, dtype=bool)
     success = np.zeros(episodes, dtype=bool)
     length = np.zeros(episodes, dtype=np.int64)
-    for _ in range(env.config.step_limit):
-        info = actor.step(active=~done)["info"]
+    actions = np.zeros(episodes, dtype=np.int64)
+    for t in range(env.config.step_limit):
+        live = np.flatnonzero(~done)
+        rows = table.rows(live, env._agent[live])
+        decide = (age[live] >= option_duration) | (t == 0)
+        if decide.any():
+            option[live[decide]] = sample_probs(rng, table.gate[rows[decide]])
+            age[live[decide]] = 0
+        actions[:] = 0
+        actions[live] = sample_probs(rng, table.options[rows, option[live]])
+        _, _, _, _, info = env.step(actions)
+        age += 1
         if "episode" in info:
             new = info["_episode"] & ~done
             success[new] = info["episode"]["r"][new] > 0

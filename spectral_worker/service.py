@@ -28,6 +28,13 @@ trainer from there (the graph store refills from the stream). It announces
 itself with a liveliness token, answers ``health/spectral`` (``python -m
 protocol.probe spectral``), logs to Rerun under ``spectral`` and stops
 cleanly on SIGTERM/SIGINT with a final ``stopped`` event.
+
+With ``--settle-score S``, a worker whose last exact evaluation scored at
+least S trains only ``--settled-duty`` of the wall time, ingesting and
+serving in between, and goes back to training all the time as soon as an
+evaluation scores below S (new states, say). A representation that has
+converged then leaves the host's cores to the learner and the actors, whose
+updates a busy neighbour slows down (README, "The spectral worker").
 """
 
 from __future__ import annotations
@@ -100,6 +107,11 @@ def build_parser() -> argparse.ArgumentParser:
                    help="stop training after this many (0: never); it keeps ingesting and serving until stopped")
     w.add_argument("--queue-size", type=int, default=256, help="bounded input queue, in edge messages")
     w.add_argument("--metrics-every", type=float, default=2.0, help="seconds between telemetry points")
+    w.add_argument("--settle-score", type=float, default=0.0,
+                   help="once an exact evaluation scores at least this (mean_score), train only --settled-duty "
+                        "of the time, until one scores below it again; 0: never settle")
+    w.add_argument("--settled-duty", type=float, default=0.1,
+                   help="share of the wall time a settled worker trains (it ingests and serves the rest)")
     w.add_argument("--threads", type=int, default=1, help="torch threads; 1, so the learner and actors keep their cores")
     w.add_argument("--nice", type=int, default=10,
                    help="added to the process' niceness: it trains all the time, so it yields the CPU to the "
@@ -121,6 +133,12 @@ def config_from(args: argparse.Namespace):
     for name in ("eval_every", "total_iterations", "nice"):
         if getattr(args, name) < 0:
             raise ValueError(f"--{name.replace('_', '-')} must be >= 0, got {getattr(args, name)}")
+    if not 0 <= args.settle_score <= 1:
+        raise ValueError(f"--settle-score must lie in [0, 1], got {args.settle_score}")
+    if not 0 < args.settled_duty <= 1:
+        raise ValueError(f"--settled-duty must lie in (0, 1], got {args.settled_duty}")
+    if args.settle_score and not args.eval_every:
+        raise ValueError("--settle-score needs the exact evaluations (--eval-every > 0) to tell when to settle")
     if args.max_edges is not None and args.max_edges < 1:
         raise ValueError(f"--max-edges must be >= 1, got {args.max_edges}")
     room = RoomConfig(size=args.size, mode=args.mode, obs=args.obs, layout=args.layout)
@@ -164,12 +182,18 @@ class SpectralService:
         self.spec = spectral_spec(args.obs, self.obs_shape, room.size, self.cfg.k, self.cfg.hidden,
                                   whiten=bool(whitens), encoder=self.cfg.encoder)
         self.latest = LatestFrame()  # the weights frame the now-queryable serves
-        self.timers = {"ingest_s": 0.0, "train_s": 0.0, "eval_s": 0.0, "waiting_s": 0.0}
+        self.timers = {"ingest_s": 0.0, "train_s": 0.0, "eval_s": 0.0, "waiting_s": 0.0, "settled_s": 0.0}
         self.resume()
 
     @property
     def iterations(self) -> int:
         return self.trainer.iterations
+
+    @property
+    def settled(self) -> bool:
+        """The last exact evaluation reached ``--settle-score`` (module doc)."""
+        return bool(self.args.settle_score) and bool(self.evals) and \
+            self.evals[-1].get("mean_score", 0.0) >= self.args.settle_score
 
     @property
     def finished(self) -> bool:
@@ -341,14 +365,21 @@ class SpectralService:
         a = self.args
         t0 = time.perf_counter()
         self.last_stats = self.trainer.step(self.store)
-        self.timers["train_s"] += time.perf_counter() - t0
+        took = time.perf_counter() - t0
+        self.timers["train_s"] += took
+        if self.settled:
+            self.rest(took * (1 / a.settled_duty - 1))
         it = self.iterations
         if not np.isfinite(self.last_stats["loss"]):
             self.counts["nonfinite_loss"] += 1
         # line-search trials refused because the outputs would have collapsed (thesis_step.py)
         self.counts["collapsed_trials"] += self.last_stats.get("collapsed_trials", 0)
         if a.eval_every and it % a.eval_every == 0:
+            was = self.settled
             self.evaluate()
+            if self.settled != was:
+                self.log("settled" if self.settled else "unsettled", iteration=it,
+                         mean_score=self.evals[-1].get("mean_score"), duty=a.settled_duty if self.settled else 1.0)
         if it % a.publish_every == 0 or self.finished:
             self.publish()
         if it % a.checkpoint_every == 0 or self.finished:
@@ -357,6 +388,14 @@ class SpectralService:
             if not self.evals or self.evals[-1]["iteration"] != it:
                 self.evaluate()
             self.log("finished", iteration=it, eval=self.evals[-1] if self.evals else None)
+
+    def rest(self, seconds: float) -> None:
+        """Ingest and serve, without training, for ``seconds`` (or until stopped)."""
+        t0 = time.perf_counter()
+        end = time.monotonic() + seconds
+        while not self.stop.is_set() and (left := end - time.monotonic()) > 0:
+            self.ingest(timeout=min(left, 0.5))
+        self.timers["settled_s"] += time.perf_counter() - t0
 
     def telemetry(self, stats: dict, iterations_per_s: float) -> None:
         s = self.store

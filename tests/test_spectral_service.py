@@ -194,6 +194,53 @@ def test_the_worker_learns_the_stochastic_room_beyond_the_constant(tmp_path):
     assert min(svc.evals[-1]["per_vector"][1:]) > 0.5, svc.evals[-1]
 
 
+def test_a_settled_worker_rests_between_steps_and_unsettles_when_the_score_falls(tmp_path):
+    """Once an evaluation reaches --settle-score, every step is followed by a rest of (1/duty - 1) times
+    the step's time, in which the worker keeps ingesting; an evaluation below the score ends the rests."""
+    svc = service(tmp_path, "--eval-every", "5", "--settle-score", "0.5", "--settled-duty", "0.25")
+    svc.inbox = queue.Queue()
+    feed = walk()
+    for m, _ in zip(feed, range(8)):
+        svc.receive(encode(m))
+    rests = []
+    svc.rest = lambda seconds: rests.append((svc.iterations, seconds))
+    svc.evaluate()
+    assert not svc.settled and svc.evals[-1]["mean_score"] < 0.5
+    for _ in range(60):
+        svc.step()
+        if svc.settled:
+            break
+    assert svc.settled, svc.evals[-1]
+    settled_at = svc.iterations
+    events = [json.loads(line) for line in svc.log._stream.lines]
+    assert [e for e in events if e["event"] == "settled"][0]["iteration"] == settled_at
+    assert not rests  # it trained all the time before
+    for _ in range(3):
+        svc.step()
+    assert [it for it, _ in rests] == [settled_at + 1, settled_at + 2, settled_at + 3]
+    assert all(seconds > 0 for _, seconds in rests)
+    svc.evaluation = lambda trainer: {"mean_score": 0.1}  # a worse score, as new states would bring
+    while svc.iterations % 5:
+        svc.step()
+    assert not svc.settled and json.loads(svc.log._stream.lines[-1])["event"] == "unsettled"
+    before = len(rests)
+    svc.step()
+    assert len(rests) == before
+
+
+def test_a_settled_worker_keeps_ingesting_while_it_rests(tmp_path):
+    svc = service(tmp_path, "--eval-every", "5", "--settle-score", "0.5", "--settled-duty", "0.5")
+    svc.inbox = queue.Queue()
+    for m, _ in zip(walk(seed=3), range(4)):
+        svc.inbox.put(encode(m))
+    svc.rest(0.3)
+    assert svc.counts["accepted"] == 4 and svc.timers["settled_s"] > 0
+    with pytest.raises(ValueError, match="--settled-duty"):
+        service(tmp_path, "--settled-duty", "0")
+    with pytest.raises(ValueError, match="--eval-every"):
+        service(tmp_path, "--eval-every", "0", "--settle-score", "0.9")
+
+
 # the process ----------------------------------------------------------------------------------------
 class Feeder:
     """Publishes the walk's edge messages every ``period`` seconds from a thread until stopped."""

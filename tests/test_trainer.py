@@ -218,3 +218,38 @@ def test_learning_plot_styles_group_seeds_of_a_family():
     assert a["color"] == c["color"] and a["ls"] != c["ls"]  # one family, two seeds
     assert len({a["color"], b["color"], d["color"]}) == 3 and "marker" not in a
     assert _style("trpo-s0", labels, 1)["marker"] == "o"  # a run that stopped after one evaluation
+
+
+def _acted_evaluation(model, env_options, episodes, tau, seed):
+    """The evaluation as the actors act: a network forward pass per env step (HierarchicalActor)."""
+    from actors.fourrooms import FourRoomsVectorEnv
+    from actors.rollout import HierarchicalActor
+
+    env = FourRoomsVectorEnv(num_envs=episodes, **env_options)
+    actor = HierarchicalActor(env, model, tau, seed)
+    done, length, success = np.zeros(episodes, bool), np.zeros(episodes, np.int64), np.zeros(episodes, bool)
+    while not done.all():
+        info = actor.step(active=~done)["info"]
+        if "episode" in info:
+            new = info["_episode"] & ~done
+            length[new], success[new] = info["episode"]["l"][new], info["episode"]["r"][new] > 0
+            done |= new
+    return length, success
+
+
+@pytest.mark.parametrize("obs", ["coords", "onehot", "rgb"])
+def test_tabulated_evaluation_draws_what_the_acting_policy_draws(obs):
+    """The policy table gives every episode the length and outcome that acting step by step gives,
+    on a stochastic room where the episodes differ, from a policy that is no longer uniform."""
+    from learner.evaluate import evaluate
+
+    t = Trainer(TrainConfig(algo="trhpo", seed=1, **{**SMALL, "mode": "stochastic", "obs": obs}))
+    for _ in range(3):
+        t.train_update()
+    length, success = _acted_evaluation(t.model, t.env_options, 48, t.cfg.option_duration, seed=7)
+    ev = evaluate(t.model, t.env_options, 48, t.cfg.option_duration, seed=7)
+    assert len(set(length.tolist())) > 5  # the episodes differ: the comparison can tell draws apart
+    assert ev["mean_steps"] == pytest.approx(length.mean())
+    assert ev["success_rate"] == pytest.approx(success.mean())
+    other = evaluate(t.model, t.env_options, 48, t.cfg.option_duration, seed=8)
+    assert other["mean_steps"] != ev["mean_steps"]
