@@ -94,6 +94,10 @@ processes:
       # its own EVAL_EVERY (iterations, not the learner's updates): the exact score of the room's
       # 177 cells is cheap, and the run's report reads the live score from these evaluations
       - EIGENHRL_EVAL_EVERY=25
+      # once its score reaches 0.97 it trains a tenth of the time, leaving its core to the learner
+      # and the actors, and trains all the time again if the score falls below
+      - EIGENHRL_SETTLE_SCORE=0.97
+      - EIGENHRL_SETTLED_DUTY=0.1
     log_location: runs/${EIGENHRL_RUN_ID}/logs/spectral.log
     depends_on:
       router:
