@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import argparse
 import os
+from dataclasses import dataclass
 import threading
 import time
 import zlib
@@ -31,12 +32,13 @@ import numpy as np
 
 from protocol import ProtocolError, StateEdges, Weights, decode, encode
 from protocol.keys import Keys
+from protocol.flags import add_config_arguments, config_of, require, setting
 from protocol.responder import health_responder
 from protocol.runtime import EventLog, StopSignal, incarnation, run_service
 from protocol.session import add_process_arguments, run_id_from, settings_from
 from protocol.telemetry import Telemetry
 
-from .fourrooms import LAYOUTS, MODES, OBS_KINDS, FourRoomsVectorEnv
+from .fourrooms import FourRoomsVectorEnv, WorldConfig
 
 
 class Latest:
@@ -67,28 +69,37 @@ class Latest:
             return value, (time.monotonic() - self.arrived_at if value is not None else 0.0)
 
 
+@dataclass
+class ActorConfig:
+    """The actor process' own settings (the world is the shared WorldConfig; τ comes with the weights)."""
+
+    actor_id: str | None = setting(None, "default actor-<PC_REPLICA_NUM or pid>")
+    num_envs: int = setting(64, "B, batched environments")
+    chunk_steps: int = setting(32, "T, steps per trajectory chunk")
+    seed: int = setting(0, "combined with the actor id")
+    chunks_per_version: int = setting(1, "chunks to send per policy version before waiting for the next one "
+                                         "(0: never wait); on-policy learning drops chunks of superseded versions, "
+                                         "so producing more only burns CPU")
+    version_wait: float = setting(5.0, "seconds to wait for a new version before sending more chunks of the current one")
+    edges: bool = setting(True, "publish the state-graph edges (--no-edges: do not)")
+    metrics_every: float = setting(2.0, "seconds between metrics")
+
+    def __post_init__(self) -> None:
+        checks = {"num_envs": self.num_envs >= 1, "chunk_steps": self.chunk_steps >= 1,
+                  "chunks_per_version": self.chunks_per_version >= 0, "version_wait": self.version_wait > 0,
+                  "metrics_every": self.metrics_every > 0}
+        require(self, checks, "actor")
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="python -m actors", description=__doc__.split("\n\n")[0],
                                 formatter_class=argparse.ArgumentDefaultsHelpFormatter,
-                                epilog="Every flag can also be set as EIGENHRL_<FLAG> (e.g. EIGENHRL_NUM_ENVS=64).")
-    p.add_argument("--actor-id", default=None, help="default actor-<PC_REPLICA_NUM or pid>")
-    p.add_argument("--num-envs", type=int, default=64, help="B, batched environments")
-    p.add_argument("--chunk-steps", type=int, default=32, help="T, steps per trajectory chunk")
-    p.add_argument("--size", type=int, default=16)
-    p.add_argument("--mode", choices=MODES, default="stochastic")
-    p.add_argument("--obs", choices=OBS_KINDS, default="onehot")
-    p.add_argument("--layout", choices=LAYOUTS, default="thesis")
-    p.add_argument("--max-steps", type=int, default=None)
-    p.add_argument("--option-duration", type=int, default=8, help="tau, steps between gate decisions")
-    p.add_argument("--seed", type=int, default=0, help="combined with the actor id")
-    p.add_argument("--chunks-per-version", type=int, default=1,
-                   help="chunks to send per policy version before waiting for the next one (0: never wait); "
-                        "on-policy learning drops chunks of superseded versions, so producing more only burns CPU")
-    p.add_argument("--version-wait", type=float, default=5.0,
-                   help="seconds to wait for a new version before sending more chunks of the current one")
-    p.add_argument("--no-edges", dest="edges", action="store_false", help="do not publish state-graph edges")
-    p.add_argument("--metrics-every", type=float, default=2.0, help="seconds between metrics")
-    add_process_arguments(p)
+                                epilog="Every flag can also be set in the environment: the world's and the run's "
+                                       "as EIGENHRL_<FLAG> (EIGENHRL_SIZE), the actor's own as EIGENHRL_ACTOR_<FLAG> "
+                                       "(EIGENHRL_ACTOR_NUM_ENVS=64).")
+    add_config_arguments(p, WorldConfig, "the world (shared by every process of a run)")
+    add_config_arguments(p, ActorConfig, "actor")
+    add_process_arguments(p, scope="actor")
     return p
 
 
@@ -100,12 +111,12 @@ class ActorService:
 
         torch.set_num_threads(1)
         self.args, self.log, self.stop = args, log, stop
-        self.actor_id = args.actor_id or f"actor-{os.environ.get('PC_REPLICA_NUM', os.getpid())}"
+        self.world, self.cfg = config_of(WorldConfig, args), config_of(ActorConfig, args)
+        self.actor_id = self.cfg.actor_id or f"actor-{os.environ.get('PC_REPLICA_NUM', os.getpid())}"
         self.incarnation = incarnation()
         self.keys = Keys(run_id_from(args))
-        self.env = FourRoomsVectorEnv(num_envs=args.num_envs, size=args.size, mode=args.mode, obs=args.obs,
-                                      layout=args.layout, max_steps=args.max_steps)
-        self.seed = args.seed * 1_000_003 + zlib.crc32(self.actor_id.encode())
+        self.env = FourRoomsVectorEnv(num_envs=self.cfg.num_envs, **self.world.env_options)
+        self.seed = self.cfg.seed * 1_000_003 + zlib.crc32(self.actor_id.encode())
         self._actor_cls = HierarchicalActor
         self.actor = None
         self.version = -1
@@ -176,19 +187,22 @@ class ActorService:
         from protocol.models import build_model, load_weights
 
         p = w.model.params
-        if p.get("obs") != self.args.obs or p.get("size") != self.env.room.size:
+        if p.get("obs") != self.world.obs or p.get("size") != self.env.room.size:
             raise ValueError(f"weights are for obs={p.get('obs')} size={p.get('size')}, this actor runs "
-                             f"obs={self.args.obs} size={self.env.room.size}")
+                             f"obs={self.world.obs} size={self.env.room.size}")
+        if "option_duration" not in p:
+            raise ValueError("weights' model spec has no option_duration (the gate's tau): a learner older than "
+                             "this actor sent them")
         if self.actor is None or self.actor.model.spec.params != p:
             model = build_model(w.model)
             load_weights(model, w)
-            self.actor = self._actor_cls(self.env, model, self.args.option_duration, self.seed)
+            self.actor = self._actor_cls(self.env, model, int(p["option_duration"]), self.seed)
         else:
             load_weights(self.actor.model, w)
 
     # acting -------------------------------------------------------------------
     def run(self) -> None:
-        self.log("ready", actor=self.actor_id, incarnation=self.incarnation, num_envs=self.args.num_envs)
+        self.log("ready", actor=self.actor_id, incarnation=self.incarnation, num_envs=self.cfg.num_envs)
         while self.version < 0 and not self.stop.is_set():
             self._ask_for_weights()
             if not self.apply_new_weights():
@@ -203,11 +217,11 @@ class ActorService:
                 if records:
                     self.publish(records, edges, self.version_of_records)
                     records, edges = [], []
-            quota = self.args.chunks_per_version
+            quota = self.cfg.chunks_per_version
             if not records and quota and sent_this_version >= quota:
                 # enough for this version: wait for the next one (or go on after version_wait)
                 t0 = time.perf_counter()
-                if not self._wait_for_weights(self.args.version_wait):
+                if not self._wait_for_weights(self.cfg.version_wait):
                     sent_this_version = 0
                 self.timers["waiting_s"] += time.perf_counter() - t0
                 continue
@@ -216,13 +230,13 @@ class ActorService:
             t0 = time.perf_counter()
             records.append(self._step(edges))
             self.timers["acting_s"] += time.perf_counter() - t0
-            steps_since += self.args.num_envs
-            if len(records) == self.args.chunk_steps:
+            steps_since += self.cfg.num_envs
+            if len(records) == self.cfg.chunk_steps:
                 self.publish(records, edges, self.version_of_records)
                 records, edges = [], []
                 sent_this_version += 1
             now = time.monotonic()
-            if now - last_metrics >= self.args.metrics_every:
+            if now - last_metrics >= self.cfg.metrics_every:
                 self.tele.scalars({"env_steps_per_s": steps_since / (now - last_metrics),
                                    "policy_version": self.version, "policy_lag_ms": self.policy_lag_ms,
                                    **self.counts}, update=self.version)
@@ -246,7 +260,7 @@ class ActorService:
         env = self.env
         a0 = env.agent
         rec = self.actor.step()
-        if self.args.edges:
+        if self.cfg.edges:
             a1, info = env.agent, rec["info"]
             if "final_agent" in info:  # a finished env has already reset: its last cell is in the info
                 done = info["_final_agent"]

@@ -56,9 +56,10 @@ def distributed(updates: int) -> dict:
     port = free_port()
     env = {**os.environ, "EIGENHRL_RUN_ID": "e2e", "EIGENHRL_ZENOH_CONNECT": f"tcp/127.0.0.1:{port}",
            "EIGENHRL_ZENOH_LISTEN": f"tcp/127.0.0.1:{port}", "EIGENHRL_SIZE": "16", "EIGENHRL_MODE": "stochastic",
-           "EIGENHRL_OBS": "onehot", "EIGENHRL_ALGO": "trhpo", "EIGENHRL_BATCH_STEPS": "4096",
-           "EIGENHRL_TOTAL_UPDATES": str(updates + 1), "EIGENHRL_EVAL_EVERY": "1000000", "EIGENHRL_NUM_ENVS": "64",
-           "EIGENHRL_CHUNK_STEPS": "32", "EIGENHRL_RERUN": "off", "EIGENHRL_EVAL_EPISODES": "16"}
+           "EIGENHRL_OBS": "onehot", "EIGENHRL_LEARNER_ALGO": "trhpo", "EIGENHRL_LEARNER_BATCH_STEPS": "4096",
+           "EIGENHRL_LEARNER_TOTAL_UPDATES": str(updates + 1), "EIGENHRL_LEARNER_EVAL_EVERY": "1000000",
+           "EIGENHRL_ACTOR_NUM_ENVS": "64", "EIGENHRL_ACTOR_CHUNK_STEPS": "32", "EIGENHRL_RERUN": "off",
+           "EIGENHRL_LEARNER_EVAL_EPISODES": "16"}
     with tempfile.TemporaryDirectory() as tmp:
         # the trajectory path only: the spectral worker would take CPU the in-process trainer does not pay for
         subprocess.run([sys.executable, "-m", "deploy", "up", "-f", str(ROOT / "deploy" / "process-compose.yaml"),

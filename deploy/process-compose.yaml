@@ -7,13 +7,15 @@
 # Readiness probes ask for up to 30 s (--wait) and run every 10 s: a probe is a Python start
 # (about 0.2 s of CPU), and probing every 2 s slowed the learner by up to a third on 2 cores.
 #
-# Processes take their settings from EIGENHRL_* environment variables (every flag
-# has one: EIGENHRL_SIZE, EIGENHRL_TOTAL_STEPS, EIGENHRL_ZENOH_CONNECT, ...; see --help).
+# Processes take their settings from environment variables (every flag has one; see --help):
+# EIGENHRL_<FLAG> for what every process shares (the world and the run: EIGENHRL_SIZE,
+# EIGENHRL_ZENOH_CONNECT, ...), EIGENHRL_<PROCESS>_<FLAG> for a process' own
+# (EIGENHRL_LEARNER_TOTAL_STEPS, EIGENHRL_ACTOR_NUM_ENVS, EIGENHRL_SPECTRAL_EVAL_EVERY, ...).
 # The training settings are learner.config.TrainConfig's defaults, the ones bench/learning.py
 # met its n=16 targets with; only the stop rule is set here.
 #
 # Cores: the spectral worker keeps one thread busy all the time, so the learner is told
-# (EIGENHRL_HOST_BUSY=1) and takes the host's other cores (--threads 0, its default): one on a
+# (EIGENHRL_LEARNER_HOST_BUSY=1) and takes the host's other cores (--threads 0, its default): one on a
 # 2-core host. The actors act with one thread each, while the learner waits for their chunks.
 version: "0.5"
 name: eigenhrl
@@ -46,10 +48,10 @@ processes:
     description: TRHPO updates on the actors' chunks; broadcasts versioned weights
     command: python -m learner
     environment:
-      - EIGENHRL_EXIT_WHEN_DONE=1
-      - EIGENHRL_TARGET_SUCCESS=0.95
-      - EIGENHRL_TARGET_RATIO=1.2
-      - EIGENHRL_HOST_BUSY=1
+      - EIGENHRL_LEARNER_EXIT_WHEN_DONE=1
+      - EIGENHRL_LEARNER_TARGET_SUCCESS=0.95
+      - EIGENHRL_LEARNER_TARGET_RATIO=1.2
+      - EIGENHRL_LEARNER_HOST_BUSY=1
     log_location: runs/${EIGENHRL_RUN_ID}/logs/learner.log
     depends_on:
       router:
@@ -91,13 +93,13 @@ processes:
     description: learns Laplacian eigenfunctions from the actors' state-graph edges; broadcasts versioned weights
     command: python -m spectral_worker
     environment:
-      # its own EVAL_EVERY (iterations, not the learner's updates): the exact score of the room's
-      # 177 cells is cheap, and the run's report reads the live score from these evaluations
-      - EIGENHRL_EVAL_EVERY=25
+      # iterations between exact evaluations: the exact score of the room's 177 cells is cheap,
+      # and the run's report reads the live score from these evaluations
+      - EIGENHRL_SPECTRAL_EVAL_EVERY=25
       # once its score reaches 0.97 it trains a tenth of the time, leaving its core to the learner
       # and the actors, and trains all the time again if the score falls below
-      - EIGENHRL_SETTLE_SCORE=0.97
-      - EIGENHRL_SETTLED_DUTY=0.1
+      - EIGENHRL_SPECTRAL_SETTLE_SCORE=0.97
+      - EIGENHRL_SPECTRAL_SETTLED_DUTY=0.1
     log_location: runs/${EIGENHRL_RUN_ID}/logs/spectral.log
     depends_on:
       router:

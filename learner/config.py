@@ -4,6 +4,9 @@ from __future__ import annotations
 
 from dataclasses import asdict, dataclass
 
+from actors.fourrooms import WorldConfig
+from protocol.flags import setting
+
 ALGOS = ("trpo", "trhpo")
 KL_BOUNDS = ("plain", "adaptive")
 
@@ -19,64 +22,57 @@ PREDATING = {"usage_weight": 0.0}  # the gate had no usage term
 
 @dataclass
 class TrainConfig:
-    # environment
-    size: int | None = 16
-    mode: str = "stochastic"
-    obs: str = "onehot"
-    layout: str = "thesis"
-    max_steps: int | None = None  # episode step limit; None: the env's default (10 × free cells)
+    """Every setting of a training run. The world's fields are the shared ``WorldConfig``'s (same
+    defaults, same flags); the others make the flags of ``learner.local`` and ``python -m learner``.
+    Why each default is what it is: docs/results.md, "Training defaults"."""
+
+    # the world (flags: actors.fourrooms.WorldConfig)
+    size: int | None = WorldConfig.size
+    mode: str = WorldConfig.mode
+    obs: str = WorldConfig.obs
+    layout: str = WorldConfig.layout
+    max_steps: int | None = WorldConfig.max_steps
     # algorithm
-    algo: str = "trhpo"
-    options: int = 4  # k; TRPO uses one
-    option_duration: int = 8  # τ: the gate decides every τ steps
-    # λ on Î(O; X). n=16 stochastic onehot (keypoints), 3 seeds, mean usage entropy at 3M: λ=0 0.50
-    # (seed 0), 0.01 0.92, 0.05 1.02, 0.1 1.18, with the target reached at 1.0 to 1.4M steps. Below 5%
-    # of the steps: 0.01 left one option on seed 1 and two on seed 2, 0.05 one on seeds 0 and 1, 0.1
-    # one on seed 1 (at 2.4%). 0.3 is no cure: seed 1 still dropped two, and seeds 1 and 2 missed the
-    # target (2.15x and 2.27x optimal at 3M). bench/learning.py; issue #3's notes.
-    mi_weight: float = 0.1
-    # η on KL(u ‖ p̄) in the gate's objective: u uniform over the k options, p̄ the gate's mean choice
-    # over the batch's decision states. Its pull on p̄(o) is 1/(k p̄(o)), so it acts on an option that is
-    # dying, which λ·Î does not stop (learner/information.py). n=16 stochastic onehot (keypoints), λ=0.1,
-    # share of the rarest option over the last 10 updates at 3M, seeds 0, 1, 2: η=0 0.111, 0.024, 0.115;
-    # η=0.3 0.040, 0.155 (seed 2 stopped at 0.8M); η=1 0.192, 0.196, 0.180. Near even usage its pull cancels,
-    # and on onehot it cost no learning speed: η=1 reached the n=16 target at 1.23M, 1.27M, 0.86M steps
-    # (η=0: 1.27M, 1.19M, 1.43M). From rgb (seed 0) it was slower: 1.56M against 1.06M.
-    usage_weight: float = 1.0
-    entropy_weight: float = 0.0  # β on the mean entropy of each option's action distribution over its states
-    mi_over: str = "state_action"  # X = (s, a) as in the thesis; "state": Î(O; S) of the gate alone
-    # δ of each option (and of TRPO's policy). 0.01, not 0.02: on n=16 stochastic onehot TRHPO reached
-    # steps/opt 2.37 and 2.15 at 3M (seeds 0, 1; success 1.00) against 5.82 and 18.5 with 0.02; larger
-    # steps (0.05, or the undamped step length) learned slower: the advantages are noisy, and big steps
-    # make the options deterministic too early.
-    max_kl: float = 0.01
-    gate_max_kl: float | None = None  # δ_g; None: same as max_kl
-    kl_bound: str = "plain"  # plain: mean KL_o over o's states; adaptive: E_s[π_g(o|s) KL_o(s)]
-    damping: float = 0.1
-    damped_step: bool = True  # step length from sᵀ(F + damping·I)s as baselines' TRPO; False: sᵀFs (trust_region)
-    cg_iters: int = 10
-    fisher_subsample: int = 5  # Fisher-vector products on every 5th sample, as OpenAI baselines' TRPO does
-    max_backtracks: int = 10
-    # the n=16 targets of bench/learning.py were met at 0.95 (README, 'Training in one process')
-    gamma: float = 0.95
-    gae_lambda: float = 0.95
-    value_lr: float = 1e-3
-    value_epochs: int = 5
-    value_minibatch: int = 2048
-    hidden: tuple[int, ...] = (64, 64)
-    channels: int = 16
-    encoder: str | None = None  # mlp, cnn or keypoints; None: mlp for coords, keypoints for onehot and rgb
-    # run
-    num_envs: int = 64
-    batch_steps: int = 4096  # env steps per update (num_envs × rollout length)
-    total_steps: int = 3_000_000  # the budget; bench/learning.py's n=16 runs had 3M
-    eval_every: int = 10  # updates between evaluations, as bench/learning.py's n=16 runs
-    eval_episodes: int = 256
-    eval_greedy: bool = False  # also evaluate the greedy policy (argmax of gate and options): greedy_* figures
-    seed: int = 0
-    # torch threads of this process. 1: alone it is a little slower than 2, but beside any busy process
-    # 2 threads collapse on libgomp's spin-waits, and 1 does not (bench/threads.py)
-    threads: int = 1
+    algo: str = setting("trhpo", "trpo, or trhpo: a gate over options", choices=ALGOS)
+    options: int = setting(4, "k, number of options (TRHPO; TRPO has one)")
+    option_duration: int = setting(8, "tau, steps between gate decisions (the weights carry it to the actors)")
+    mi_weight: float = setting(0.1, "lambda, weight of the mutual information I(O; X) in the objectives")
+    usage_weight: float = setting(1.0, "eta, weight of KL(uniform || gate's mean option choice) subtracted from "
+                                       "the gate's objective (it revives dying options)")
+    entropy_weight: float = setting(0.0, "beta, weight of the mean entropy of each option's actions over its states")
+    mi_over: str = setting("state_action", "X of the mutual information: (s, a) as in the thesis, or s alone "
+                                           "(the gate's I(O; S))", choices=("state_action", "state"))
+    max_kl: float = setting(0.01, "delta, KL bound of each option (and of TRPO's policy)")
+    gate_max_kl: float | None = setting(None, "delta_g, the gate's KL bound (default: --max-kl)")
+    kl_bound: str = setting("plain", "plain: mean KL_o over o's states; adaptive: E_s[pi_g(o|s) KL_o(s)]",
+                            choices=KL_BOUNDS)
+    damping: float = setting(0.1, "added to the Fisher matrix's diagonal in the conjugate-gradient solve")
+    damped_step: bool = setting(True, "step length from the damped curvature s^T(F + damping I)s, as baselines' "
+                                      "TRPO; --no-damped-step: from s^T F s, the whole trust region")
+    cg_iters: int = setting(10, "conjugate-gradient iterations per trust-region step")
+    fisher_subsample: int = setting(5, "Fisher-vector products use every n-th sample (as OpenAI baselines' TRPO)")
+    max_backtracks: int = setting(10, "line-search halvings before a step is refused")
+    gamma: float = setting(0.95, "discount")
+    gae_lambda: float = setting(0.95, "GAE lambda")
+    value_lr: float = setting(1e-3, "Adam's learning rate of the value heads")
+    value_epochs: int = setting(5, "passes over the batch when fitting the values")
+    value_minibatch: int = setting(2048, "samples per value-fit step")
+    hidden: tuple[int, ...] = setting((64, 64), "hidden layer widths of every network (gate, options, values)")
+    channels: int = setting(16, "convolution channels (--encoder cnn)")
+    encoder: str | None = setting(None, "observation encoder (default: mlp for coords, keypoints for onehot and "
+                                        "rgb); keypoints gives the MLP the positions of learned detectors "
+                                        "(protocol/keypoints.py); mlp on onehot flattens the planes; cnn reads "
+                                        "them as an image", choices=("mlp", "cnn", "keypoints"))
+    # the run
+    num_envs: int = setting(64, "batched envs the in-process trainer steps")
+    batch_steps: int = setting(4096, "env steps per update (num_envs x rollout length)")
+    total_steps: int = setting(3_000_000, "the step budget: stop after this many")
+    eval_every: int = setting(10, "updates between evaluations")
+    eval_episodes: int = setting(256, "episodes per evaluation (one per env, all in one batch)")
+    eval_greedy: bool = setting(False, "also evaluate the greedy policy (argmax of gate and options): greedy_*")
+    checkpoint_every: int = setting(10, "updates between checkpoints (and at the end)")
+    seed: int = setting(0, "seeds the model, the envs and every sampler")
+    threads: int = setting(1, "torch threads (1: beside any busy process 2 collapse on libgomp's spin-waits)")
 
     def __post_init__(self) -> None:
         if self.algo not in ALGOS:
@@ -99,6 +95,8 @@ class TrainConfig:
             "gamma": 0 < self.gamma <= 1, "gae_lambda": 0 <= self.gae_lambda <= 1,
             "num_envs": self.num_envs >= 1, "fisher_subsample": self.fisher_subsample >= 1,
             "threads": self.threads >= 1, "eval_every": self.eval_every >= 1,
+            "checkpoint_every": self.checkpoint_every >= 1, "cg_iters": self.cg_iters >= 1,
+            "value_epochs": self.value_epochs >= 1, "value_minibatch": self.value_minibatch >= 1,
             "batch_steps": self.batch_steps >= self.num_envs and self.batch_steps % self.num_envs == 0,
             "total_steps": self.total_steps >= self.batch_steps, "eval_episodes": self.eval_episodes >= 1,
         }

@@ -30,7 +30,7 @@ from protocol.models import build_model
 
 from . import checkpoint
 from .config import TrainConfig
-from .trainer import spec_for
+from .core import spec_for
 
 BUCKETS = ((1, 2), (2, 4), (4, 8), (8, 16), (16, 32), (32, 64), (64, 10**9))
 ACTIONS = ("up", "down", "left", "right")

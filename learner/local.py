@@ -68,15 +68,13 @@ class Progress:
             self.stream.write("\n")
 
 
-CURVE_STATS = ("mi", "h_o", "h_o_given_x", "usage_entropy", "value_loss", "kl_hier", "kl_hier_bound", "train_success")
-
-
 def train(cfg: TrainConfig, out: Path, resume: bool = False, target: Target | None = None,
           stream=None) -> Trainer:
     """Train until ``target`` is reached (both bounds over two evaluations) or the step budget is spent.
 
     The curve starts with the untrained policy's evaluation (update 0), so every report can show it
-    beside the final one."""
+    beside the final one. When to evaluate, stop and save is the Learner's (learner/core.py), as in
+    the service."""
     stream = stream or sys.stdout
     target = target or Target()
     trainer = Trainer(cfg)
@@ -88,33 +86,31 @@ def train(cfg: TrainConfig, out: Path, resume: bool = False, target: Target | No
         print(f"resumed from {ckpt} at update {trainer.updates}, {trainer.env_steps:,} env steps", file=stream)
     out.mkdir(parents=True, exist_ok=True)
     (out / "config.json").write_text(json.dumps(cfg.to_dict(), indent=1) + "\n")
-    if not trainer.curve:
-        trainer.curve.append({"update": 0, "env_steps": 0, **trainer.evaluate()})
-        write_curve(out, trainer.curve)
+    learner = trainer.learner
+    if not learner.curve:
+        learner.start()
+        write_curve(out, learner.curve)
     progress = Progress(cfg.total_steps, stream)
-    progress.last_eval = trainer.curve[-1]
-    start_steps = trainer.env_steps
+    progress.last_eval = learner.curve[-1]
+    start_steps = learner.env_steps
     if resume:
-        _keep_first_lines(out / "updates.jsonl", trainer.updates)
+        _keep_first_lines(out / "updates.jsonl", learner.updates)
     per_update = open(out / "updates.jsonl", "a" if resume else "w")
-    while trainer.env_steps + cfg.batch_steps <= cfg.total_steps and not target.reached(trainer.curve):
+    while not learner.finished(target):
         stats = trainer.train_update()
         per_update.write(json.dumps({k: v for k, v in stats.items() if math.isfinite(v)}) + "\n")
-        stats["env_steps_run"] = trainer.env_steps - start_steps
-        last = trainer.env_steps + cfg.batch_steps > cfg.total_steps
-        if trainer.updates % cfg.eval_every == 0 or last:
-            row = {"update": trainer.updates, "env_steps": trainer.env_steps, **trainer.evaluate(),
-                   **{k: stats[k] for k in CURVE_STATS if k in stats}}
-            trainer.curve.append(row)
+        stats["env_steps_run"] = learner.env_steps - start_steps
+        row = learner.after_update(stats)
+        if row is not None:
             progress.last_eval = row
-            write_curve(out, trainer.curve)
+            write_curve(out, learner.curve)
+        if learner.checkpoint_due() or learner.finished(target):
             checkpoint.save(ckpt, trainer.state_dict())
         progress.show(stats)
     progress.close()
     per_update.close()
-    if trainer.curve:
-        plot_curves(out / "curve.png", {cfg.algo: trainer.curve},
-                    f"{cfg.algo} on {cfg.layout} n={cfg.size} {cfg.mode} ({cfg.obs})")
+    plot_curves(out / "curve.png", {cfg.algo: learner.curve},
+                f"{cfg.algo} on {cfg.layout} n={cfg.size} {cfg.mode} ({cfg.obs})")
     return trainer
 
 

@@ -21,11 +21,13 @@ import argparse
 import queue
 import time
 from collections import Counter
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from protocol import ProtocolError, TrajectoryChunk, decode, encode
+from protocol.flags import add_config_arguments, config_of, require, setting
 from protocol.keys import Keys
 from protocol.responder import LatestFrame, Responder, close_service, enqueue_payloads, health_responder
 from protocol.runtime import EventLog, StopSignal, fit_threads, incarnation, run_service
@@ -39,40 +41,47 @@ LOGGED = ("mi", "h_o", "h_o_given_x", "usage_entropy", "value_loss", "gate.kl", 
           "kl_hier_bound", "entropy_option")
 
 
+@dataclass
+class ServiceConfig:
+    """The learner process' own settings beside training's (TrainConfig) and the world's."""
+
+    host_busy: int = setting(0, "threads other processes keep busy on this host while the learner updates (the "
+                                "deploy file sets it: the spectral worker's); --threads 0 leaves them their cores")
+    max_lag: int = setting(0, "accept chunks this many versions behind")
+    total_updates: int | None = setting(None, "stop after this many updates (default: --total-steps / --batch-steps)")
+    exit_when_done: bool = setting(False, "exit when done (else keep serving, counting late chunks, until SIGTERM)")
+    queue_size: int = setting(256, "bounded input queue, in chunks")
+
+    def __post_init__(self) -> None:
+        checks = {"host_busy": self.host_busy >= 0, "max_lag": self.max_lag >= 0, "queue_size": self.queue_size >= 1,
+                  "total_updates": self.total_updates is None or self.total_updates >= 1}
+        require(self, checks, "service")
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="python -m learner", description=__doc__.split("\n\n")[0],
                                 formatter_class=argparse.ArgumentDefaultsHelpFormatter,
-                                epilog="Every flag can also be set as EIGENHRL_<FLAG> (e.g. EIGENHRL_MAX_LAG=1).")
-    add_train_arguments(p, threads_help="torch threads; 0: the host's cores less --host-busy, at least 1")
-    p.set_defaults(threads=0)
-    g = p.add_argument_group("service")
-    g.add_argument("--host-busy", type=int, default=0,
-                   help="threads other processes keep busy on this host while the learner updates (the deploy "
-                        "file sets it: the spectral worker's); --threads 0 leaves them their cores")
-    g.add_argument("--max-lag", type=int, default=0, help="accept chunks this many versions behind")
-    g.add_argument("--total-updates", type=int, default=None,
-                   help="stop after this many updates (default: --total-steps / --batch-steps)")
-    g.add_argument("--exit-when-done", action="store_true",
-                   help="exit when done (else keep serving, counting late chunks, until SIGTERM)")
-    g.add_argument("--checkpoint-every", type=int, default=10, help="updates between checkpoints")
-    g.add_argument("--queue-size", type=int, default=256, help="bounded input queue, in chunks")
-    add_process_arguments(p)
+                                epilog="Every flag can also be set in the environment: the world's and the run's "
+                                       "as EIGENHRL_<FLAG> (EIGENHRL_SIZE), the learner's own as "
+                                       "EIGENHRL_LEARNER_<FLAG> (EIGENHRL_LEARNER_MAX_LAG=1).")
+    add_train_arguments(p, defaults={"threads": 0})
+    add_config_arguments(p, ServiceConfig, "service")
+    add_process_arguments(p, scope="learner")
     return p
 
 
 class LearnerService:
     def __init__(self, args, log: EventLog, stop: StopSignal):
-        from .trainer import Trainer
+        from .core import Learner
 
         self.args, self.log, self.stop = args, log, stop
+        self.svc = config_of(ServiceConfig, args)
         self.keys = Keys(run_id_from(args))
         self.run_dir = args.run_dir or Path("runs") / self.keys.run_id
-        self.cfg = config_from(args, threads=fit_threads(args.threads, args.host_busy))
+        self.cfg = config_from(args, threads=fit_threads(args.threads, self.svc.host_busy))
         self.target = target_from(args)
-        self.total_updates = args.total_updates or self.cfg.total_steps // self.cfg.batch_steps
-        if self.total_updates < 1:
-            raise ValueError(f"--total-updates must be >= 1, got {self.total_updates}")
-        self.trainer = Trainer(self.cfg)  # its env is only used for evaluation and checkpoint state
+        self.total_updates = self.svc.total_updates or self.cfg.total_steps // self.cfg.batch_steps
+        self.learner = Learner(self.cfg)
         self.started = (time.monotonic(), 0)  # (time, env steps) when this process first broadcast
         self.counts: Counter = Counter()
         self.seq_seen: dict[tuple[str, int], int] = {}
@@ -86,13 +95,13 @@ class LearnerService:
 
     @property
     def version(self) -> int:
-        return self.trainer.updates
+        return self.learner.updates
 
     # lifecycle ------------------------------------------------------------------
     def open(self) -> None:
         import zenoh
 
-        self.inbox: queue.Queue = queue.Queue(maxsize=self.args.queue_size)
+        self.inbox: queue.Queue = queue.Queue(maxsize=self.svc.queue_size)
         self.presence: queue.Queue = queue.Queue()
         self.session = settings_from(self.args).open()
         keys = self.keys
@@ -114,7 +123,7 @@ class LearnerService:
     def broadcast(self) -> None:
         from protocol.models import to_weights
 
-        frame = encode(to_weights(self.trainer.model, self.trainer.model.spec, self.version))
+        frame = encode(to_weights(self.learner.model, self.learner.model.spec, self.version))
         self.latest.set(frame)
         self.weights_pub.put(frame)
         self.log("weights", version=self.version, bytes=len(frame))
@@ -124,23 +133,23 @@ class LearnerService:
 
         if self.ckpt.exists():
             state = checkpoint.load(self.ckpt)
-            self.trainer.load_state_dict(state["trainer"])
+            self.learner.load_state_dict(state["trainer"])
             self.counts.update(state["counts"])
             self.log("resumed", path=str(self.ckpt), version=self.version)
 
     def save(self) -> None:
         from . import checkpoint
 
-        checkpoint.save(self.ckpt, {"trainer": self.trainer.state_dict(), "counts": dict(self.counts)})
+        checkpoint.save(self.ckpt, {"trainer": self.learner.state_dict(), "counts": dict(self.counts)})
 
     # the loop -----------------------------------------------------------------------------
     def run(self) -> None:
         self.resume()
-        if not self.trainer.curve:
+        if not self.learner.curve:
             self.evaluate()  # the starting point of the learning curve
         self.broadcast()
-        self.started = (time.monotonic(), self.trainer.env_steps)
-        self.log("ready", version=self.version, batch_steps=self.cfg.batch_steps, max_lag=self.args.max_lag,
+        self.started = (time.monotonic(), self.learner.env_steps)
+        self.log("ready", version=self.version, batch_steps=self.cfg.batch_steps, max_lag=self.svc.max_lag,
                  threads=self.cfg.threads, target=self.target.describe(), total_updates=self.total_updates)
         idle_since = time.monotonic()
         while not self.stop.is_set():
@@ -161,12 +170,12 @@ class LearnerService:
             self.timers["decode_s"] += time.perf_counter() - t1
             if not self.done and self.pending_steps >= self.cfg.batch_steps:
                 self.train()
-                if self.done and self.args.exit_when_done:
+                if self.done and self.svc.exit_when_done:
                     break
         self._drain()
         self.counts["dropped_pending_at_exit"] += len(self.pending)
         self.save()
-        self.log("stopped", signal=self.stop.received, version=self.version, env_steps=self.trainer.env_steps,
+        self.log("stopped", signal=self.stop.received, version=self.version, env_steps=self.learner.env_steps,
                  **self.counts, **{k: round(v, 3) for k, v in self.timers.items()})
 
     def _presence(self) -> None:
@@ -208,86 +217,86 @@ class LearnerService:
         self.seq_seen[key] = max(self.seq_seen.get(key, -1), chunk.seq)
         if self.done:
             self.counts["dropped_finished"] += 1
-        elif chunk.policy_version > self.version or self.version - chunk.policy_version > self.args.max_lag:
+        elif chunk.policy_version > self.version or self.version - chunk.policy_version > self.svc.max_lag:
             self.counts["dropped_stale"] += 1
-        elif chunk.obs.shape[2:] != self.trainer.env.single_observation_space.shape:
+        elif chunk.obs.shape[2:] != self.learner.obs_shape:
             self.counts["dropped_wrong_shape"] += 1
             self.log("bad_chunk", error=f"obs shape {chunk.obs.shape[2:]} does not match this run's "
-                     f"{self.trainer.env.single_observation_space.shape}", actor=chunk.actor_id)
+                     f"{self.learner.obs_shape}", actor=chunk.actor_id)
         else:
             from actors.rollout import Rollout
 
-            from .trhpo import advantage_part
-
             # advantages now, while the other actors are still acting: the values cannot change before the update
-            self.pending.append((chunk, advantage_part(self.trainer.model, Rollout.from_chunk(chunk), self.cfg)))
+            self.pending.append((chunk, self.learner.prepare(Rollout.from_chunk(chunk))))
             self.pending_steps += chunk.num_steps
 
     def evaluate(self) -> dict:
+        """The untrained policy's evaluation, the curve's first row."""
         t0 = time.perf_counter()
-        ev = self.trainer.evaluate()
+        row = self.learner.start()
         self.timers["evaluating_s"] += time.perf_counter() - t0
-        self.trainer.curve.append({"update": self.version, "env_steps": self.trainer.env_steps, **ev})
+        self._log_evaluation(row)
+        return row
+
+    def _log_evaluation(self, row: dict) -> None:
+        from .core import CURVE_STATS  # the update's own figures, which its update event logs
+
+        ev = {k: v for k, v in row.items() if k not in ("update", "env_steps", *CURVE_STATS)}
         self.log("eval", version=self.version, **ev)
         self.tele.scalars({k: v for k, v in ev.items() if k != "mean_optimal_steps"}, update=self.version)
-        return ev
 
     def train(self) -> None:
-        from .trhpo import fit_values, join_parts, policy_update
-
         pending, self.pending, self.pending_steps = self.pending, [], 0
         chunks = [c for c, _ in pending]
         versions = sorted({c.policy_version for c in chunks})
-        t0 = time.perf_counter()
-        batch = join_parts([p for _, p in pending])
-        stats = policy_update(self.trainer.model, batch, self.cfg)
-        self.trainer.updates += 1
-        # The actors act on the policy alone, so they collect the next batch while the values
-        # are fitted here (the same computation as the in-process update, in the same order).
-        # The frame carries the value heads as they were before this fit; nothing reads them.
-        self.broadcast()
-        stats["value_loss"] = fit_values(self.trainer.model, self.trainer.value_optimiser, batch, self.cfg,
-                                         self.trainer.generator)
-        self.timers["updating_s"] += time.perf_counter() - t0
-        steps = sum(c.num_steps for c in chunks)
-        self.trainer.env_steps += steps
+        # The actors act on the policy alone, so they collect the next batch while the values are fitted
+        # (the broadcast frame carries the value heads as they were before this fit; nothing reads them).
+        stats = self.learner.update([p for _, p in pending], on_policy=self.broadcast)
+        self.timers["updating_s"] += stats["update_s"]
         self.counts["trained"] += len(chunks)
         stale = [self.version - 1 - v for v in versions]
+        successes = sum(float(c.rewards.sum()) for c in chunks)
+        endings = sum(int((c.terminated | c.truncated).sum()) for c in chunks)
+        stats["train_success"] = successes / endings if endings else float("nan")
+        t0 = time.perf_counter()
+        row = self.learner.after_update(stats)
+        self.timers["evaluating_s"] += time.perf_counter() - t0
+        if row is not None:
+            self._log_evaluation(row)
+        self.done = self.learner.finished(self.target, self.total_updates)
+        figures = self._figures(stats, row)
+        figures.update(batch_staleness=float(max(stale)), dropped_stale=self.counts["dropped_stale"],
+                       missing_seq=self.counts["missing_seq"])
+        self.tele.scalars(figures, update=self.version)
+        self.log("update", version=self.version, chunks=len(chunks), steps=sum(c.num_steps for c in chunks),
+                 versions_used=versions, env_steps=self.learner.env_steps, **self.progress(),
+                 **{k: round(v, 5) for k, v in figures.items() if isinstance(v, float) and np.isfinite(v)})
+        if self.learner.checkpoint_due() or self.done:
+            self.save()
+        if self.done:
+            curve = self.learner.curve
+            self.log("finished", version=self.version, env_steps=self.learner.env_steps,
+                     target=self.target.describe(), target_reached=self.target.reached(curve),
+                     wall_s=round(time.monotonic() - self.started[0], 1), **report(curve))
+
+    def _figures(self, stats: dict, row: dict | None) -> dict:
         figures = {k: stats[k] for k in LOGGED if k in stats}
         for o in range(self.cfg.options):
             figures.update({k: stats[k] for k in (f"usage{o}", f"option{o}.kl", f"option{o}.gain", f"option{o}.accepted")
                             if k in stats})
-        figures["gate.accepted"] = stats.get("gate.accepted", float("nan"))
-        successes = sum(float(c.rewards.sum()) for c in chunks)
-        endings = sum(int((c.terminated | c.truncated).sum()) for c in chunks)
-        figures.update(update_s=time.perf_counter() - t0, batch_staleness=float(max(stale)),
-                       mean_return=successes / endings if endings else float("nan"),
-                       dropped_stale=self.counts["dropped_stale"], missing_seq=self.counts["missing_seq"])
-        if self.version % self.cfg.eval_every == 0:
-            ev = self.evaluate()
-            figures.update(success_rate=ev["success_rate"], ratio_to_optimal=ev["ratio_to_optimal"],
-                           mean_steps=ev["mean_steps"])
-            self.done = self.target.reached(self.trainer.curve)
-        if self.version >= self.total_updates:
-            self.done = True
-        self.tele.scalars(figures, update=self.version)
-        self.log("update", version=self.version, chunks=len(chunks), steps=steps, versions_used=versions,
-                 env_steps=self.trainer.env_steps, **self.progress(),
-                 **{k: round(v, 5) for k, v in figures.items() if isinstance(v, float) and np.isfinite(v)})
-        if self.version % self.args.checkpoint_every == 0 or self.done:
-            self.save()
-        if self.done:
-            self.log("finished", version=self.version, env_steps=self.trainer.env_steps,
-                     target=self.target.describe(), target_reached=self.target.reached(self.trainer.curve),
-                     wall_s=round(time.monotonic() - self.started[0], 1), **report(self.trainer.curve))
+        figures.update({"gate.accepted": stats.get("gate.accepted", float("nan")), "update_s": stats["update_s"],
+                        "mean_return": stats["train_success"]})
+        if row is not None:
+            figures.update({k: row[k] for k in ("success_rate", "ratio_to_optimal", "mean_steps")})
+        return figures
 
     def progress(self) -> dict:
         """Rate since this process broadcast its first weights, the ETA of the step budget, and the last evaluation."""
-        now, steps = time.monotonic(), self.trainer.env_steps
+        now, steps = time.monotonic(), self.learner.env_steps
         t0, s0 = self.started
         rate = (steps - s0) / max(now - t0, 1e-9)
         left = (self.total_updates - self.version) * self.cfg.batch_steps
-        last = self.trainer.curve[-1] if self.trainer.curve else {}
+        last = self.learner.curve[-1] if self.learner.curve else {}
         return {"steps_per_s": round(rate, 1), "eta_s": round(left / rate, 1) if rate > 0 else None,
                 "total_updates": self.total_updates, "last_success": last.get("success_rate"),
                 "last_ratio": last.get("ratio_to_optimal"), "wall_s": round(now - t0, 1)}

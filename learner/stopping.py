@@ -13,12 +13,16 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from protocol.flags import setting
+
 
 @dataclass(frozen=True)
 class Target:
-    success: float | None = None  # stop once evaluation success >= this ...
-    ratio: float | None = None  # ... and mean steps / optimal steps <= this
-    hold: int = 2  # over this many consecutive evaluations
+    """Flags ``--target-success``, ``--target-ratio``, ``--target-hold`` (learner/cli.py)."""
+
+    success: float | None = setting(None, "stop once evaluation success reaches this (and the ratio holds)")
+    ratio: float | None = setting(None, "stop once mean steps / optimal steps is at most this (and success holds)")
+    hold: int = setting(2, "both over this many consecutive evaluations of the trained policy")
 
     def __post_init__(self) -> None:
         if self.success is not None and not 0 <= self.success <= 1:

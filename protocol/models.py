@@ -58,13 +58,16 @@ def legacy_encoder(obs: str) -> str:
 
 
 def policy_spec(obs: str, obs_shape, size: int, options: int = 4, hidden=(64, 64), channels: int = 16,
-                encoder: str | None = None) -> ModelSpec:
+                encoder: str | None = None, option_duration: int | None = None) -> ModelSpec:
     """``encoder``: mlp (coords, onehot), cnn or keypoints (rgb, onehot); default by ``obs``
-    (``default_encoder``)."""
-    return ModelSpec(arch="hierarchical", params={
-        "obs": obs, "obs_shape": [int(d) for d in obs_shape], "size": int(size), "options": int(options),
-        "actions": NUM_ACTIONS, "hidden": [int(h) for h in hidden], "channels": int(channels),
-        "encoder": encoder or default_encoder(obs)})
+    (``default_encoder``). ``option_duration``: the gate's τ, which the actors act with; it travels
+    in the spec so that they cannot act with another than the learner's."""
+    params = {"obs": obs, "obs_shape": [int(d) for d in obs_shape], "size": int(size), "options": int(options),
+              "actions": NUM_ACTIONS, "hidden": [int(h) for h in hidden], "channels": int(channels),
+              "encoder": encoder or default_encoder(obs)}
+    if option_duration is not None:
+        params["option_duration"] = int(option_duration)
+    return ModelSpec(arch="hierarchical", params=params)
 
 
 def check_encoder(obs: str, encoder: str) -> None:

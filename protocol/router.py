@@ -26,7 +26,7 @@ def build_parser() -> argparse.ArgumentParser:
         description="Embedded Zenoh router for an eigenhrl run (listens on loopback by default).",
     )
     p.add_argument("--metrics-every", type=float, default=2.0, help="seconds between session counts")
-    add_process_arguments(p, default_mode="router")
+    add_process_arguments(p, scope="router", default_mode="router")
     return p
 
 

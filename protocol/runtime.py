@@ -102,33 +102,6 @@ def incarnation() -> int:
     return int.from_bytes(os.urandom(8), "little") >> 1
 
 
-def env_defaults(parser, prefix: str = "EIGENHRL_", env=None) -> None:
-    """Let every ``--some-flag`` default to the environment variable ``EIGENHRL_SOME_FLAG``.
-
-    Flags still win. Values are parsed by the flag's own type, so a bad value
-    fails the same way a bad flag does.
-    """
-    env = os.environ if env is None else env
-    for action in parser._actions:  # argparse has no public iterator over actions
-        if not action.option_strings or action.dest in ("help",):
-            continue
-        name = prefix + action.dest.upper()
-        if name not in env:
-            continue
-        raw = env[name]
-        if action.nargs == 0:  # store_true / store_false
-            action.default = raw.strip().lower() in ("1", "true", "yes", "on")
-        elif action.nargs in ("+", "*"):
-            action.default = [action.type(v) if action.type else v for v in raw.split()]
-        else:
-            try:
-                action.default = action.type(raw) if action.type else raw
-            except (TypeError, ValueError) as exc:
-                parser.error(f"environment {name}={raw!r}: {exc}")
-            if action.choices is not None and action.default not in action.choices:
-                parser.error(f"environment {name}={raw!r}: must be one of {', '.join(map(str, action.choices))}")
-
-
 def run_service(make: Callable[[], Any]) -> int:
     """A service's whole life as an exit code: 2 for a bad config, 1 for a crash, 0 after a clean stop.
 

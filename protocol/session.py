@@ -24,6 +24,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Mapping
 
+from .flags import truthy
+
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
 MODES = ("router", "peer", "client")
 _LOCAL_NAMES = {"localhost", "localhost.localdomain", "ip6-localhost"}
@@ -35,10 +37,6 @@ class ConfigError(ValueError):
 
 def _split(value: str | None) -> tuple[str, ...]:
     return tuple(v.strip() for v in (value or "").split(",") if v.strip())
-
-
-def _flag(value: str | None) -> bool:
-    return (value or "").strip().lower() in ("1", "true", "yes", "on")
 
 
 def endpoint_host(endpoint: str) -> str:
@@ -143,8 +141,8 @@ def settings_from(args: argparse.Namespace | None = None, env: Mapping[str, str]
     remote = get("allow_remote")
     return ZenohSettings(
         mode=mode, connect=connect, listen=listen,
-        multicast_scouting=_flag(env.get("EIGENHRL_ZENOH_SCOUTING")) if scouting is None else scouting,
-        allow_remote=_flag(env.get("EIGENHRL_ALLOW_REMOTE")) if remote is None else remote,
+        multicast_scouting=truthy(env.get("EIGENHRL_ZENOH_SCOUTING", "")) if scouting is None else scouting,
+        allow_remote=truthy(env.get("EIGENHRL_ALLOW_REMOTE", "")) if remote is None else remote,
     )
 
 
@@ -153,13 +151,14 @@ def run_id_from(args: argparse.Namespace | None = None, env: Mapping[str, str] |
     return getattr(args, "run_id", None) or env.get("EIGENHRL_RUN_ID") or "default"
 
 
-def add_process_arguments(parser: argparse.ArgumentParser, *, default_mode: str = "client") -> None:
+def add_process_arguments(parser: argparse.ArgumentParser, *, scope: str, default_mode: str = "client") -> None:
     """What every eigenhrl process takes beside its own flags: telemetry sink, run folder,
-    Zenoh session; then every flag defaults to its EIGENHRL_<FLAG> environment variable."""
-    from .runtime import env_defaults
+    Zenoh session; then every flag defaults to its environment variable, EIGENHRL_<FLAG> for those
+    every process shares and EIGENHRL_<SCOPE>_<FLAG> for the process' own (protocol.flags)."""
+    from .flags import env_defaults
 
     g = parser.add_argument_group("run")
     g.add_argument("--rerun", default="save", help="telemetry: save (runs/<run-id>/<process>.rrd) | off | connect=<url>")
     g.add_argument("--run-dir", type=Path, default=None, help="default runs/<run-id>")
     add_session_arguments(parser, default_mode=default_mode)
-    env_defaults(parser)
+    env_defaults(parser, scope)

@@ -45,106 +45,82 @@ import os
 import queue
 import time
 from collections import Counter
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
+from actors.fourrooms import WorldConfig
 from protocol import ProtocolError, StateEdges, decode, encode
+from protocol.flags import add_config_arguments, config_of, setting
 from protocol.keys import Keys
 from protocol.responder import LatestFrame, Responder, close_service, enqueue_payloads, health_responder
 from protocol.runtime import EventLog, StopSignal, incarnation, run_service
 from protocol.session import add_process_arguments, run_id_from, settings_from
 
 NAME = "spectral"
-_TYPES = {"int": int, "float": float, "str": str}
 
 
-def _bool(raw: str) -> bool:
-    return str(raw).strip().lower() in ("1", "true", "yes", "on")
+@dataclass
+class WorkerConfig:
+    """The spectral worker process' own settings beside the network's (SpectralConfig) and the world's."""
 
+    max_states: int = setting(200_000, "graph store bound, in distinct states")
+    max_edges: int | None = setting(None, "graph store bound, in distinct edges (default 3x states)")
+    min_states: int = setting(500, "states to collect before training (capped at half the states the world has)")
+    publish_every: int = setting(50, "iterations between weight broadcasts")
+    eval_every: int = setting(200, "iterations between exact evaluations (0: never)")
+    checkpoint_every: int = setting(500, "iterations between checkpoints")
+    total_iterations: int = setting(0, "stop training after this many (0: never); it keeps ingesting and "
+                                       "serving until stopped")
+    queue_size: int = setting(256, "bounded input queue, in edge messages")
+    metrics_every: float = setting(2.0, "seconds between telemetry points")
+    settle_score: float = setting(0.0, "once an exact evaluation scores at least this (mean_score), train only "
+                                       "--settled-duty of the time, until one scores below it again; 0: never settle")
+    settled_duty: float = setting(0.1, "share of the wall time a settled worker trains (it ingests and serves the rest)")
+    threads: int = setting(1, "torch threads; 1, so the learner and actors keep their cores")
+    nice: int = setting(10, "added to the process' niceness: it trains all the time, so it yields the CPU to the "
+                            "learner and actors whenever they want it")
 
-def add_spectral_arguments(p: argparse.ArgumentParser) -> None:
-    """One flag per SpectralConfig field, so fields added there appear here without an edit."""
-    from . import train
-
-    g = p.add_argument_group("spectral network and optimiser (SpectralConfig)")
-    for f in dataclasses.fields(train.SpectralConfig):
-        default = f.default if f.default is not dataclasses.MISSING else f.default_factory()
-        flag, doc = "--" + f.name.replace("_", "-"), f"SpectralConfig.{f.name}"
-        if isinstance(default, bool):
-            g.add_argument(flag, type=_bool, default=default, metavar="0|1", help=doc)
-        elif isinstance(default, tuple):
-            g.add_argument(flag, type=type(default[0]) if default else int, nargs="+", default=list(default), help=doc)
-        else:
-            choices = getattr(train, "METHODS", None) if f.name == "method" else None
-            g.add_argument(flag, type=_TYPES.get(str(f.type), type(default)), default=default, choices=choices,
-                           help=doc)
+    def __post_init__(self) -> None:
+        for name in ("max_states", "min_states", "publish_every", "checkpoint_every", "queue_size", "threads"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"--{name.replace('_', '-')} must be >= 1, got {getattr(self, name)}")
+        for name in ("eval_every", "total_iterations", "nice"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"--{name.replace('_', '-')} must be >= 0, got {getattr(self, name)}")
+        if self.max_edges is not None and self.max_edges < 1:
+            raise ValueError(f"--max-edges must be >= 1, got {self.max_edges}")
+        if not 0 <= self.settle_score <= 1:
+            raise ValueError(f"--settle-score must lie in [0, 1], got {self.settle_score}")
+        if not 0 < self.settled_duty <= 1:
+            raise ValueError(f"--settled-duty must lie in (0, 1], got {self.settled_duty}")
+        if self.settle_score and not self.eval_every:
+            raise ValueError("--settle-score needs the exact evaluations (--eval-every > 0) to tell when to settle")
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from actors.fourrooms import LAYOUTS, MODES, OBS_KINDS
+    from .train import SpectralConfig
 
     p = argparse.ArgumentParser(prog="python -m spectral_worker", description=__doc__.split("\n\n")[0],
                                 formatter_class=argparse.ArgumentDefaultsHelpFormatter,
-                                epilog="Every flag can also be set as EIGENHRL_<FLAG> (e.g. EIGENHRL_MIN_STATES=64); "
-                                       "names shared with other processes (EIGENHRL_SIZE, EIGENHRL_EVAL_EVERY, ...) "
-                                       "reach them too.")
-    g = p.add_argument_group("the world the actors run (the network's input; the exact spectrum for evaluation)")
-    g.add_argument("--size", type=int, default=16, help="as the actors'")
-    g.add_argument("--mode", choices=MODES, default="stochastic",
-                   help="as the actors' (the graph is over agent cells in either mode)")
-    g.add_argument("--obs", choices=OBS_KINDS, default="onehot", help="as the actors'")
-    g.add_argument("--layout", choices=LAYOUTS, default="thesis", help="as the actors'")
-    w = p.add_argument_group("worker")
-    w.add_argument("--max-states", type=int, default=200_000, help="graph store bound, in distinct states")
-    w.add_argument("--max-edges", type=int, default=None, help="graph store bound, in distinct edges (default 3x states)")
-    w.add_argument("--min-states", type=int, default=500,
-                   help="states to collect before training (capped at half the states the world has)")
-    w.add_argument("--publish-every", type=int, default=50, help="iterations between weight broadcasts")
-    w.add_argument("--eval-every", type=int, default=200, help="iterations between exact evaluations (0: never)")
-    w.add_argument("--checkpoint-every", type=int, default=500, help="iterations between checkpoints")
-    w.add_argument("--total-iterations", type=int, default=0,
-                   help="stop training after this many (0: never); it keeps ingesting and serving until stopped")
-    w.add_argument("--queue-size", type=int, default=256, help="bounded input queue, in edge messages")
-    w.add_argument("--metrics-every", type=float, default=2.0, help="seconds between telemetry points")
-    w.add_argument("--settle-score", type=float, default=0.0,
-                   help="once an exact evaluation scores at least this (mean_score), train only --settled-duty "
-                        "of the time, until one scores below it again; 0: never settle")
-    w.add_argument("--settled-duty", type=float, default=0.1,
-                   help="share of the wall time a settled worker trains (it ingests and serves the rest)")
-    w.add_argument("--threads", type=int, default=1, help="torch threads; 1, so the learner and actors keep their cores")
-    w.add_argument("--nice", type=int, default=10,
-                   help="added to the process' niceness: it trains all the time, so it yields the CPU to the "
-                        "learner and actors whenever they want it")
-    add_spectral_arguments(p)
-    add_process_arguments(p)
+                                epilog="Every flag can also be set in the environment: the world's and the run's "
+                                       "as EIGENHRL_<FLAG> (EIGENHRL_SIZE), the worker's own as "
+                                       "EIGENHRL_SPECTRAL_<FLAG> (EIGENHRL_SPECTRAL_MIN_STATES=64).")
+    add_config_arguments(p, WorldConfig, "the world the actors run (the network's input; the exact spectrum "
+                                         "for evaluation; the graph is over agent cells in either mode)")
+    add_config_arguments(p, WorkerConfig, "worker")
+    add_config_arguments(p, SpectralConfig, "spectral network and optimiser (SpectralConfig)")
+    add_process_arguments(p, scope="spectral")
     return p
 
 
 def config_from(args: argparse.Namespace):
     """(RoomConfig, SpectralConfig) from parsed flags; ValueError naming any bad setting."""
-    from actors.fourrooms import RoomConfig
-
     from .train import SpectralConfig
 
-    for name in ("max_states", "min_states", "publish_every", "checkpoint_every", "queue_size", "threads"):
-        if getattr(args, name) < 1:
-            raise ValueError(f"--{name.replace('_', '-')} must be >= 1, got {getattr(args, name)}")
-    for name in ("eval_every", "total_iterations", "nice"):
-        if getattr(args, name) < 0:
-            raise ValueError(f"--{name.replace('_', '-')} must be >= 0, got {getattr(args, name)}")
-    if not 0 <= args.settle_score <= 1:
-        raise ValueError(f"--settle-score must lie in [0, 1], got {args.settle_score}")
-    if not 0 < args.settled_duty <= 1:
-        raise ValueError(f"--settled-duty must lie in (0, 1], got {args.settled_duty}")
-    if args.settle_score and not args.eval_every:
-        raise ValueError("--settle-score needs the exact evaluations (--eval-every > 0) to tell when to settle")
-    if args.max_edges is not None and args.max_edges < 1:
-        raise ValueError(f"--max-edges must be >= 1, got {args.max_edges}")
-    room = RoomConfig(size=args.size, mode=args.mode, obs=args.obs, layout=args.layout)
-    values = {f.name: getattr(args, f.name) for f in dataclasses.fields(SpectralConfig)}
-    values = {k: tuple(v) if isinstance(v, list) else v for k, v in values.items()}
-    return room, SpectralConfig(**values)
+    config_of(WorkerConfig, args)
+    return config_of(WorldConfig, args).room_config(), config_of(SpectralConfig, args)
 
 
 class SpectralService:

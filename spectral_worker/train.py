@@ -14,6 +14,7 @@ import numpy as np
 import torch
 
 from actors.fourrooms import Layout, adjacency
+from protocol.flags import setting
 from actors.fourrooms.observe import Observer
 
 from .baselines import AdamStep, AlloStep, Batch, SpectralNetStep, edge_form
@@ -26,39 +27,33 @@ METHODS = ("thesis", "spectralnet", "allo", "adam")
 
 @dataclass
 class SpectralConfig:
-    method: str = "thesis"  # thesis: CG + Armijo + Grassmann correction; or a baseline (see baselines.py)
-    k: int = 8
-    alpha: float = 0.05  # rate of the running covariance (the Cholesky layer)
-    lr: float = 1e-3  # Adam's, for the baselines
-    state_batch: int = 1024
-    edge_batch: int = 1024
-    # tanh MLP. Depth, not width, is what the walls need: on n=16 coords (thesis method, seed 0)
-    # 3×128 scored 0.998 at 1500 iterations where 2×128 stopped at 0.989; at iteration 900,
-    # 3×128 had 0.998 and 2×256 0.990
-    hidden: tuple[int, ...] = (128, 128, 128)
-    # rgb and onehot (network.py): keypoints reads positions (rgb: colour detectors → soft-argmax;
-    # onehot: each plane's centre), flatten the raw input. Measured figures: README, "The spectral worker".
-    encoder: str = "keypoints"
-    seed: int = 0
-    # thesis method (ThesisStepConfig)
-    max_change: float = 1e-2  # δ on ‖A_θ − A_t‖²_F per step
-    cg_iters: int = 10
-    # ε of the damping metric, relative to G's curvature along the gradient (thesis_step.py).
-    # Classic room at d=50, iteration 240: 1e-2 0.769, 1e-3 0.751, 1e-4 0.66 (at 160), 1e-1 0.60 (at 80,
-    # 1e-3 0.63); final, seed 0, with 1e-2: classic 0.893 (0.875), n16 0.999 (0.998), n36 0.986 (0.989)
-    damping: float = 1e-3
-    patience: int = 10
-    decay: float = 0.8  # of δ's ceiling and the correction rate after a window without improvement
-    # step 6's test: "window" compares window means of the batch quotients; "reference" the
-    # quotient on one fixed batch (the first), which batch noise cannot fake or hide
-    decay_test: str = "window"
-    gn_subsample: int = 1  # Gauss-Newton products on every n-th state of the batch (cheaper CG)
-    # adam: weighted = Σ (k−i+1) M_ii + beta ‖A − I‖²; quotient = Σ_j Tr(A_j⁻¹ M_j)
-    objective: str = "weighted"
-    beta: float = 1.0
-    # allo
-    barrier: float = 2.0
-    dual_lr: float = 0.01
+    """The spectral network and its optimiser. Why the defaults: docs/results.md, "Spectral defaults"."""
+
+    method: str = setting("thesis", "thesis: CG + Armijo + Grassmann correction; or a baseline (baselines.py)",
+                          choices=METHODS)
+    k: int = setting(8, "eigenfunctions learned (the constant included)")
+    alpha: float = setting(0.05, "rate of the running covariance (the Cholesky layer)")
+    lr: float = setting(1e-3, "Adam's learning rate, for the baselines")
+    state_batch: int = setting(1024, "states per iteration")
+    edge_batch: int = setting(1024, "edges per iteration")
+    hidden: tuple[int, ...] = setting((128, 128, 128), "tanh MLP widths (depth is what the walls need)")
+    encoder: str = setting("keypoints", "rgb and onehot input: keypoints reads positions (rgb: colour detectors, "
+                                        "onehot: each plane's centre); flatten the raw input", choices=RGB_ENCODERS)
+    seed: int = setting(0, "seeds the network and the batch sampler")
+    max_change: float = setting(1e-2, "thesis: delta on ||A_theta - A_t||^2_F per step")
+    cg_iters: int = setting(10, "thesis: conjugate-gradient iterations per step")
+    damping: float = setting(1e-3, "thesis: epsilon of the damping metric, relative to G's curvature along the "
+                                   "gradient (thesis_step.py)")
+    patience: int = setting(10, "thesis: iterations without improvement before the decay")
+    decay: float = setting(0.8, "thesis: of delta's ceiling and the correction rate after a window without improvement")
+    decay_test: str = setting("window", "thesis: window compares window means of the batch quotients; reference "
+                                        "the quotient on one fixed batch (the first)", choices=("window", "reference"))
+    gn_subsample: int = setting(1, "thesis: Gauss-Newton products on every n-th state of the batch (cheaper CG)")
+    objective: str = setting("weighted", "adam: weighted = sum (k-i+1) M_ii + beta ||A - I||^2; quotient = "
+                                         "sum_j Tr(A_j^-1 M_j)", choices=("weighted", "quotient"))
+    beta: float = setting(1.0, "adam: weight of ||A - I||^2")
+    barrier: float = setting(2.0, "allo: barrier coefficient")
+    dual_lr: float = setting(0.01, "allo: learning rate of the duals")
 
     def __post_init__(self) -> None:
         if self.method not in METHODS:

@@ -19,9 +19,10 @@ pytestmark = pytest.mark.timeout(420)
 UPDATES = 8
 SPECTRAL_ITERATIONS = 100
 # the worker's own settings: a small network, and its EVAL_EVERY apart from the learner's
-SPECTRAL_ENV = ["EIGENHRL_K=4", "EIGENHRL_HIDDEN=64 64", "EIGENHRL_STATE_BATCH=256", "EIGENHRL_EDGE_BATCH=256",
-                "EIGENHRL_EVAL_EVERY=20", "EIGENHRL_PUBLISH_EVERY=10", "EIGENHRL_CHECKPOINT_EVERY=50",
-                f"EIGENHRL_TOTAL_ITERATIONS={SPECTRAL_ITERATIONS}"]
+SPECTRAL_ENV = ["EIGENHRL_SPECTRAL_K=4", "EIGENHRL_SPECTRAL_HIDDEN=64 64", "EIGENHRL_SPECTRAL_STATE_BATCH=256",
+                "EIGENHRL_SPECTRAL_EDGE_BATCH=256", "EIGENHRL_SPECTRAL_EVAL_EVERY=20",
+                "EIGENHRL_SPECTRAL_PUBLISH_EVERY=10", "EIGENHRL_SPECTRAL_CHECKPOINT_EVERY=50",
+                "EIGENHRL_SPECTRAL_METRICS_EVERY=0.5", f"EIGENHRL_SPECTRAL_TOTAL_ITERATIONS={SPECTRAL_ITERATIONS}"]
 
 
 def _events(path: Path) -> list[dict]:
@@ -64,9 +65,10 @@ def test_full_topology_trains_and_shuts_down_cleanly(tmp_path, mode):
     env = {**os.environ, "EIGENHRL_RUN_ID": run_id,
            "EIGENHRL_ZENOH_CONNECT": f"tcp/127.0.0.1:{port}", "EIGENHRL_ZENOH_LISTEN": f"tcp/127.0.0.1:{port}",
            "EIGENHRL_SIZE": "8", "EIGENHRL_MODE": mode, "EIGENHRL_OBS": "coords",
-           "EIGENHRL_MAX_STEPS": "60", "EIGENHRL_BATCH_STEPS": "1024", "EIGENHRL_TOTAL_UPDATES": str(UPDATES),
-           "EIGENHRL_EVAL_EVERY": "4", "EIGENHRL_EVAL_EPISODES": "64", "EIGENHRL_NUM_ENVS": "8",
-           "EIGENHRL_CHUNK_STEPS": "64", "EIGENHRL_MAX_KL": "0.05", "EIGENHRL_METRICS_EVERY": "0.5"}
+           "EIGENHRL_MAX_STEPS": "60", "EIGENHRL_LEARNER_BATCH_STEPS": "1024",
+           "EIGENHRL_LEARNER_TOTAL_UPDATES": str(UPDATES), "EIGENHRL_LEARNER_EVAL_EVERY": "4",
+           "EIGENHRL_LEARNER_EVAL_EPISODES": "64", "EIGENHRL_ACTOR_NUM_ENVS": "8", "EIGENHRL_ACTOR_CHUNK_STEPS": "64",
+           "EIGENHRL_LEARNER_MAX_KL": "0.05", "EIGENHRL_ACTOR_METRICS_EVERY": "0.5"}
     runner = subprocess.Popen([sys.executable, "-m", "deploy", "up", "-f", str(compose)], cwd=tmp_path, env=env,
                               stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True)
     logs = tmp_path / "runs" / run_id / "logs"

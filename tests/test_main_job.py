@@ -44,10 +44,8 @@ def _fake_eval(svc, rows):
     it = iter(rows)
 
     def evaluate():
-        ev = {"success_rate": 0.0, "ratio_to_optimal": 1.0, "mean_steps": 1.0, **next(it)}
-        svc.trainer.curve.append({"update": svc.version, "env_steps": svc.trainer.env_steps, **ev})
-        return ev
-    svc.evaluate = evaluate
+        return {"success_rate": 0.0, "ratio_to_optimal": 1.0, "mean_steps": 1.0, **next(it)}
+    svc.learner.evaluate = evaluate
 
 
 def test_service_stops_only_when_both_bounds_hold_over_two_evaluations(tmp_path):
@@ -57,7 +55,7 @@ def test_service_stops_only_when_both_bounds_hold_over_two_evaluations(tmp_path)
     svc = LearnerService(args, EventLog("learner", lines), StopSignal())
     svc.tele = type("NoTelemetry", (), {"scalars": lambda *a, **k: None})()
     svc.weights_pub = type("NoPub", (), {"put": lambda *a: None})()
-    svc.trainer.curve.append({"update": 0, "env_steps": 0, "success_rate": 0.99, "ratio_to_optimal": 1.1})
+    svc.learner.curve.append({"update": 0, "env_steps": 0, "success_rate": 0.99, "ratio_to_optimal": 1.1})
     _fake_eval(svc, [{"success_rate": 0.99, "ratio_to_optimal": 3.0},   # success alone: no
                      {"success_rate": 0.97, "ratio_to_optimal": 1.1},   # once: not yet
                      {"success_rate": 0.90, "ratio_to_optimal": 1.1},   # broken
@@ -109,7 +107,8 @@ def test_the_shipped_deploy_file_keeps_the_busy_threads_within_two_cores(monkeyp
     doc = yaml.safe_load((ROOT / "deploy" / "process-compose.yaml").read_text())
     env = lambda name: dict(e.split("=", 1) for e in doc["processes"][name].get("environment", []))  # noqa: E731
     learner_env = env("learner")
-    assert learner_env["EIGENHRL_TARGET_SUCCESS"] == "0.95" and learner_env["EIGENHRL_TARGET_RATIO"] == "1.2"
+    assert learner_env["EIGENHRL_LEARNER_TARGET_SUCCESS"] == "0.95"
+    assert learner_env["EIGENHRL_LEARNER_TARGET_RATIO"] == "1.2"
     for name in [k for k in __import__("os").environ if k.startswith("EIGENHRL_")]:
         monkeypatch.delenv(name)
     for key, value in {**env("spectral")}.items():

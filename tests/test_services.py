@@ -45,7 +45,7 @@ def test_learner_sorts_what_arrives(learner):
     learner.receive(_chunk(0, seq=3))  # seq 1 and 2 went missing
     learner.receive(_chunk(5, seq=4))  # from the future
     learner.receive(_chunk(0, seq=5, obs_shape=(6,)))
-    learner.receive(encode(to_weights(learner.trainer.model, learner.trainer.model.spec, 0)))
+    learner.receive(encode(to_weights(learner.learner.model, learner.learner.model.spec, 0)))
     c = learner.counts
     assert c["received"] == 6 and c["dropped_malformed"] == 2 and c["dropped_stale"] == 1
     assert c["missing_seq"] == 2 and c["dropped_wrong_shape"] == 1
@@ -55,15 +55,15 @@ def test_learner_sorts_what_arrives(learner):
 
 def test_learner_encoder_flag_reaches_the_published_spec(tmp_path):
     args = learner_parser().parse_args(SMALL + ["--obs", "onehot", "--run-dir", str(tmp_path)])
-    assert LearnerService(args, EventLog("learner", Lines()), StopSignal()).trainer.model.spec.params["encoder"] == "keypoints"
+    assert LearnerService(args, EventLog("learner", Lines()), StopSignal()).learner.model.spec.params["encoder"] == "keypoints"
     args = learner_parser().parse_args(SMALL + ["--obs", "onehot", "--encoder", "mlp", "--run-dir", str(tmp_path)])
-    assert LearnerService(args, EventLog("learner", Lines()), StopSignal()).trainer.model.spec.params["encoder"] == "mlp"
+    assert LearnerService(args, EventLog("learner", Lines()), StopSignal()).learner.model.spec.params["encoder"] == "mlp"
 
 
 def test_learner_drops_stale_chunks_unless_within_the_lag(tmp_path):
     args = learner_parser().parse_args(SMALL + ["--max-lag", "1", "--run-dir", str(tmp_path)])
     svc = LearnerService(args, EventLog("learner", Lines()), StopSignal())
-    svc.trainer.updates = 3
+    svc.learner.updates = 3
     for seq, version in enumerate([3, 2, 1, 0]):
         svc.receive(_chunk(version, seq=seq))
     assert svc.counts["dropped_stale"] == 2 and [c.policy_version for c, _ in svc.pending] == [3, 2]
@@ -78,17 +78,22 @@ def actor():
 
 
 def test_actor_applies_only_newer_fitting_weights(actor):
-    spec = policy_spec("coords", (4,), 8, 4)
+    spec = policy_spec("coords", (4,), 8, 4, option_duration=3)
     model = build_model(spec)
     actor.inbox.put(b"garbage")
     assert not actor.apply_new_weights() and actor.counts["weights_rejected"] == 1
     actor.inbox.put(encode(to_weights(model, spec, 2)))
     assert actor.apply_new_weights() and actor.version == 2
+    assert actor.actor.tau == 3  # the gate's tau comes with the weights
     actor.inbox.put(encode(to_weights(model, spec, 1)))  # older: ignored
     assert not actor.apply_new_weights() and actor.version == 2
     wrong = policy_spec("onehot", (2, 8, 8), 8, 4)
     actor.inbox.put(encode(to_weights(build_model(wrong), wrong, 3)))
     assert not actor.apply_new_weights() and actor.counts["weights_rejected"] == 2 and actor.version == 2
+    untimed = policy_spec("coords", (4,), 8, 4)  # no tau: refused, with the reason
+    actor.inbox.put(encode(to_weights(build_model(untimed), untimed, 4)))
+    assert not actor.apply_new_weights() and actor.counts["weights_rejected"] == 3 and actor.version == 2
+    assert "option_duration" in actor.log._stream.lines[-1]
     assert actor.inbox.take() is None
 
 
@@ -101,12 +106,12 @@ def test_latest_wins_mailbox():
 
 
 def test_environment_variables_configure_the_processes(monkeypatch):
-    monkeypatch.setenv("EIGENHRL_NUM_ENVS", "12")
-    monkeypatch.setenv("EIGENHRL_EDGES", "0")
+    monkeypatch.setenv("EIGENHRL_ACTOR_NUM_ENVS", "12")
+    monkeypatch.setenv("EIGENHRL_ACTOR_EDGES", "0")
     args = actor_parser().parse_args([])
     assert args.num_envs == 12 and args.edges is False
     assert actor_parser().parse_args(["--num-envs", "3"]).num_envs == 3  # flags win
-    monkeypatch.setenv("EIGENHRL_MAX_LAG", "two")
+    monkeypatch.setenv("EIGENHRL_LEARNER_MAX_LAG", "two")
     with pytest.raises(SystemExit):
         learner_parser()
 
@@ -125,7 +130,7 @@ def test_learner_resumes_from_its_checkpoint_and_the_version_continues(tmp_path)
     again.resume()
     assert again.version == 1 and again.counts["trained"] == 2
     import torch
-    for a, b in zip(first.trainer.model.parameters(), again.trainer.model.parameters()):
+    for a, b in zip(first.learner.model.parameters(), again.learner.model.parameters()):
         assert torch.equal(a, b)
 
 

@@ -62,11 +62,11 @@ def service(tmp_path, *extra, flags=SMALL):
 
 
 def test_flags_come_from_the_config_and_the_environment(monkeypatch):
-    monkeypatch.setenv("EIGENHRL_K", "5")
-    monkeypatch.setenv("EIGENHRL_HIDDEN", "32 16")
+    monkeypatch.setenv("EIGENHRL_SPECTRAL_K", "5")
+    monkeypatch.setenv("EIGENHRL_SPECTRAL_HIDDEN", "32 16")
     args = build_parser().parse_args([])
     assert args.k == 5 and args.hidden == [32, 16] and args.threads == 1 and args.method == "thesis"
-    monkeypatch.setenv("EIGENHRL_METHOD", "annealing")
+    monkeypatch.setenv("EIGENHRL_SPECTRAL_METHOD", "annealing")
     with pytest.raises(SystemExit):
         build_parser()
 

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
+
+from protocol.flags import setting
 
 from .layout import LAYOUTS, Layout, make_layout
 
@@ -80,3 +82,31 @@ class RoomConfig:
 def _choice(name: str, value: object, allowed: tuple[str, ...]) -> None:
     if value not in allowed:
         raise ValueError(f"{name} must be one of {', '.join(allowed)}; got {value!r}")
+
+
+@dataclass(frozen=True)
+class WorldConfig:
+    """The world every process of a run shares: the actors step it, the learner evaluates in it, and the
+    spectral worker scores against its exact graph. Its flags (``--size``, ``--mode``, ``--obs``,
+    ``--layout``, ``--max-steps``) and their ``EIGENHRL_<FLAG>`` variables are the same in each process."""
+
+    size: int | None = setting(16, "grid side including the outer walls (even, >= 8; 13 for classic; "
+                                   "none: 16 for thesis, 13 for classic)")
+    mode: str = setting("stochastic", "stochastic: agent and goal drawn at every reset; deterministic: fixed",
+                        choices=MODES)
+    obs: str = setting("onehot", "observation: coords, onehot planes (agent, goal) or an rgb frame",
+                       choices=OBS_KINDS)
+    layout: str = setting("thesis", "thesis: the thesis' rooms of any even size; classic: Sutton et al.'s 13x13",
+                          choices=LAYOUTS)
+    max_steps: int | None = setting(None, "episode step limit (default: 10 x free cells)")
+
+    def __post_init__(self) -> None:
+        self.room_config()  # the room's own checks, with its messages
+
+    def room_config(self) -> RoomConfig:
+        return RoomConfig(**asdict(self))
+
+    @property
+    def env_options(self) -> dict:
+        """Keyword options of the single and batched envs."""
+        return asdict(self)

@@ -1,0 +1,153 @@
+"""The learner: one object that both the in-process trainer and the learner service drive.
+
+:class:`Learner` holds what learning needs and nothing about where the data
+comes from: the model, the value optimiser, the RNG, the counters and the
+learning curve. Its interface is small, after Acme's ``core.py``:
+
+- ``prepare(rollout)``: a rollout's advantages under the current values
+  (the service computes them as chunks arrive);
+- ``update(parts, on_policy=None)``: one TRPO/TRHPO update on prepared parts;
+  ``on_policy`` runs once the acting policy is final, before the values are
+  fitted (the service broadcasts the weights there);
+- ``after_update(stats)``: the run's bookkeeping, the same in both drivers:
+  the evaluation when one is due (every ``eval_every`` updates, and at the
+  end of the step budget), its row on the curve;
+- ``finished(target)``, ``checkpoint_due()``: when to stop and when to save;
+- ``evaluate()``, ``state_dict()``, ``load_state_dict()``.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import torch
+
+from actors.fourrooms import FourRoomsVectorEnv
+from protocol.models import build_model, policy_spec
+
+from .config import PREDATING, TrainConfig
+from .evaluate import evaluate
+from .stopping import Target
+from .trhpo import advantage_part, fit_values, join_parts, policy_update
+
+# per-update figures that each curve row carries beside its evaluation
+CURVE_STATS = ("mi", "h_o", "h_o_given_x", "usage_entropy", "value_loss", "kl_hier", "kl_hier_bound", "train_success")
+# settings a resumed run may change
+RESUMABLE = ("total_steps", "eval_every", "eval_greedy", "threads", "checkpoint_every")
+
+
+def spec_for(cfg: TrainConfig, obs_shape, size: int):
+    """The policy's ModelSpec for a run's settings."""
+    return policy_spec(cfg.obs, obs_shape, size, cfg.options, cfg.hidden, cfg.channels, cfg.encoder,
+                       cfg.option_duration)
+
+
+@dataclass
+class Timers:
+    acting: float = 0.0
+    updating: float = 0.0
+    evaluating: float = 0.0
+
+
+class Learner:
+    def __init__(self, cfg: TrainConfig):
+        self.cfg = cfg
+        torch.set_num_threads(cfg.threads)
+        torch.manual_seed(cfg.seed)
+        probe = FourRoomsVectorEnv(num_envs=1, **self.env_options)  # the shapes the model reads
+        self.obs_shape = tuple(probe.single_observation_space.shape)
+        self.model = build_model(spec_for(cfg, self.obs_shape, probe.room.size))
+        self.value_optimiser = torch.optim.Adam(self.model.values.parameters(), lr=cfg.value_lr)
+        self.generator = torch.Generator().manual_seed(cfg.seed)
+        self.updates, self.env_steps = 0, 0
+        self.curve: list[dict] = []
+        self.timers = Timers()
+
+    @property
+    def env_options(self) -> dict:
+        c = self.cfg
+        return {"size": c.size, "mode": c.mode, "obs": c.obs, "layout": c.layout, "max_steps": c.max_steps}
+
+    # learning ---------------------------------------------------------------------------
+    def prepare(self, rollout) -> dict:
+        """The rollout's advantages under the current values (trhpo.advantage_part)."""
+        return advantage_part(self.model, rollout, self.cfg)
+
+    def update(self, parts: list[dict], on_policy=None) -> dict:
+        """One update on prepared parts of the current policy's data; returns its figures."""
+        t0 = time.perf_counter()
+        batch = join_parts(parts)
+        stats = policy_update(self.model, batch, self.cfg)
+        self.updates += 1
+        if on_policy is not None:
+            on_policy()
+        stats["value_loss"] = fit_values(self.model, self.value_optimiser, batch, self.cfg, self.generator)
+        self.env_steps += int(batch.actions.numel())
+        stats["update_s"] = time.perf_counter() - t0
+        self.timers.updating += stats["update_s"]
+        return stats
+
+    # the run ------------------------------------------------------------------------------
+    def start(self) -> dict:
+        """The untrained policy's evaluation, as the curve's first row (update 0), unless resumed."""
+        if not self.curve:
+            self.curve.append({"update": 0, "env_steps": 0, **self.evaluate()})
+        return self.curve[-1]
+
+    @property
+    def budget_spent(self) -> bool:
+        """No room for another batch in the step budget."""
+        return self.env_steps + self.cfg.batch_steps > self.cfg.total_steps
+
+    def after_update(self, stats: dict) -> dict | None:
+        """Evaluate when due (every ``eval_every`` updates, and once the budget is spent); returns the
+        curve row it appended, or None."""
+        if self.updates % self.cfg.eval_every and not self.budget_spent:
+            return None
+        row = {"update": self.updates, "env_steps": self.env_steps, **self.evaluate(),
+               **{k: stats[k] for k in CURVE_STATS if k in stats}}
+        self.curve.append(row)
+        return row
+
+    def finished(self, target: Target, max_updates: int | None = None) -> bool:
+        """The target reached, the step budget spent, or ``max_updates`` done."""
+        return (target.reached(self.curve) or self.budget_spent
+                or (max_updates is not None and self.updates >= max_updates))
+
+    def checkpoint_due(self) -> bool:
+        return self.updates % self.cfg.checkpoint_every == 0
+
+    def evaluate(self) -> dict:
+        t0 = time.perf_counter()
+        seed = self.cfg.seed * 1_000_003 + self.updates
+        result = evaluate(self.model, self.env_options, self.cfg.eval_episodes, self.cfg.option_duration, seed=seed)
+        if self.cfg.eval_greedy:
+            greedy = evaluate(self.model, self.env_options, self.cfg.eval_episodes, self.cfg.option_duration,
+                              seed=seed, greedy=True)
+            result.update({f"greedy_{k}": v for k, v in greedy.items()})
+        self.timers.evaluating += time.perf_counter() - t0
+        return result
+
+    # checkpoint state ----------------------------------------------------------
+    def state_dict(self) -> dict:
+        return {"config": self.cfg.to_dict(), "model": self.model.state_dict(),
+                "value_optimiser": self.value_optimiser.state_dict(), "updates": self.updates,
+                "env_steps": self.env_steps, "curve": self.curve, "generator": self.generator.get_state(),
+                "torch_rng": torch.get_rng_state()}
+
+    def load_state_dict(self, state: dict) -> None:
+        """Restore a checkpoint made with the same settings (ValueError naming those that differ)."""
+        saved = {**PREDATING, **state["config"]}
+        saved["hidden"] = tuple(saved["hidden"])
+        mine = self.cfg.to_dict()
+        mine["hidden"] = tuple(mine["hidden"])
+        differ = {k for k in saved if k not in RESUMABLE and saved[k] != mine.get(k)}
+        if differ:
+            raise ValueError("checkpoint was made with other settings: "
+                             + ", ".join(f"{k}={saved[k]!r} (now {mine.get(k)!r})" for k in sorted(differ)))
+        self.model.load_state_dict(state["model"])
+        self.value_optimiser.load_state_dict(state["value_optimiser"])
+        self.updates, self.env_steps, self.curve = state["updates"], state["env_steps"], list(state["curve"])
+        self.generator.set_state(state["generator"])
+        torch.set_rng_state(state["torch_rng"])
