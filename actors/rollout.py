@@ -73,7 +73,7 @@ def sample_probs(rng: np.random.Generator, probs: np.ndarray) -> np.ndarray:
 
 
 class HierarchicalActor:
-    """Steps ``env`` with ``model`` (a protocol.models.HierarchicalPolicy)."""
+    """Steps ``env`` with ``model`` (a nets.policy.HierarchicalPolicy)."""
 
     def __init__(self, env: FourRoomsVectorEnv, model, option_duration: int, seed: int):
         if option_duration < 1:

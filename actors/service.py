@@ -29,12 +29,12 @@ import zlib
 
 import numpy as np
 
+from plumbing.responder import health_responder
+from plumbing.runtime import EventLog, StopSignal, add_process_arguments, incarnation, run_service
+from plumbing.telemetry import Telemetry
 from protocol import ProtocolError, StateEdges, Weights, decode, encode
 from protocol.keys import Keys
-from protocol.responder import health_responder
-from protocol.runtime import EventLog, StopSignal, incarnation, run_service
-from protocol.session import add_process_arguments, run_id_from, settings_from
-from protocol.telemetry import Telemetry
+from protocol.session import run_id_from, settings_from
 
 from .fourrooms import LAYOUTS, MODES, OBS_KINDS, FourRoomsVectorEnv
 
@@ -173,7 +173,8 @@ class ActorService:
         return True
 
     def _load(self, w: Weights) -> None:
-        from protocol.models import build_model, load_weights
+        from nets.policy import build_model
+        from protocol.models import load_weights
 
         p = w.model.params
         if p.get("obs") != self.args.obs or p.get("size") != self.env.room.size:

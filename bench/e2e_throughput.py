@@ -32,7 +32,7 @@ sys.path.insert(0, str(ROOT))
 from bench.report import target, write  # noqa: E402
 from learner.config import TrainConfig  # noqa: E402
 from learner.trainer import Trainer  # noqa: E402
-from tests.conftest import free_port  # noqa: E402
+from plumbing.runtime import free_port  # noqa: E402
 
 CONFIG = dict(size=16, mode="stochastic", obs="onehot", algo="trhpo", options=4, batch_steps=4096)
 

@@ -34,6 +34,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 from bench.report import RESULTS, target, write  # noqa: E402
 from learner.curves import plot_curves  # noqa: E402
+from learner.runs import option_usage, parsed, previous_run  # noqa: E402
 
 
 MIN_USAGE = 0.05  # an option "in use" keeps at least a fifth of its fair share 1/k (k=4)
@@ -67,51 +68,6 @@ def runs(args) -> dict[str, list[str]]:
     out["trpo-n36-s0"] = n36 + ["--algo", "trpo", "--seed", "0"]
     out["trhpo-n36-s0"] = n36 + ["--algo", "trhpo", "--seed", "0"]
     return out
-
-
-def parsed(flags: list[str]):
-    from learner.local import build_parser
-
-    return build_parser().parse_args([*flags, "--out", "unused"])
-
-
-def expected_config(flags: list[str]) -> dict:
-    """The config.json that ``python -m learner.local <flags>`` writes."""
-    return _config_of(parsed(flags))
-
-
-def _config_of(args) -> dict:
-    from learner.local import config_from
-
-    return json.loads(json.dumps(config_from(args).to_dict()))
-
-
-def _trained_alike(a: dict, b: dict) -> bool:
-    from learner.config import PREDATING, UNUSED_BY_TRPO
-
-    a, b = ({**PREDATING, **c} for c in (a, b))
-    if a.get("algo") == b.get("algo") == "trpo":
-        a, b = ({k: v for k, v in c.items() if k not in UNUSED_BY_TRPO} for c in (a, b))
-    return a == b
-
-
-def previous_run(out: Path, flags: list[str]) -> str | None:
-    """"finished" or "resumable" when ``out`` holds a run of exactly these flags, else None.
-
-    A run is finished when its budget is spent, or when it stopped at ``--target-success``."""
-    args = parsed(flags)
-    want, stop_at = _config_of(args), args.target_success
-    try:
-        same = _trained_alike(json.loads((out / "config.json").read_text()), want)
-        rows = json.loads((out / "curve.json").read_text()) if (out / "curve.json").exists() else []
-    except (OSError, ValueError):
-        return None
-    if not same:
-        return None
-    if rows and (rows[-1]["env_steps"] + want["batch_steps"] > want["total_steps"]
-                 or (stop_at is not None and rows[-1]["success_rate"] >= stop_at)):
-        return "finished"
-    return "resumable" if (out / "checkpoint.pt").exists() else None
 
 
 def run_one(name: str, flags: list[str], folder: Path, reuse: bool = False) -> list[dict]:
@@ -149,13 +105,6 @@ def untrained(flags: list[str]) -> dict:
 
     torch.set_num_threads(1)
     return Trainer(config_from(parsed(flags))).evaluate()
-
-
-def option_usage(out: Path, last: int = 10) -> list[float]:
-    """Each option's share of the steps over the run's last ``last`` updates (updates.jsonl)."""
-    rows = [json.loads(line) for line in (out / "updates.jsonl").read_text().splitlines()[-last:]]
-    k = sum(1 for key in rows[-1] if key.startswith("usage") and key[5:].isdigit())
-    return [sum(r[f"usage{o}"] for r in rows) / len(rows) for o in range(k)]
 
 
 def first_reaching(rows: list[dict], success: float, ratio: float | None) -> float:

@@ -34,7 +34,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from bench.report import RESULTS, target, write  # noqa: E402
-from protocol.runtime import read_events  # noqa: E402
+from plumbing.runtime import read_events  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 DEPLOY = ROOT / "deploy" / "process-compose.yaml"

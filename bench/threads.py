@@ -5,8 +5,9 @@ batches) runs a few updates at each setting in this one process; the busy
 neighbour is a spawned single-threaded process that burns CPU meanwhile, as
 another job on a shared laptop would. libgomp spin-waits at its barriers, so
 a 2-thread team that shares its cores with a busy thread can collapse; the
-table shows by how much, and the chosen default (``protocol.cores``) is the
-setting whose worst case is best.
+table shows by how much. The defaults follow the setting whose worst case is
+best: ``TrainConfig.threads`` for the in-process trainer, and
+``plumbing.runtime.fit_threads`` for a service's ``--threads 0``.
 
     python bench/threads.py [--updates 6]
 """

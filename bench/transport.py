@@ -30,10 +30,11 @@ import zenoh  # noqa: E402
 from actors.fourrooms import FourRoomsVectorEnv  # noqa: E402
 from actors.rollout import HierarchicalActor  # noqa: E402
 from bench.report import target, write  # noqa: E402
+from nets.policy import build_model  # noqa: E402
+from plumbing.runtime import free_port  # noqa: E402
 from protocol import decode, encode  # noqa: E402
-from protocol.models import build_model, load_weights, policy_spec, to_weights  # noqa: E402
+from protocol.models import load_weights, policy_spec, to_weights  # noqa: E402
 from protocol.session import ZenohSettings  # noqa: E402
-from tests.conftest import free_port  # noqa: E402
 
 QOS = {"congestion_control": zenoh.CongestionControl.BLOCK, "reliability": zenoh.Reliability.RELIABLE}
 
@@ -138,7 +139,7 @@ def main() -> None:
     p.add_argument("--rounds", type=int, default=3, help="alternating raw/ours chunk rounds; the median is reported")
     args = p.parse_args()
     port = free_port()
-    router = subprocess.Popen([sys.executable, "-m", "protocol.router", "--listen", f"tcp/127.0.0.1:{port}"],
+    router = subprocess.Popen([sys.executable, "-m", "plumbing.router", "--listen", f"tcp/127.0.0.1:{port}"],
                               stdout=subprocess.PIPE, text=True)
     try:
         router.stdout.readline()

@@ -14,7 +14,7 @@ import sys
 import time
 from pathlib import Path
 
-from protocol.runtime import EventLog, StopSignal, read_events
+from plumbing.runtime import EventLog, StopSignal, read_events
 
 from .compose import ComposeError, load
 from .runner import Runner

@@ -24,11 +24,11 @@ environment:
 processes:
   router:
     description: embedded Zenoh router (loopback by default)
-    command: python -m protocol.router
+    command: python -m plumbing.router
     log_location: runs/${EIGENHRL_RUN_ID}/logs/router.log
     readiness_probe:
       exec:
-        command: python -m protocol.probe router --timeout 1 --wait 30
+        command: python -m plumbing.probe router --timeout 1 --wait 30
       initial_delay_seconds: 1
       period_seconds: 10
       timeout_seconds: 40
@@ -56,7 +56,7 @@ processes:
         condition: process_healthy
     readiness_probe:
       exec:
-        command: python -m protocol.probe learner --timeout 1 --wait 30
+        command: python -m plumbing.probe learner --timeout 1 --wait 30
       initial_delay_seconds: 2
       period_seconds: 10
       timeout_seconds: 40
@@ -100,7 +100,7 @@ processes:
         condition: process_healthy
     readiness_probe:
       exec:
-        command: python -m protocol.probe spectral --timeout 1 --wait 30
+        command: python -m plumbing.probe spectral --timeout 1 --wait 30
       initial_delay_seconds: 2
       period_seconds: 10
       timeout_seconds: 40

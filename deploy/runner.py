@@ -23,7 +23,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from protocol.runtime import EventLog, StopSignal, format_duration
+from plumbing.runtime import EventLog, StopSignal, format_duration
 
 from .compose import Process, Project
 

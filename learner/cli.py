@@ -50,7 +50,7 @@ def add_train_arguments(p: argparse.ArgumentParser, *, threads_help: str | None 
     alg.add_argument("--hidden", type=int, nargs="+", default=list(d.hidden))
     alg.add_argument("--encoder", choices=("mlp", "cnn", "keypoints"), default=d.encoder,
                      help="observation encoder (default: mlp for coords, keypoints for onehot and rgb); keypoints "
-                          "gives the MLP the positions of learned detectors (protocol/keypoints.py); mlp on onehot "
+                          "gives the MLP the positions of learned detectors (nets/keypoints.py); mlp on onehot "
                           "flattens the planes; cnn on onehot reads them as a 2-channel image")
     run = p.add_argument_group("training run")
     run.add_argument("--num-envs", type=int, default=d.num_envs)

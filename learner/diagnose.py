@@ -26,9 +26,9 @@ import torch
 from actors.fourrooms import make_layout
 from actors.fourrooms.graph import ACTION_DELTAS, distances
 from actors.fourrooms.observe import Observer, observation_space
-from protocol.models import build_model
+from nets.policy import build_model
+from plumbing import checkpoint
 
-from . import checkpoint
 from .config import TrainConfig
 from .trainer import spec_for
 

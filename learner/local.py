@@ -16,9 +16,9 @@ import sys
 import time
 from pathlib import Path
 
-from protocol.runtime import format_duration
+from plumbing import checkpoint
+from plumbing.runtime import format_duration
 
-from . import checkpoint
 from .cli import add_train_arguments, config_from, target_from
 from .config import TrainConfig
 from .curves import plot_curves, write_curve

@@ -25,12 +25,12 @@ from pathlib import Path
 
 import numpy as np
 
+from plumbing.responder import LatestFrame, Responder, close_service, enqueue_payloads, health_responder
+from plumbing.runtime import EventLog, StopSignal, add_process_arguments, fit_threads, incarnation, run_service
+from plumbing.telemetry import Telemetry
 from protocol import ProtocolError, TrajectoryChunk, decode, encode
 from protocol.keys import Keys
-from protocol.responder import LatestFrame, Responder, close_service, enqueue_payloads, health_responder
-from protocol.runtime import EventLog, StopSignal, fit_threads, incarnation, run_service
-from protocol.session import add_process_arguments, run_id_from, settings_from
-from protocol.telemetry import Telemetry
+from protocol.session import run_id_from, settings_from
 
 from .cli import add_train_arguments, config_from, target_from
 from .stopping import report
@@ -120,7 +120,7 @@ class LearnerService:
         self.log("weights", version=self.version, bytes=len(frame))
 
     def resume(self) -> None:
-        from . import checkpoint
+        from plumbing import checkpoint
 
         if self.ckpt.exists():
             state = checkpoint.load(self.ckpt)
@@ -129,7 +129,7 @@ class LearnerService:
             self.log("resumed", path=str(self.ckpt), version=self.version)
 
     def save(self) -> None:
-        from . import checkpoint
+        from plumbing import checkpoint
 
         checkpoint.save(self.ckpt, {"trainer": self.trainer.state_dict(), "counts": dict(self.counts)})
 

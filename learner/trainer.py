@@ -13,7 +13,8 @@ import torch
 
 from actors.fourrooms import FourRoomsVectorEnv
 from actors.rollout import HierarchicalActor
-from protocol.models import build_model, policy_spec
+from nets.policy import build_model
+from protocol.models import policy_spec
 
 from .config import PREDATING, TrainConfig
 from .evaluate import evaluate

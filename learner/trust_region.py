@@ -29,7 +29,7 @@ from typing import Callable, Sequence
 
 import torch
 
-from protocol.linalg import conjugate_gradient
+from nets.linalg import conjugate_gradient
 
 
 @dataclass

@@ -1,46 +1,34 @@
-"""The networks whose weights travel on the wire, built from a ModelSpec.
+"""The models whose weights travel on the wire: their specs, and weights to and from a module.
 
-Importing this module imports torch; ``import protocol`` alone does not.
+A :class:`~protocol.messages.ModelSpec` says which network to build (``arch``)
+and with what shape, so a receiver can build the sender's network before it
+loads the weights; the networks themselves are in :mod:`nets` (``nets.policy``
+builds ``hierarchical`` specs, ``nets.spectral`` builds ``spectral`` ones).
+Importing this module does not import torch.
 
-``hierarchical`` is the policy of TRHPO (and, with one option, of TRPO):
-
-- a gate π_g(o | s): one network with k logits;
-- k option policies π(a | s, o): k networks of the same shape, held as one
-  *ensemble* whose parameters have a leading member axis, so all options run
-  in one batched call and a trust-region step can update exactly one member;
-- values: one network with k + 1 outputs, V_g(s) then V(s, o) for each o.
-
-``spectral`` is the spectral worker's eigenfunction network (its class lives
-in ``spectral_worker.network``) together with its Cholesky output layer, whose
-factor is part of the published state: Y = [1, F_θ(x)] C⁻ᵀ.
+``hierarchical`` is the policy of TRHPO (and, with one option, of TRPO): a
+gate over k options, k option policies and the values. ``spectral`` is the
+spectral worker's eigenfunction network together with its Cholesky output
+layer, whose factor is part of the published state: Y = [1, F_θ(x)] C⁻ᵀ.
 
 Encoders (the spec's ``encoder``): an MLP over ``coords`` (scaled to [0, 1])
-or flattened ``onehot`` planes, a small CNN over ``rgb`` frames (grouped
-convolutions, one group per member), or the same CNN over the two ``onehot``
-planes (agent, goal) as a 2-channel image, or ``keypoints`` over either
-(protocol/keypoints.py: learned detectors whose positions, as coordinates,
-are the MLP's input; one encoder per member). Hidden layers use tanh, as
-TRPO's reference networks do.
+or flattened ``onehot`` planes, a small CNN over ``rgb`` frames or the two
+``onehot`` planes, or ``keypoints`` over either (nets/keypoints.py: learned
+detectors whose positions, as coordinates, are the MLP's input).
 """
 
 from __future__ import annotations
 
-import math
+from typing import TYPE_CHECKING
 
 import numpy as np
-import torch
-from torch import nn
 
-from .keypoints import KEYPOINTS, AxisSoftArgmax, profiles
 from .messages import ModelSpec, Weights
 
+if TYPE_CHECKING:
+    from torch import nn
+
 NUM_ACTIONS = 4
-# The keypoints encoders' standardisation rate (protocol/keypoints.py), per update. TRHPO on n=16
-# rgb, seed 0, γ=0.95: without it success 0.83 at best (287k steps) and 0.58 at 3M; with it
-# 1.00 and steps/optimal 1.7 at 696k.
-KEYPOINT_RATE = 0.05
-
-
 ENCODERS = ("mlp", "cnn", "keypoints")
 
 
@@ -84,178 +72,6 @@ def spectral_spec(obs: str, obs_shape, size: int, k: int, hidden=(256, 256, 256)
         "encoder": str(encoder)})
 
 
-def build_spectral(spec: ModelSpec) -> nn.ModuleDict:
-    """``net`` (SpectralNetwork) and ``chol`` (CholeskyLayer): the modules whose state a spectral Weights carries."""
-    if spec.arch != "spectral":
-        raise ValueError(f"model arch {spec.arch!r} is not 'spectral'")
-    p = spec.params
-    missing = {"obs", "obs_shape", "size", "k", "hidden", "channels"} - p.keys()
-    if missing:
-        raise ValueError(f"spectral model spec is missing {', '.join(sorted(missing))}")
-    # imported here: the network belongs to the spectral worker, and this module must not need it for policies
-    from spectral_worker.network import CholeskyLayer, SpectralNetwork
-
-    # specs from before the keypoints encoder carry no "encoder": theirs was flatten
-    net = SpectralNetwork(p["obs"], p["obs_shape"], int(p["size"]), int(p["k"]), list(p["hidden"]), int(p["channels"]),
-                          encoder=str(p.get("encoder", "flatten")))
-    return nn.ModuleDict({"net": net, "chol": CholeskyLayer(int(p["k"]))})
-
-
-class EnsembleLinear(nn.Module):
-    """m independent linear layers: (B, m, in) → (B, m, out)."""
-
-    def __init__(self, members: int, d_in: int, d_out: int, gain: float = 1.0):
-        super().__init__()
-        w = torch.empty(members, d_in, d_out)
-        for i in range(members):
-            nn.init.orthogonal_(w[i].T, gain=gain)
-        self.weight = nn.Parameter(w)
-        self.bias = nn.Parameter(torch.zeros(members, d_out))
-
-    def forward(self, x: torch.Tensor, member: int | None = None) -> torch.Tensor:
-        """x: (B, m, in), or (B, in) shared by all members, or (B, in) for ``member``."""
-        if member is not None:
-            return x @ self.weight[member] + self.bias[member]
-        m, d_in, d_out = self.weight.shape
-        if x.dim() == 2:  # one input for every member: a single matrix product
-            w = self.weight.permute(1, 0, 2).reshape(d_in, m * d_out)
-            return (x @ w).view(-1, m, d_out) + self.bias
-        return torch.bmm(x.transpose(0, 1), self.weight).transpose(0, 1) + self.bias
-
-
-class EnsembleNet(nn.Module):
-    """m networks of one shape over the same observations.
-
-    ``forward(x)`` gives (B, m, out); ``forward(x, member=j)`` runs member j
-    alone, (B, out). ``member_slices(j)`` names member j's parameters.
-    """
-
-    def __init__(self, spec: dict, members: int, d_out: int, out_gain: float):
-        super().__init__()
-        self.members = members
-        encoder = spec.get("encoder", legacy_encoder(spec["obs"]))
-        self.conv = encoder == "cnn"
-        hidden = list(spec["hidden"])
-        planes = 3 if spec["obs"] == "rgb" else 2  # rgb channels, or onehot's agent and goal planes
-        self.keypoints = None
-        if encoder == "keypoints":
-            n = spec["size"]
-            self.keypoints = nn.ModuleList(AxisSoftArgmax(KEYPOINTS, n, n, planes, rate=KEYPOINT_RATE)
-                                           for _ in range(members))
-            d_in = 2 * KEYPOINTS
-        elif self.conv:
-            c, n = spec["channels"], spec["size"]
-            self.conv1 = nn.Conv2d(planes * members, c * members, 3, padding=1, groups=members)
-            self.conv2 = nn.Conv2d(c * members, c * members, 3, stride=2, padding=1, groups=members)
-            d_in = c * math.ceil(n / 2) ** 2
-        else:
-            d_in = int(np.prod(spec["obs_shape"]))
-        dims = [d_in, *hidden]
-        self.hidden = nn.ModuleList(EnsembleLinear(members, a, b, gain=math.sqrt(2)) for a, b in zip(dims, dims[1:]))
-        self.out = EnsembleLinear(members, dims[-1], d_out, gain=out_gain)
-
-    def calibrate(self, x: torch.Tensor) -> None:
-        """The keypoints encoders' centre (from the first batch) and running statistics; a no-op for other encoders."""
-        for enc in self.keypoints or ():
-            enc.calibrate(x)
-
-    def _features(self, x: torch.Tensor, member: int | None) -> torch.Tensor:
-        b = x.shape[0]
-        if self.keypoints is not None:
-            if member is not None:
-                return self.keypoints[member](x)
-            return torch.stack([enc(x) for enc in self.keypoints], dim=1)
-        if not self.conv:
-            return x.reshape(b, -1)
-        m = self.members
-        if member is None:
-            h = torch.relu(self.conv1(x.repeat(1, m, 1, 1)))
-            h = torch.relu(self.conv2(h))
-            return h.reshape(b, m, -1)
-        c = self.conv1.out_channels // m
-        sl = slice(member * c, (member + 1) * c)
-        h = torch.relu(nn.functional.conv2d(x, self.conv1.weight[sl], self.conv1.bias[sl], padding=1))
-        h = torch.relu(nn.functional.conv2d(h, self.conv2.weight[sl], self.conv2.bias[sl], stride=2, padding=1))
-        return h.reshape(b, -1)
-
-    def forward(self, x: torch.Tensor, member: int | None = None) -> torch.Tensor:
-        h = self._features(x, member)
-        for layer in self.hidden:
-            h = torch.tanh(layer(h, member))
-        return self.out(h, member)
-
-    def member_parameters(self, member: int) -> list[tuple[nn.Parameter, int | slice]]:
-        """(parameter, index) pairs such that ``parameter[index]`` is member ``member``'s part."""
-        out: list[tuple[nn.Parameter, int | slice]] = []
-        if self.keypoints is not None:
-            out += [(p, slice(None)) for p in self.keypoints[member].parameters()]
-        if self.conv:
-            for conv in (self.conv1, self.conv2):
-                c = conv.out_channels // self.members
-                sl = slice(member * c, (member + 1) * c)
-                out += [(conv.weight, sl), (conv.bias, sl)]
-        for layer in [*self.hidden, self.out]:
-            out += [(layer.weight, member), (layer.bias, member)]
-        return out
-
-
-class HierarchicalPolicy(nn.Module):
-    """Gate, k options and values over one kind of observation (see module doc)."""
-
-    def __init__(self, spec: ModelSpec):
-        super().__init__()
-        if spec.arch != "hierarchical":
-            raise ValueError(f"model arch {spec.arch!r} is not 'hierarchical'")
-        p = spec.params
-        missing = {"obs", "obs_shape", "size", "options", "actions", "hidden", "channels"} - p.keys()
-        if missing:
-            raise ValueError(f"model spec is missing {', '.join(sorted(missing))}")
-        if p["obs"] not in ("coords", "onehot", "rgb"):
-            raise ValueError(f"model spec obs {p['obs']!r} must be coords, onehot or rgb")
-        self.encoder = p.get("encoder", legacy_encoder(p["obs"]))
-        check_encoder(p["obs"], self.encoder)
-        self.spec = spec
-        self.k, self.obs_kind, self.size = int(p["options"]), p["obs"], int(p["size"])
-        self.gate = EnsembleNet(p, 1, self.k, out_gain=0.01)
-        self.options = EnsembleNet(p, self.k, int(p["actions"]), out_gain=0.01)
-        self.values = EnsembleNet(p, 1, self.k + 1, out_gain=1.0)
-
-    def preprocess(self, obs) -> torch.Tensor:
-        """Raw observations (B, *obs_shape) as the float input of the networks."""
-        x = torch.as_tensor(np.asarray(obs))
-        if self.obs_kind == "coords":
-            return x.float() / (self.size - 1)
-        if self.encoder == "keypoints":  # row and column profiles of the planes or the frame (protocol/keypoints.py)
-            return profiles(x.permute(0, 2, 3, 1).float() if self.obs_kind == "onehot" else x.float() / 255.0)
-        if self.obs_kind == "onehot":  # (B, 2, n, n) planes: the MLP flattens them, the CNN reads them as images
-            return x.float()
-        return x.permute(0, 3, 1, 2).float() / 255.0
-
-    def calibrate(self, x: torch.Tensor) -> None:
-        """Data-dependent initialisation from a preprocessed batch: the keypoints encoders' statistics."""
-        for net in (self.gate, self.options, self.values):
-            net.calibrate(x)
-
-    def gate_logp(self, x: torch.Tensor) -> torch.Tensor:
-        """(B, k) log π_g(o | s)."""
-        return torch.log_softmax(self.gate(x)[:, 0], dim=-1)
-
-    def option_logp(self, x: torch.Tensor, option: int | None = None) -> torch.Tensor:
-        """(B, k, A) log π(a | s, o) for all options, or (B, A) for one."""
-        return torch.log_softmax(self.options(x, option), dim=-1)
-
-    def value(self, x: torch.Tensor) -> torch.Tensor:
-        """(B, k + 1): V_g(s), then V(s, o) for o = 0..k-1."""
-        return self.values(x)[:, 0]
-
-    def policy_parameters(self) -> list[nn.Parameter]:
-        return [*self.gate.parameters(), *self.options.parameters()]
-
-
-def build_model(spec: ModelSpec) -> HierarchicalPolicy:
-    return HierarchicalPolicy(spec)
-
-
 def to_weights(model: nn.Module, spec: ModelSpec, version: int) -> Weights:
     """The model's parameters as a Weights message (float32 arrays)."""
     tensors = {name.replace("/", "."): t.detach().cpu().numpy().astype(np.float32, copy=True)
@@ -265,6 +81,8 @@ def to_weights(model: nn.Module, spec: ModelSpec, version: int) -> Weights:
 
 def load_weights(model: nn.Module, weights: Weights) -> None:
     """Load a Weights message, refusing tensors that do not fit the model."""
+    import torch  # here: the specs above need no torch, and only loading needs it
+
     state = model.state_dict()
     if set(weights.tensors) != set(state):
         missing, extra = set(state) - set(weights.tensors), set(weights.tensors) - set(state)

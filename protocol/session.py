@@ -21,7 +21,6 @@ import ipaddress
 import json
 import os
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Mapping
 
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
@@ -151,15 +150,3 @@ def settings_from(args: argparse.Namespace | None = None, env: Mapping[str, str]
 def run_id_from(args: argparse.Namespace | None = None, env: Mapping[str, str] | None = None) -> str:
     env = os.environ if env is None else env
     return getattr(args, "run_id", None) or env.get("EIGENHRL_RUN_ID") or "default"
-
-
-def add_process_arguments(parser: argparse.ArgumentParser, *, default_mode: str = "client") -> None:
-    """What every eigenhrl process takes beside its own flags: telemetry sink, run folder,
-    Zenoh session; then every flag defaults to its EIGENHRL_<FLAG> environment variable."""
-    from .runtime import env_defaults
-
-    g = parser.add_argument_group("run")
-    g.add_argument("--rerun", default="save", help="telemetry: save (runs/<run-id>/<process>.rrd) | off | connect=<url>")
-    g.add_argument("--run-dir", type=Path, default=None, help="default runs/<run-id>")
-    add_session_arguments(parser, default_mode=default_mode)
-    env_defaults(parser)

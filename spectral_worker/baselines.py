@@ -23,7 +23,7 @@ from dataclasses import dataclass
 
 import torch
 
-from .network import sequential_quotient
+from nets.spectral import sequential_quotient
 
 
 @dataclass

@@ -20,7 +20,7 @@ module provides the pieces:
   (exact, learned) per room, each row on one symmetric colour scale set by
   the exact vector; walls grey.
 - :func:`log_heatmaps`: the same heatmaps, rendered to RGB with the same
-  colour map, logged as ``rr.Image`` to a ``protocol.telemetry.Telemetry``
+  colour map, logged as ``rr.Image`` to a ``plumbing.telemetry.Telemetry``
   under ``<telemetry entity>/<entity>/<room>/v<j>/{exact,learned}``.
 
 CLI (trains on the exact sampler of the deterministic room and of its
@@ -228,7 +228,7 @@ def main(argv=None) -> int:
     size = args.size if args.layout == "thesis" else None
     telemetry = None
     if args.rerun != "off":
-        from protocol.telemetry import Telemetry
+        from plumbing.telemetry import Telemetry
 
         telemetry = Telemetry(f"heatmaps-{args.layout}{args.size}-{args.seed}", "heatmaps", "spectral",
                               sink=args.rerun, run_dir=out)

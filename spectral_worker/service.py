@@ -26,7 +26,7 @@ per_vector [1, 0, 0, 0, 0, 0, 0, 0], having learned only the constant.
 Checkpoints are atomic, under ``<run-dir>/spectral/``; a restart resumes the
 trainer from there (the graph store refills from the stream). It announces
 itself with a liveliness token, answers ``health/spectral`` (``python -m
-protocol.probe spectral``), logs to Rerun under ``spectral`` and stops
+plumbing.probe spectral``), logs to Rerun under ``spectral`` and stops
 cleanly on SIGTERM/SIGINT with a final ``stopped`` event.
 
 With ``--settle-score S``, a worker whose last exact evaluation scored at
@@ -49,11 +49,11 @@ from pathlib import Path
 
 import numpy as np
 
+from plumbing.responder import LatestFrame, Responder, close_service, enqueue_payloads, health_responder
+from plumbing.runtime import EventLog, StopSignal, add_process_arguments, incarnation, run_service
 from protocol import ProtocolError, StateEdges, decode, encode
 from protocol.keys import Keys
-from protocol.responder import LatestFrame, Responder, close_service, enqueue_payloads, health_responder
-from protocol.runtime import EventLog, StopSignal, incarnation, run_service
-from protocol.session import add_process_arguments, run_id_from, settings_from
+from protocol.session import run_id_from, settings_from
 
 NAME = "spectral"
 _TYPES = {"int": int, "float": float, "str": str}
@@ -203,7 +203,7 @@ class SpectralService:
     def open(self) -> None:
         import zenoh
 
-        from protocol.telemetry import Telemetry
+        from plumbing.telemetry import Telemetry
 
         keys = self.keys
         self.inbox: queue.Queue = queue.Queue(maxsize=self.args.queue_size)
@@ -299,14 +299,14 @@ class SpectralService:
         return ev
 
     def save(self) -> None:
-        from learner import checkpoint
+        from plumbing import checkpoint
 
         # the trainer whole: each method keeps its own optimiser state (Adam moments, duals, step sizes)
         checkpoint.save(self.ckpt, {"spec": self.spec.params, "trainer": self.trainer, "counts": dict(self.counts),
                                     "by_actor": dict(self.by_actor), "evals": self.evals})
 
     def resume(self) -> None:
-        from learner import checkpoint
+        from plumbing import checkpoint
 
         if not self.ckpt.exists():
             return

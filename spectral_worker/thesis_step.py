@@ -54,7 +54,7 @@ from typing import Callable
 
 import torch
 
-from protocol.linalg import conjugate_gradient
+from nets.linalg import conjugate_gradient
 
 
 @dataclass

@@ -15,11 +15,10 @@ import torch
 
 from actors.fourrooms import Layout, adjacency
 from actors.fourrooms.observe import Observer
+from nets.spectral import RGB_ENCODERS, CholeskyLayer, SpectralNetwork, sequential_quotient
 
 from .baselines import AdamStep, AlloStep, Batch, SpectralNetStep, edge_form
-from .network import RGB_ENCODERS, CholeskyLayer, SpectralNetwork, sequential_quotient
 from .thesis_step import ThesisStep, ThesisStepConfig
-
 
 METHODS = ("thesis", "spectralnet", "allo", "adam")
 
@@ -36,7 +35,7 @@ class SpectralConfig:
     # 3×128 scored 0.998 at 1500 iterations where 2×128 stopped at 0.989; at iteration 900,
     # 3×128 had 0.998 and 2×256 0.990
     hidden: tuple[int, ...] = (128, 128, 128)
-    # rgb and onehot (network.py): keypoints reads positions (rgb: colour detectors → soft-argmax;
+    # rgb and onehot (nets/spectral.py): keypoints reads positions (rgb: colour detectors → soft-argmax;
     # onehot: each plane's centre), flatten the raw input. Measured figures: README, "The spectral worker".
     encoder: str = "keypoints"
     seed: int = 0

@@ -1,17 +1,12 @@
-import socket
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
 
+from plumbing.runtime import free_port
+
 ROOT = Path(__file__).resolve().parents[1]
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def run_python(*args: str, timeout: float = 60, env=None) -> subprocess.CompletedProcess:

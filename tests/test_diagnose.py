@@ -5,10 +5,10 @@ import pytest
 
 from actors.fourrooms import make_layout
 from actors.fourrooms.graph import distances
-from learner import checkpoint
 from learner.config import TrainConfig
 from learner.diagnose import ACTIONS, diagnose, main, optimal_actions
 from learner.trainer import Trainer
+from plumbing import checkpoint
 
 
 def test_optimal_actions_are_exactly_those_that_shorten_the_path():

@@ -86,7 +86,7 @@ def test_render_rgb_greys_walls():
 
 
 def test_rerun_logging_writes_rrd(tmp_path):
-    from protocol.telemetry import Telemetry
+    from plumbing.telemetry import Telemetry
 
     room = make_layout("thesis", 16)
     spec = exact_spectrum(room)
@@ -103,7 +103,7 @@ def test_rerun_logging_writes_rrd(tmp_path):
 
 
 def test_log_heatmaps_with_telemetry_off_is_a_no_op():
-    from protocol.telemetry import Telemetry
+    from plumbing.telemetry import Telemetry
 
     room = make_layout("thesis", 16)
     spec = exact_spectrum(room)

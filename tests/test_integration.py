@@ -11,8 +11,9 @@ from pathlib import Path
 import pytest
 import yaml
 
-from protocol.telemetry import read_scalars
-from tests.conftest import ROOT, free_port
+from plumbing.runtime import free_port
+from plumbing.telemetry import read_scalars
+from tests.conftest import ROOT
 
 pytestmark = pytest.mark.timeout(420)
 

@@ -9,7 +9,7 @@ from deploy.runner import summarise
 from learner.local import build_parser as local_parser
 from learner.service import LearnerService
 from learner.service import build_parser as service_parser
-from protocol.runtime import EventLog, StopSignal, fit_threads
+from plumbing.runtime import EventLog, StopSignal, fit_threads
 from tests.factories import Lines
 from tests.test_services import SMALL, _chunk
 

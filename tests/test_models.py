@@ -2,9 +2,10 @@ import numpy as np
 import pytest
 import torch
 
-from protocol import decode, encode
-from protocol.models import build_model, load_weights, policy_spec, to_weights
 from learner.trust_region import assign, flat, slices_of
+from nets.policy import build_model
+from protocol import decode, encode
+from protocol.models import load_weights, policy_spec, to_weights
 
 SHAPES = {"coords": (4,), "onehot": (2, 16, 16), "rgb": (16, 16, 3)}
 # (obs, encoder): every pairing a spec may name; None is the obs' default

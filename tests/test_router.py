@@ -17,7 +17,7 @@ pytestmark = pytest.mark.timeout(90)
 
 @pytest.fixture
 def router(port):
-    proc = Proc("-m", "protocol.router", "--listen", f"tcp/127.0.0.1:{port}", "--run-id", "test", "--rerun", "off",
+    proc = Proc("-m", "plumbing.router", "--listen", f"tcp/127.0.0.1:{port}", "--run-id", "test", "--rerun", "off",
                 "--metrics-every", "0.2")
     try:
         ready = proc.wait_event("ready", timeout=30)
@@ -73,13 +73,13 @@ def test_chunk_round_trip_through_the_router_and_clean_shutdown(router):
 
 def test_router_refuses_a_non_loopback_listen_endpoint():
     from tests.conftest import run_python
-    out = run_python("-m", "protocol.router", "--listen", "tcp/0.0.0.0:7447", timeout=30)
+    out = run_python("-m", "plumbing.router", "--listen", "tcp/0.0.0.0:7447", timeout=30)
     assert out.returncode == 2 and "not on loopback" in out.stderr
 
 
 def test_router_reports_a_taken_port(router):
     _, port = router
-    other = Proc("-m", "protocol.router", "--listen", f"tcp/127.0.0.1:{port}", "--run-id", "test", "--rerun", "off")
+    other = Proc("-m", "plumbing.router", "--listen", f"tcp/127.0.0.1:{port}", "--run-id", "test", "--rerun", "off")
     try:
         record = other.wait_event("error", timeout=30)
         assert other.popen.wait(10) == 1 and record["error"]
@@ -89,7 +89,7 @@ def test_router_reports_a_taken_port(router):
 
 def test_probe_waits_for_a_router_that_starts_later(port):
     """--wait: the probe keeps asking until the router answers, and gives up with exit 2 when none does."""
-    args = ["-m", "protocol.probe", "router", "--connect", f"tcp/127.0.0.1:{port}", "--run-id", "test",
+    args = ["-m", "plumbing.probe", "router", "--connect", f"tcp/127.0.0.1:{port}", "--run-id", "test",
             "--timeout", "1"]
     from tests.conftest import run_python
 
@@ -97,7 +97,7 @@ def test_probe_waits_for_a_router_that_starts_later(port):
     assert none.returncode == 2 and "probe:" in none.stderr
     probe = Proc(*args, "--wait", "40")
     time.sleep(1.0)  # the probe is retrying now
-    router = Proc("-m", "protocol.router", "--listen", f"tcp/127.0.0.1:{port}", "--run-id", "test", "--rerun", "off")
+    router = Proc("-m", "plumbing.router", "--listen", f"tcp/127.0.0.1:{port}", "--run-id", "test", "--rerun", "off")
     try:
         assert probe.popen.wait(timeout=60) == 0
     finally:

@@ -2,7 +2,6 @@
 
 import numpy as np
 import pytest
-
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
@@ -12,9 +11,10 @@ from actors.service import ActorService, Latest
 from actors.service import build_parser as actor_parser
 from learner.service import LearnerService
 from learner.service import build_parser as learner_parser
+from nets.policy import build_model
+from plumbing.runtime import EventLog, StopSignal
 from protocol import StateEdges, decode, encode
-from protocol.models import build_model, policy_spec, to_weights
-from protocol.runtime import EventLog, StopSignal
+from protocol.models import policy_spec, to_weights
 from tests.factories import Lines
 
 SMALL = ["--size", "8", "--mode", "deterministic", "--obs", "coords", "--rerun", "off"]

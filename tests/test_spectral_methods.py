@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 import torch
 
+from nets.spectral import sequential_quotient
 from spectral_worker.baselines import Batch
-from spectral_worker.network import sequential_quotient
 from spectral_worker.thesis_step import ThesisStep, ThesisStepConfig, grassmann_distance, independence
 from spectral_worker.train import SpectralConfig, SpectralTrainer
 from tests.factories import FullPath

@@ -2,9 +2,8 @@ import numpy as np
 import pytest
 import torch
 
-from protocol.keypoints import KEYPOINTS, AxisSoftArgmax, profiles
-from spectral_worker.network import (CholeskyLayer, SpectralNetwork, eigenoption_reward,
-                                     safe_cholesky, sequential_quotient)
+from nets.keypoints import KEYPOINTS, AxisSoftArgmax, profiles
+from nets.spectral import CholeskyLayer, SpectralNetwork, eigenoption_reward, safe_cholesky, sequential_quotient
 from spectral_worker.train import SpectralConfig, SpectralTrainer
 from tests.factories import FullPath
 
@@ -102,7 +101,8 @@ def test_keypoints_encoder_tells_neighbouring_agent_cells_apart():
 
 
 def test_spectral_spec_names_its_encoder_and_old_specs_build_flatten():
-    from protocol.models import build_spectral, spectral_spec
+    from nets.spectral import build_spectral
+    from protocol.models import spectral_spec
 
     spec = spectral_spec("rgb", (8, 8, 3), 8, 3, hidden=(16,), encoder="keypoints")
     assert any(isinstance(m, AxisSoftArgmax) for m in build_spectral(spec)["net"].modules())
@@ -111,7 +111,8 @@ def test_spectral_spec_names_its_encoder_and_old_specs_build_flatten():
 
 
 def test_keypoints_centre_is_set_once_and_travels_with_the_weights():
-    from protocol.models import build_spectral, load_weights, spectral_spec, to_weights
+    from nets.spectral import build_spectral
+    from protocol.models import load_weights, spectral_spec, to_weights
 
     spec = spectral_spec("rgb", (6, 6, 3), 6, 3, hidden=(8,), encoder="keypoints")
     model = build_spectral(spec)
@@ -146,7 +147,7 @@ def test_running_standardisation_of_the_positions():
 
 def test_onehot_planes_are_read_as_the_agents_cell():
     """keypoints on onehot planes gives the MLP the lit cell's (row, col), as coords would; flatten the raw plane."""
-    from spectral_worker.network import PlanePositions
+    from nets.spectral import PlanePositions
 
     n = 8
     planes = torch.zeros(3, 1, n, n)

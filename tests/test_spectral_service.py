@@ -10,12 +10,13 @@ import torch
 import zenoh
 
 from actors.fourrooms import FourRoomsVectorEnv, RoomConfig, make_layout
+from nets.spectral import build_spectral
+from plumbing.runtime import EventLog, StopSignal
+from plumbing.telemetry import Telemetry
 from protocol import StateEdges, Weights, decode, encode
 from protocol.keys import Keys
-from protocol.models import build_spectral, load_weights, to_weights
-from protocol.runtime import EventLog, StopSignal
+from protocol.models import load_weights, to_weights
 from protocol.session import ZenohSettings
-from protocol.telemetry import Telemetry
 from spectral_worker.exact_eval import ExactEvaluation
 from spectral_worker.service import SpectralService, build_parser, main
 from spectral_worker.spectrum import exact_spectrum, score
@@ -271,7 +272,7 @@ class Feeder:
 
 def test_worker_learns_from_the_stream_publishes_and_stops_cleanly(tmp_path, port):
     run_id, ep = "sptest", f"tcp/127.0.0.1:{port}"
-    router = Proc("-m", "protocol.router", "--listen", ep, "--run-id", run_id, "--rerun", "off")
+    router = Proc("-m", "plumbing.router", "--listen", ep, "--run-id", run_id, "--rerun", "off")
     worker = None
     session = feeder = None
     try:
@@ -287,7 +288,7 @@ def test_worker_learns_from_the_stream_publishes_and_stops_cleanly(tmp_path, por
         worker.wait_event("eval", timeout=60)  # data arrived: training has begun
         feeder.pub.put(b"\x00 not an edge message")
         finished = worker.wait_event("finished", timeout=90)
-        probe = run_python("-m", "protocol.probe", "spectral", "--connect", ep, "--run-id", run_id, timeout=30)
+        probe = run_python("-m", "plumbing.probe", "spectral", "--connect", ep, "--run-id", run_id, timeout=30)
         assert probe.returncode == 0, probe.stderr
         replies = list(session.get(keys.weights_now("spectral"), timeout=5.0))
         assert len(replies) == 1 and decode(replies[0].ok.payload.to_bytes(), expect=Weights).version == 120

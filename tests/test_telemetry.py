@@ -1,6 +1,6 @@
 import pytest
 
-from protocol.telemetry import Telemetry, parse_sink, read_scalars
+from plumbing.telemetry import Telemetry, parse_sink, read_scalars
 
 
 def test_saved_recording_reads_back(tmp_path):

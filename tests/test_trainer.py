@@ -4,10 +4,10 @@ import numpy as np
 import pytest
 import torch
 
-from learner import checkpoint
 from learner.config import TrainConfig
 from learner.local import main as local_main
 from learner.trainer import Trainer
+from plumbing import checkpoint
 from tests.conftest import run_python
 
 SMALL = dict(size=8, mode="deterministic", obs="coords", num_envs=16, batch_steps=512, total_steps=20_000,

@@ -2,11 +2,11 @@ import pytest
 import torch
 from torch import nn
 
-from protocol.linalg import conjugate_gradient
 from learner.information import categorical_kl
 from learner.trust_region import (
     ParamSlice, TrustRegionConfig, assign, fisher_vector_product, flat, slices_of, trust_region_step,
 )
+from nets.linalg import conjugate_gradient
 
 
 @pytest.mark.parametrize("n, seed", [(5, 0), (20, 1), (50, 2)])

@@ -1,14 +1,19 @@
-"""What every process main loop needs: structured log lines and a stop signal."""
+"""What every process main loop needs: structured log lines, a stop signal, its flags and threads."""
 
 from __future__ import annotations
 
+import argparse
 import json
 import os
 import signal
+import socket
 import sys
 import threading
 import time
+from pathlib import Path
 from typing import Any, Callable, TextIO
+
+from protocol.session import add_session_arguments
 
 
 class EventLog:
@@ -33,8 +38,6 @@ class EventLog:
 
 def read_events(path, event: str | None = None) -> list[dict]:
     """The structured lines of an EventLog file (of one ``event``, if given); other lines are skipped."""
-    from pathlib import Path
-
     out = []
     path = Path(path)
     if path.exists():
@@ -127,6 +130,23 @@ def env_defaults(parser, prefix: str = "EIGENHRL_", env=None) -> None:
                 parser.error(f"environment {name}={raw!r}: {exc}")
             if action.choices is not None and action.default not in action.choices:
                 parser.error(f"environment {name}={raw!r}: must be one of {', '.join(map(str, action.choices))}")
+
+
+def add_process_arguments(parser: argparse.ArgumentParser, *, default_mode: str = "client") -> None:
+    """What every eigenhrl process takes beside its own flags: telemetry sink, run folder,
+    Zenoh session; then every flag defaults to its EIGENHRL_<FLAG> environment variable."""
+    g = parser.add_argument_group("run")
+    g.add_argument("--rerun", default="save", help="telemetry: save (runs/<run-id>/<process>.rrd) | off | connect=<url>")
+    g.add_argument("--run-dir", type=Path, default=None, help="default runs/<run-id>")
+    add_session_arguments(parser, default_mode=default_mode)
+    env_defaults(parser)
+
+
+def free_port() -> int:
+    """A loopback TCP port that nothing listens on now, for a router started by a test or a benchmark."""
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
 
 
 def run_service(make: Callable[[], Any]) -> int:

@@ -8,8 +8,8 @@ import threading
 import time
 from typing import Callable
 
-from .codec import encode
-from .messages import Heartbeat
+from protocol.codec import encode
+from protocol.messages import Heartbeat
 
 
 class Responder:

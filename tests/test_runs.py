@@ -1,8 +1,8 @@
-"""bench/learning.py reads back a finished run only when its config is the one the flags give."""
+"""A run folder is read back only when its config is the one the flags give (learner.runs, for bench/learning.py)."""
 
 import json
 
-from bench.learning import expected_config, option_usage, previous_run
+from learner.runs import expected_config, option_usage, previous_run
 
 FLAGS = ["--size", "8", "--mode", "stochastic", "--batch-steps", "256", "--num-envs", "8", "--total-steps", "1024"]
 

@@ -1,4 +1,4 @@
-"""The embedded Zenoh router: ``python -m protocol.router``.
+"""The embedded Zenoh router: ``python -m plumbing.router``.
 
 Runs a Zenoh session in router mode (loopback by default), so a run needs no
 separate zenohd binary. Actors, learner and spectral worker connect to it as
@@ -13,16 +13,17 @@ from __future__ import annotations
 import argparse
 import sys
 
-from .keys import Keys
+from protocol.keys import Keys
+from protocol.session import ConfigError, run_id_from, settings_from
+
 from .responder import health_responder
-from .runtime import EventLog, StopSignal, incarnation
-from .session import ConfigError, add_process_arguments, run_id_from, settings_from
+from .runtime import EventLog, StopSignal, add_process_arguments, incarnation
 from .telemetry import Telemetry
 
 
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
-        prog="python -m protocol.router",
+        prog="python -m plumbing.router",
         description="Embedded Zenoh router for an eigenhrl run (listens on loopback by default).",
     )
     p.add_argument("--metrics-every", type=float, default=2.0, help="seconds between session counts")

@@ -1,4 +1,4 @@
-"""``python -m protocol.probe NAME``: is process NAME of a run serving? (exit 0 if so)
+"""``python -m plumbing.probe NAME``: is process NAME of a run serving? (exit 0 if so)
 
 Queries ``eigenhrl/<run>/health/NAME`` through the router and expects a
 Heartbeat back; readiness probes of the deploy files call this.
@@ -15,15 +15,15 @@ import argparse
 import sys
 import time
 
-from .codec import decode
-from .errors import ProtocolError
-from .keys import Keys
-from .messages import Heartbeat
-from .session import add_session_arguments, run_id_from, settings_from
+from protocol.codec import decode
+from protocol.errors import ProtocolError
+from protocol.keys import Keys
+from protocol.messages import Heartbeat
+from protocol.session import add_session_arguments, run_id_from, settings_from
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m protocol.probe", description=__doc__.split("\n\n")[0])
+    p = argparse.ArgumentParser(prog="python -m plumbing.probe", description=__doc__.split("\n\n")[0])
     p.add_argument("name", help="process to probe, e.g. router or learner")
     p.add_argument("--timeout", type=float, default=2.0, help="seconds to wait for the answer")
     p.add_argument("--wait", type=float, default=0.0,

@@ -1,5 +1,9 @@
 """The spectral network: F_θ with a constant first output and a Cholesky output layer.
 
+Built from a ``spectral`` ModelSpec (protocol.models) by ``build_spectral``:
+the spectral worker trains it and publishes its weights, and whoever reads
+eigenfunctions from those weights builds it here.
+
 Raw outputs Ŷ = [1, F_θ(x)] (k columns; the first eigenvector of L is
 constant). The Cholesky layer keeps a running covariance
 Σ ← (1 − α) Σ + α ŶᵀŶ / m over state batches and outputs Y = Ŷ C⁻ᵀ with
@@ -16,7 +20,9 @@ import math
 import torch
 from torch import nn
 
-from protocol import keypoints
+from protocol.messages import ModelSpec
+
+from . import keypoints
 
 
 def mlp(d_in: int, hidden: list[int], d_out: int) -> nn.Sequential:
@@ -138,6 +144,21 @@ class CholeskyLayer(nn.Module):
     def forward(self, y_raw: torch.Tensor) -> torch.Tensor:
         """Y = Ŷ C⁻ᵀ (C fixed: it is the layer's weight, not a function of this batch)."""
         return torch.linalg.solve_triangular(self.factor, y_raw.T, upper=False).T
+
+
+
+def build_spectral(spec: ModelSpec) -> nn.ModuleDict:
+    """``net`` (SpectralNetwork) and ``chol`` (CholeskyLayer): the modules whose state a spectral Weights carries."""
+    if spec.arch != "spectral":
+        raise ValueError(f"model arch {spec.arch!r} is not 'spectral'")
+    p = spec.params
+    missing = {"obs", "obs_shape", "size", "k", "hidden", "channels"} - p.keys()
+    if missing:
+        raise ValueError(f"spectral model spec is missing {', '.join(sorted(missing))}")
+    # specs from before the keypoints encoder carry no "encoder": theirs was flatten
+    net = SpectralNetwork(p["obs"], p["obs_shape"], int(p["size"]), int(p["k"]), list(p["hidden"]), int(p["channels"]),
+                          encoder=str(p.get("encoder", "flatten")))
+    return nn.ModuleDict({"net": net, "chol": CholeskyLayer(int(p["k"]))})
 
 
 def sequential_quotient(y_states: torch.Tensor, y_u: torch.Tensor, y_v: torch.Tensor,
