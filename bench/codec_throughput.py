@@ -4,23 +4,20 @@ The chunk is 64 envs × 128 steps with `rgb` observations for n=16 (about 6.6
 MB). The limit is `arr.tobytes()` of the same arrays: one copy of every byte,
 which is what any serialisation must at least do once.
 
-    python bench/codec_throughput.py [--rounds 7] [--iters 20]
+    python -m bench.codec_throughput [--rounds 7] [--iters 20]
 """
 
 from __future__ import annotations
 
 import argparse
 import statistics
-import sys
 import time
-from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from bench.report import target, write  # noqa: E402
-from protocol import TrajectoryChunk, decode, encode  # noqa: E402
-from protocol.schema import to_map  # noqa: E402
+from bench.report import target, write
+from protocol import TrajectoryChunk, decode, encode
+from protocol.schema import to_map
 
 
 def make_chunk(t=128, b=64, n=16) -> TrajectoryChunk:
@@ -50,7 +47,7 @@ def best_rate(fn, nbytes: int, rounds: int, iters: int) -> tuple[float, float]:
 
 
 def main() -> None:
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p = argparse.ArgumentParser(prog="python -m bench.codec_throughput", description=__doc__.split("\n\n")[0])
     p.add_argument("--rounds", type=int, default=7)
     p.add_argument("--iters", type=int, default=20)
     args = p.parse_args()

@@ -13,7 +13,7 @@ out (``deploy up router learner actor``): it learns from the edges, which
 the in-process trainer does not. The learner broadcasts each new policy
 before it fits the values, so the actors' collection overlaps that fit.
 
-    python bench/e2e_throughput.py [--updates 30] [--rounds 3]
+    python -m bench.e2e_throughput [--updates 30] [--rounds 3]
 """
 
 from __future__ import annotations
@@ -27,13 +27,12 @@ import tempfile
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-from bench.report import target, write  # noqa: E402
-from learner.config import TrainConfig  # noqa: E402
-from learner.trainer import Trainer  # noqa: E402
-from plumbing.runtime import free_port  # noqa: E402
+from bench.report import target, write
+from learner.config import TrainConfig
+from learner.trainer import Trainer
+from plumbing.runtime import free_port
 
+ROOT = Path(__file__).resolve().parents[1]
 CONFIG = dict(size=16, mode="stochastic", obs="onehot", algo="trhpo", options=4, batch_steps=4096)
 
 
@@ -86,7 +85,7 @@ def _median_run(runs: list[dict]) -> dict:
 
 
 def main() -> None:
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p = argparse.ArgumentParser(prog="python -m bench.e2e_throughput", description=__doc__.split("\n\n")[0])
     p.add_argument("--updates", type=int, default=30)
     p.add_argument("--rounds", type=int, default=3, help="alternating in-process / distributed runs")
     args = p.parse_args()

@@ -5,22 +5,19 @@ Random actions, one core (the process pins itself), for B in {1, 64, 1024,
 env at the same B and, as the limit, a bare numpy loop of the same move /
 wall / goal / coords-observation logic without resets or infos.
 
-    python bench/env_throughput.py [--seconds 1.0] [--size 16]
+    python -m bench.env_throughput [--seconds 1.0] [--size 16]
 """
 
 from __future__ import annotations
 
 import argparse
-import sys
 import time
-from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from actors.fourrooms import FourRoomsEnv, FourRoomsVectorEnv  # noqa: E402
-from bench.report import pin_to_one_core, target, write  # noqa: E402
+from actors.fourrooms import FourRoomsEnv, FourRoomsVectorEnv
+from bench.report import pin_to_one_core, target, write
 
 BATCHES = (1, 64, 1024, 4096)
 
@@ -52,7 +49,7 @@ def numpy_limit(size: int, batch: int, seconds: float, actions: np.ndarray) -> f
 
 
 def main() -> None:
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p = argparse.ArgumentParser(prog="python -m bench.env_throughput", description=__doc__.split("\n\n")[0])
     p.add_argument("--seconds", type=float, default=1.0, help="measuring time per configuration")
     p.add_argument("--size", type=int, default=16)
     args = p.parse_args()

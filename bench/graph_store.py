@@ -5,23 +5,20 @@ observations, in messages of 4096 edges, hashed as the actors hash them,
 until all 1,202,312 (agent, goal) states have been seen. The baseline is a
 plain Python dict/set store of the same stream, on a prefix of it.
 
-    python bench/graph_store.py [--edges 12000000]
+    python -m bench.graph_store [--edges 12000000]
 """
 
 from __future__ import annotations
 
 import argparse
-import sys
 import time
-from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from actors.fourrooms import make_layout, state_hash  # noqa: E402
-from bench.report import target, write  # noqa: E402
-from protocol import StateEdges  # noqa: E402
-from spectral_worker.graph_store import GraphStore  # noqa: E402
+from actors.fourrooms import make_layout, state_hash
+from bench.report import target, write
+from protocol import StateEdges
+from spectral_worker.graph_store import GraphStore
 
 BATCH = 4096
 
@@ -58,7 +55,7 @@ def python_baseline(messages) -> float:
 
 
 def main() -> None:
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p = argparse.ArgumentParser(prog="python -m bench.graph_store", description=__doc__.split("\n\n")[0])
     p.add_argument("--edges", type=int, default=12_000_000)
     args = p.parse_args()
     messages = list(stream(args.edges))

@@ -17,8 +17,8 @@ as ``greedy_*``. Runs:
                                   the greedy policy: an episode that fails runs to the
                                   12,000-step limit, so evaluations cost more than training
 
-    python bench/learning.py [--seeds 3] [--only trpo-s0,trhpo-s0] [--workers 2] [--extra=--gamma --extra=0.95]
-    python bench/learning.py --reuse ...   # read back finished runs, resume unfinished ones
+    python -m bench.learning [--seeds 3] [--only trpo-s0,trhpo-s0] [--workers 2] [--extra=--gamma --extra=0.95]
+    python -m bench.learning --reuse ...   # read back finished runs, resume unfinished ones
 """
 
 from __future__ import annotations
@@ -30,13 +30,11 @@ import sys
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
+from bench.report import RESULTS, target, write
+from learner.curves import plot_curves
+from learner.runs import option_usage, parsed, previous_run
+
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-from bench.report import RESULTS, target, write  # noqa: E402
-from learner.curves import plot_curves  # noqa: E402
-from learner.runs import option_usage, parsed, previous_run  # noqa: E402
-
-
 MIN_USAGE = 0.05  # an option "in use" keeps at least a fifth of its fair share 1/k (k=4)
 N36_SUCCESS = 0.8  # the n=36 target; those runs stop once they reach it
 # n=36: a random walk finds the goal about once in 5,000 steps, so a 4,096-step batch of 64 envs held
@@ -115,7 +113,7 @@ def first_reaching(rows: list[dict], success: float, ratio: float | None) -> flo
 
 
 def main() -> None:
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p = argparse.ArgumentParser(prog="python -m bench.learning", description=__doc__.split("\n\n")[0])
     p.add_argument("--seeds", type=int, default=3)
     p.add_argument("--total-steps", type=int, default=3_000_000)
     p.add_argument("--n36-steps", type=int, default=30_000_000)

@@ -41,7 +41,7 @@ def write(name: str, figures: dict[str, float], targets: list[dict], rows: list[
         print(f"target {t['figure']} {t['op']} {t['value']:,}: {_fmt(figures[t['figure']])} "
               f"{'met' if met else 'NOT MET'}")
     result = {
-        "command": " ".join(["python", *map(shlex.quote, sys.argv)]),
+        "command": command(),
         "machine": {"python": platform.python_version(), "cpus": os.cpu_count(), "platform": platform.platform()},
         "figures": figures,
         "targets": checked,
@@ -51,6 +51,13 @@ def write(name: str, figures: dict[str, float], targets: list[dict], rows: list[
     path.write_text(json.dumps(result, indent=2) + "\n")
     print(f"wrote {path}")
     return result
+
+
+def command() -> str:
+    """How this benchmark was started: ``python -m bench.<name> ...`` (under ``-m``, argv[0] is the file's path)."""
+    spec = getattr(sys.modules["__main__"], "__spec__", None)
+    start = ["-m", spec.name] if spec is not None else sys.argv[:1]
+    return " ".join(["python", *map(shlex.quote, [*start, *sys.argv[1:]])])
 
 
 def _finite_or_none(v):

@@ -18,7 +18,7 @@ running. The untrained policy's figures (each curve's update-0 evaluation)
 are reported beside the final ones, and so is the spectral worker's
 block-aware score when the learner finished.
 
-    python bench/service_to_target.py [--seeds 3] [--timeout 900]
+    python -m bench.service_to_target [--seeds 3] [--timeout 900]
 """
 
 from __future__ import annotations
@@ -32,9 +32,8 @@ import sys
 import time
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from bench.report import RESULTS, target, write  # noqa: E402
-from plumbing.runtime import read_events  # noqa: E402
+from bench.report import RESULTS, target, write
+from plumbing.runtime import read_events
 
 ROOT = Path(__file__).resolve().parents[1]
 DEPLOY = ROOT / "deploy" / "process-compose.yaml"
@@ -78,7 +77,7 @@ def run_local(seed: int, out: Path, timeout: float) -> dict:
 
 
 def main() -> None:
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p = argparse.ArgumentParser(prog="python -m bench.service_to_target", description=__doc__.split("\n\n")[0])
     p.add_argument("--seeds", type=int, default=3)
     p.add_argument("--timeout", type=float, default=900, help="seconds one run may take before it counts as failed")
     args = p.parse_args()

@@ -10,28 +10,25 @@ d vectors, the subspace similarity, orthonormality error and eigenvalue
 error. ``whitened`` scores the same outputs after an exact Gram-Schmidt over
 all states, which separates the representation from the Cholesky layer's lag.
 
-    python bench/spectral_accuracy.py                       # the full matrix (long: hours on 2 cores)
-    python bench/spectral_accuracy.py --rooms n16 --obs coords --seeds 1
-    python bench/spectral_accuracy.py --rooms n36 --obs rgb --workers 2   # seeds and methods in 2 processes
+    python -m bench.spectral_accuracy                       # the full matrix (long: hours on 2 cores)
+    python -m bench.spectral_accuracy --rooms n16 --obs coords --seeds 1
+    python -m bench.spectral_accuracy --rooms n36 --obs rgb --workers 2   # seeds and methods in 2 processes
 """
 
 from __future__ import annotations
 
 import argparse
 import statistics
-import sys
 import time
 from concurrent.futures import ProcessPoolExecutor
 from multiprocessing import get_context
-from pathlib import Path
 
 import torch
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from actors.fourrooms import laplacian, make_layout  # noqa: E402
-from bench.report import target, write  # noqa: E402
-from spectral_worker.spectrum import exact_spectrum, score, whiten  # noqa: E402
-from spectral_worker.train import ExactSampler, SpectralConfig, SpectralTrainer  # noqa: E402
+from actors.fourrooms import laplacian, make_layout
+from bench.report import target, write
+from spectral_worker.spectrum import exact_spectrum, score, whiten
+from spectral_worker.train import ExactSampler, SpectralConfig, SpectralTrainer
 
 # name: (layout, size, d, iterations, batch, target). The n=36 room's smooth, nearly
 # repeated first eigenvectors need larger batches to be told apart.
@@ -117,7 +114,8 @@ def run_all(args) -> dict[tuple, dict]:
 
 
 def main() -> None:
-    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = argparse.ArgumentParser(prog="python -m bench.spectral_accuracy", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--rooms", default="n16,n36,classic", help="comma list of " + ", ".join(ROOMS))
     p.add_argument("--obs", default="coords,rgb", help="comma list of coords, rgb")
     p.add_argument("--methods", default=",".join(METHODS))

@@ -9,7 +9,7 @@ table shows by how much. The defaults follow the setting whose worst case is
 best: ``TrainConfig.threads`` for the in-process trainer, and
 ``plumbing.runtime.fit_threads`` for a service's ``--threads 0``.
 
-    python bench/threads.py [--updates 6]
+    python -m bench.threads [--updates 6]
 """
 
 from __future__ import annotations
@@ -17,14 +17,11 @@ from __future__ import annotations
 import argparse
 import multiprocessing as mp
 import statistics
-import sys
 import time
-from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from bench.report import target, write  # noqa: E402
-from learner.config import TrainConfig  # noqa: E402
-from learner.trainer import Trainer  # noqa: E402
+from bench.report import target, write
+from learner.config import TrainConfig
+from learner.trainer import Trainer
 
 
 def burn(stop) -> None:
@@ -49,7 +46,7 @@ def steps_per_s(trainer: Trainer, threads: int, updates: int) -> float:
 
 
 def main() -> None:
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p = argparse.ArgumentParser(prog="python -m bench.threads", description=__doc__.split("\n\n")[0])
     p.add_argument("--updates", type=int, default=6)
     args = p.parse_args()
     trainer = Trainer(TrainConfig(threads=1, seed=0))

@@ -8,7 +8,7 @@ default TRHPO network; latency runs from just before encoding on the learner's
 side to the moment the receiving side has decoded and loaded them into its
 model (one process, two sessions, one clock).
 
-    python bench/transport.py [--chunks 300] [--broadcasts 200] [--rounds 3]
+    python -m bench.transport [--chunks 300] [--broadcasts 200] [--rounds 3]
 """
 
 from __future__ import annotations
@@ -19,22 +19,18 @@ import subprocess
 import sys
 import threading
 import time
-from pathlib import Path
 
 import numpy as np
+import zenoh
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-import zenoh  # noqa: E402
-
-from actors.fourrooms import FourRoomsVectorEnv  # noqa: E402
-from actors.rollout import HierarchicalActor  # noqa: E402
-from bench.report import target, write  # noqa: E402
-from nets.policy import build_model  # noqa: E402
-from plumbing.runtime import free_port  # noqa: E402
-from protocol import decode, encode  # noqa: E402
-from protocol.models import load_weights, policy_spec, to_weights  # noqa: E402
-from protocol.session import ZenohSettings  # noqa: E402
+from actors.fourrooms import FourRoomsVectorEnv
+from actors.rollout import HierarchicalActor
+from bench.report import target, write
+from nets.policy import build_model
+from plumbing.runtime import free_port
+from protocol import decode, encode
+from protocol.models import load_weights, policy_spec, to_weights
+from protocol.session import ZenohSettings
 
 QOS = {"congestion_control": zenoh.CongestionControl.BLOCK, "reliability": zenoh.Reliability.RELIABLE}
 
@@ -133,7 +129,7 @@ def broadcast_latency(a, b, n: int) -> dict:
 
 
 def main() -> None:
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p = argparse.ArgumentParser(prog="python -m bench.transport", description=__doc__.split("\n\n")[0])
     p.add_argument("--chunks", type=int, default=300)
     p.add_argument("--broadcasts", type=int, default=200)
     p.add_argument("--rounds", type=int, default=3, help="alternating raw/ours chunk rounds; the median is reported")

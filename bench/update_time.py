@@ -4,22 +4,19 @@ Both use the same encoder and a 16k-step batch on n=16 stochastic; each
 trains for a few updates (the first, a warm-up, is not counted), the two
 alternating update by update.
 
-    python bench/update_time.py [--obs onehot] [--encoder mlp|cnn|keypoints] [--updates 6] [--threads 1]
+    python -m bench.update_time [--obs onehot] [--encoder mlp|cnn|keypoints] [--updates 6] [--threads 1]
 """
 
 from __future__ import annotations
 
 import argparse
 import statistics
-import sys
 import time
-from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from bench.report import target, write  # noqa: E402
-from learner.config import TrainConfig  # noqa: E402
-from learner.trainer import Trainer  # noqa: E402
-from protocol.models import default_encoder  # noqa: E402
+from bench.report import target, write
+from learner.config import TrainConfig
+from learner.trainer import Trainer
+from protocol.models import default_encoder
 
 
 def measure(args) -> dict[str, dict]:
@@ -44,7 +41,7 @@ def measure(args) -> dict[str, dict]:
 
 
 def main() -> None:
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p = argparse.ArgumentParser(prog="python -m bench.update_time", description=__doc__.split("\n\n")[0])
     p.add_argument("--obs", default="onehot", choices=["coords", "onehot", "rgb"])
     p.add_argument("--encoder", default=None, choices=["mlp", "cnn", "keypoints"],
                    help="default: the policy's (mlp for coords, keypoints for onehot and rgb)")
