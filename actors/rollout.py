@@ -47,18 +47,6 @@ class Rollout:
         # copies: decoded arrays are read-only views of the received frame
         return cls(**{f.name: np.array(getattr(chunk, f.name)) for f in fields(cls) if f.name != "episodes"})
 
-    @staticmethod
-    def concat(parts: list[Rollout]) -> Rollout:
-        """Join rollouts of the same length side by side along the env axis."""
-        out = {}
-        for f in fields(Rollout):
-            if f.name == "episodes":
-                continue
-            axis = 0 if f.name.startswith("bootstrap") else 1
-            out[f.name] = np.concatenate([getattr(p, f.name) for p in parts], axis=axis)
-        eps = {k: np.concatenate([p.episodes.get(k, np.zeros(0)) for p in parts]) for k in ("r", "l", "optimal_steps")}
-        return Rollout(**out, episodes=eps)
-
 
 def sample_categorical(rng: np.random.Generator, logp: torch.Tensor) -> np.ndarray:
     """One draw per row of (B, n) log-probabilities, by inverse CDF with numpy's RNG."""

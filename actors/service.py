@@ -23,13 +23,12 @@ from __future__ import annotations
 
 import argparse
 import os
-import threading
 import time
 import zlib
 
 import numpy as np
 
-from plumbing.responder import health_responder
+from plumbing.responder import Latest, health_responder
 from plumbing.runtime import EventLog, StopSignal, add_process_arguments, incarnation, run_service
 from plumbing.telemetry import Telemetry
 from protocol import ProtocolError, StateEdges, Weights, decode, encode
@@ -37,34 +36,6 @@ from protocol.keys import Keys
 from protocol.session import run_id_from, settings_from
 
 from .fourrooms import LAYOUTS, MODES, OBS_KINDS, FourRoomsVectorEnv
-
-
-class Latest:
-    """Latest-wins mailbox filled by a Zenoh callback (which only stores)."""
-
-    def __init__(self):
-        self._lock = threading.Lock()
-        self._value = None
-        self.arrived = 0
-        self.event = threading.Event()
-        self.arrived_at = 0.0
-
-    def put(self, value) -> None:
-        with self._lock:
-            self._value = value
-            self.arrived += 1
-            self.arrived_at = time.monotonic()
-        self.event.set()
-
-    def take(self):
-        return self.take_timed()[0]
-
-    def take_timed(self):
-        """(value, seconds since it arrived), or (None, 0.0)."""
-        with self._lock:
-            value, self._value = self._value, None
-            self.event.clear()
-            return value, (time.monotonic() - self.arrived_at if value is not None else 0.0)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -5,7 +5,7 @@ An episode ends after step t when ``terminated[t]`` (value 0 beyond) or
 ``truncated[t]`` (cut by the step limit: the value beyond is taken as the
 value of s_t itself, since the final observation is not carried).
 
-Options (design notes §1): step t belongs to the active option o_t. Its
+Options: step t belongs to the active option o_t. Its
 GAE(γ, λ) chain runs within the option's segment; where the segment ends at a
 decision state s_{t+1}, what follows is the gate's choice, so it bootstraps
 with V_g(s_{t+1}) and the chain is cut. Without decisions (TRPO) this is

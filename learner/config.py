@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from dataclasses import asdict, dataclass
 
+from protocol.models import check_encoder
+
 ALGOS = ("trpo", "trhpo")
 KL_BOUNDS = ("plain", "adaptive")
 
@@ -86,8 +88,6 @@ class TrainConfig:
         if self.kl_bound not in KL_BOUNDS:
             raise ValueError(f"kl_bound must be one of {', '.join(KL_BOUNDS)}; got {self.kl_bound!r}")
         if self.encoder is not None:
-            from protocol.models import check_encoder  # here: the config itself needs no torch
-
             check_encoder(self.obs, self.encoder)
         if self.algo == "trpo":
             self.options = 1

@@ -1,4 +1,4 @@
-"""The mutual-information regulariser and the hierarchical KL bound (design notes §1).
+"""The mutual-information regulariser and the hierarchical KL bound.
 
 X = (s, a). The posterior over options is
 p(o | s, a) = π(a | s, o) π_g(o | s) / Σ_o' π(a | s, o') π_g(o' | s),

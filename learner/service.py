@@ -25,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-from plumbing.responder import LatestFrame, Responder, close_service, enqueue_payloads, health_responder
+from plumbing.responder import Latest, Responder, close_service, enqueue_payloads, health_responder
 from plumbing.runtime import EventLog, StopSignal, add_process_arguments, fit_threads, incarnation, run_service
 from plumbing.telemetry import Telemetry
 from protocol import ProtocolError, TrajectoryChunk, decode, encode
@@ -80,7 +80,7 @@ class LearnerService:
         self.pending: list = []
         self.pending_steps = 0
         self.done = False
-        self.latest = LatestFrame()  # the weights frame the now-queryable serves
+        self.latest = Latest()  # the weights frame the now-queryable serves
         self.ckpt = self.run_dir / "learner" / "checkpoint.pt"
         self.timers = {"decode_s": 0.0, "waiting_s": 0.0, "updating_s": 0.0, "evaluating_s": 0.0}
 
@@ -102,7 +102,7 @@ class LearnerService:
             history=True)
         self.weights_pub = self.session.declare_publisher(
             keys.weights(), congestion_control=zenoh.CongestionControl.BLOCK, reliability=zenoh.Reliability.RELIABLE)
-        self.now = Responder(self.session, keys.weights_now(), self.latest.get)
+        self.now = Responder(self.session, keys.weights_now(), self.latest.peek)
         self.health = health_responder(self.session, keys, "learner", "learner", incarnation())
         self.token = self.session.liveliness().declare_token(keys.alive("learner", "learner"))
         self.tele = Telemetry(keys.run_id, "learner", "learner", self.args.rerun, self.run_dir)
@@ -115,7 +115,7 @@ class LearnerService:
         from protocol.models import to_weights
 
         frame = encode(to_weights(self.trainer.model, self.trainer.model.spec, self.version))
-        self.latest.set(frame)
+        self.latest.put(frame)
         self.weights_pub.put(frame)
         self.log("weights", version=self.version, bytes=len(frame))
 

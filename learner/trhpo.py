@@ -1,6 +1,6 @@
 """One TRHPO update (and TRPO, its one-option special case), plain code over tensors.
 
-An update (design notes §1, "One update"):
+An update:
 
 1. advantages from the current values: per-step option advantages, and
    segment-level gate advantages over the τ-step segments;

@@ -183,9 +183,6 @@ class HierarchicalPolicy(nn.Module):
         """(B, k + 1): V_g(s), then V(s, o) for o = 0..k-1."""
         return self.values(x)[:, 0]
 
-    def policy_parameters(self) -> list[nn.Parameter]:
-        return [*self.gate.parameters(), *self.options.parameters()]
-
 
 def build_model(spec: ModelSpec) -> HierarchicalPolicy:
     return HierarchicalPolicy(spec)

@@ -1,4 +1,7 @@
-"""Queryables answered from a thread of their own (the Zenoh callback only enqueues)."""
+"""Queryables answered from a thread of their own, and the hand-offs from Zenoh callbacks to a main loop.
+
+A Zenoh callback runs on Zenoh's own threads, so it only stores or enqueues; the work happens elsewhere.
+"""
 
 from __future__ import annotations
 
@@ -59,20 +62,43 @@ def health_responder(session, keys, name: str, role: str, incarnation: int) -> R
     return Responder(session, keys.health(name), beat)
 
 
-class LatestFrame:
-    """The newest encoded frame, written by the main loop and read by a Responder's thread."""
+class Latest:
+    """Latest wins: the newest value one thread put, for another thread to read.
+
+    A Zenoh callback only stores here, and the actor's main loop ``take``s the
+    newest weights frame once (``event`` wakes it); a service's main loop puts
+    each new frame it publishes, and the queryable's thread ``peek``s it for
+    every asker.
+    """
 
     def __init__(self) -> None:
         self._lock = threading.Lock()
-        self._frame: bytes | None = None
+        self._value = None
+        self.arrived = 0
+        self.arrived_at = 0.0
+        self.event = threading.Event()
 
-    def set(self, frame: bytes) -> None:
+    def put(self, value) -> None:
         with self._lock:
-            self._frame = frame
+            self._value = value
+            self.arrived += 1
+            self.arrived_at = time.monotonic()
+        self.event.set()
 
-    def get(self) -> bytes | None:
+    def peek(self):
+        """The newest value (None before the first), left in place."""
         with self._lock:
-            return self._frame
+            return self._value
+
+    def take(self):
+        return self.take_timed()[0]
+
+    def take_timed(self):
+        """(value, seconds since it arrived), or (None, 0.0); the holder is empty afterwards."""
+        with self._lock:
+            value, self._value = self._value, None
+            self.event.clear()
+            return value, (time.monotonic() - self.arrived_at if value is not None else 0.0)
 
 
 def enqueue_payloads(inbox: queue.Queue, counts) -> Callable:

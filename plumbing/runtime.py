@@ -13,7 +13,7 @@ import time
 from pathlib import Path
 from typing import Any, Callable, TextIO
 
-from protocol.session import add_session_arguments
+from protocol.session import add_session_arguments, truthy
 
 
 class EventLog:
@@ -120,7 +120,7 @@ def env_defaults(parser, prefix: str = "EIGENHRL_", env=None) -> None:
             continue
         raw = env[name]
         if action.nargs == 0:  # store_true / store_false
-            action.default = raw.strip().lower() in ("1", "true", "yes", "on")
+            action.default = truthy(raw)
         elif action.nargs in ("+", "*"):
             action.default = [action.type(v) if action.type else v for v in raw.split()]
         else:

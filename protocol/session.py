@@ -36,8 +36,9 @@ def _split(value: str | None) -> tuple[str, ...]:
     return tuple(v.strip() for v in (value or "").split(",") if v.strip())
 
 
-def _flag(value: str | None) -> bool:
-    return (value or "").strip().lower() in ("1", "true", "yes", "on")
+def truthy(value) -> bool:
+    """A yes/no setting written as text (a flag's argument, an environment variable): 1, true, yes or on."""
+    return str(value or "").strip().lower() in ("1", "true", "yes", "on")
 
 
 def endpoint_host(endpoint: str) -> str:
@@ -82,10 +83,6 @@ class ZenohSettings:
                     raise ConfigError(
                         f"{kind} endpoint {ep!r} is not on loopback; pass --allow-remote "
                         "(EIGENHRL_ALLOW_REMOTE=1) to use other hosts")
-
-    @classmethod
-    def router_default(cls) -> ZenohSettings:
-        return cls(mode="router", connect=(), listen=(DEFAULT_ENDPOINT,))
 
     def to_config(self):
         """A ``zenoh.Config`` for these settings (imports zenoh)."""
@@ -142,8 +139,8 @@ def settings_from(args: argparse.Namespace | None = None, env: Mapping[str, str]
     remote = get("allow_remote")
     return ZenohSettings(
         mode=mode, connect=connect, listen=listen,
-        multicast_scouting=_flag(env.get("EIGENHRL_ZENOH_SCOUTING")) if scouting is None else scouting,
-        allow_remote=_flag(env.get("EIGENHRL_ALLOW_REMOTE")) if remote is None else remote,
+        multicast_scouting=truthy(env.get("EIGENHRL_ZENOH_SCOUTING")) if scouting is None else scouting,
+        allow_remote=truthy(env.get("EIGENHRL_ALLOW_REMOTE")) if remote is None else remote,
     )
 
 

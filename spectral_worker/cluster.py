@@ -75,14 +75,6 @@ def hungarian_accuracy(labels, clusters) -> float:
     return float(confusion[rows, cols].sum() / labels.size)
 
 
-def _subspace_similarity(a: np.ndarray, b: np.ndarray) -> float:
-    """Mean squared cosine of the principal angles between span a and span b."""
-    qa, _ = np.linalg.qr(a)
-    qb, _ = np.linalg.qr(b)
-    s = np.linalg.svd(qa.T @ qb, compute_uv=False)
-    return float(np.mean(np.clip(s, 0, 1) ** 2))
-
-
 # --------------------------------------------------------------------------- graph
 
 def knn_graph(x: np.ndarray, neighbors: int = 5) -> sp.csr_matrix:
@@ -208,7 +200,7 @@ def run(methods=("exact", "thesis", "spectralnet"), iterations: int = 600, k: in
             rows.append({"method": method, "accuracy": float("nan"), "accuracy_raw": float("nan"),
                          "subspace_similarity": float("nan"), "rayleigh": [], **info, "error": "non-finite outputs"})
             continue
-        from .spectrum import whiten
+        from .spectrum import subspace_similarity, whiten
 
         fw = whiten(f)
         u = fw / np.maximum(np.linalg.norm(fw, axis=0, keepdims=True), 1e-12)
@@ -217,7 +209,7 @@ def run(methods=("exact", "thesis", "spectralnet"), iterations: int = 600, k: in
             "method": method,
             "accuracy": kmeans_accuracy(fw, y, clusters, seed, row_normalize),
             "accuracy_raw": kmeans_accuracy(f, y, clusters, seed, row_normalize),
-            "subspace_similarity": _subspace_similarity(fw, exact),
+            "subspace_similarity": subspace_similarity(fw, exact),
             "rayleigh": [float(v) for v in rayleigh],
             **info,
         })

@@ -49,18 +49,14 @@ from pathlib import Path
 
 import numpy as np
 
-from plumbing.responder import LatestFrame, Responder, close_service, enqueue_payloads, health_responder
+from plumbing.responder import Latest, Responder, close_service, enqueue_payloads, health_responder
 from plumbing.runtime import EventLog, StopSignal, add_process_arguments, incarnation, run_service
 from protocol import ProtocolError, StateEdges, decode, encode
 from protocol.keys import Keys
-from protocol.session import run_id_from, settings_from
+from protocol.session import run_id_from, settings_from, truthy
 
 NAME = "spectral"
 _TYPES = {"int": int, "float": float, "str": str}
-
-
-def _bool(raw: str) -> bool:
-    return str(raw).strip().lower() in ("1", "true", "yes", "on")
 
 
 def add_spectral_arguments(p: argparse.ArgumentParser) -> None:
@@ -72,7 +68,7 @@ def add_spectral_arguments(p: argparse.ArgumentParser) -> None:
         default = f.default if f.default is not dataclasses.MISSING else f.default_factory()
         flag, doc = "--" + f.name.replace("_", "-"), f"SpectralConfig.{f.name}"
         if isinstance(default, bool):
-            g.add_argument(flag, type=_bool, default=default, metavar="0|1", help=doc)
+            g.add_argument(flag, type=truthy, default=default, metavar="0|1", help=doc)
         elif isinstance(default, tuple):
             g.add_argument(flag, type=type(default[0]) if default else int, nargs="+", default=list(default), help=doc)
         else:
@@ -181,7 +177,7 @@ class SpectralService:
         whitens = getattr(getattr(self.trainer, "method", None), "whitens", True)
         self.spec = spectral_spec(args.obs, self.obs_shape, room.size, self.cfg.k, self.cfg.hidden,
                                   whiten=bool(whitens), encoder=self.cfg.encoder)
-        self.latest = LatestFrame()  # the weights frame the now-queryable serves
+        self.latest = Latest()  # the weights frame the now-queryable serves
         self.timers = {"ingest_s": 0.0, "train_s": 0.0, "eval_s": 0.0, "waiting_s": 0.0, "settled_s": 0.0}
         self.resume()
 
@@ -212,7 +208,7 @@ class SpectralService:
         self.weights_pub = self.session.declare_publisher(
             keys.weights(NAME), congestion_control=zenoh.CongestionControl.BLOCK,
             reliability=zenoh.Reliability.RELIABLE)
-        self.now = Responder(self.session, keys.weights_now(NAME), self.latest.get)
+        self.now = Responder(self.session, keys.weights_now(NAME), self.latest.peek)
         self.health = health_responder(self.session, keys, NAME, "spectral", incarnation())
         self.token = self.session.liveliness().declare_token(keys.alive("spectral", NAME))
         self.tele = Telemetry(keys.run_id, NAME, NAME, self.args.rerun, self.run_dir)
@@ -280,7 +276,7 @@ class SpectralService:
             self.counts["publish_refused"] += 1
             self.log("bad_weights", version=self.iterations, error=str(exc))
             return
-        self.latest.set(frame)
+        self.latest.put(frame)
         self.weights_pub.put(frame)
         self.counts["published"] += 1
         self.log("weights", version=self.iterations, bytes=len(frame))

@@ -49,7 +49,7 @@ def _unit_columns(f: np.ndarray) -> np.ndarray:
     return f / np.maximum(np.linalg.norm(f, axis=0, keepdims=True), 1e-12)
 
 
-def _subspace_similarity(a: np.ndarray, b: np.ndarray) -> float:
+def subspace_similarity(a: np.ndarray, b: np.ndarray) -> float:
     """Mean squared cosine of the principal angles between span a and span b (1 = same span)."""
     qa, _ = np.linalg.qr(a)
     qb, _ = np.linalg.qr(b)
@@ -75,12 +75,12 @@ def score(f: np.ndarray, spectrum: Spectrum, lap: np.ndarray | None = None) -> d
     per_vector = np.array([np.linalg.norm(spectrum.vectors[:, list(spectrum.group_of(j))].T @ u[:, j])
                            for j in range(d)])
     boundaries = [g.stop for g in spectrum.groups if g.stop <= d]
-    nested = {b: _subspace_similarity(f[:, :b], spectrum.vectors[:, :b]) for b in boundaries}
+    nested = {b: subspace_similarity(f[:, :b], spectrum.vectors[:, :b]) for b in boundaries}
     cov = f.T @ f / n
     out = {
         "per_vector": per_vector,
         "mean_score": float(per_vector.mean()),
-        "subspace_similarity": _subspace_similarity(f, spectrum.vectors[:, :d]),
+        "subspace_similarity": subspace_similarity(f, spectrum.vectors[:, :d]),
         "nested": nested,
         "orthonormality_error": float(np.linalg.norm(cov - np.eye(d))),
     }

@@ -5,6 +5,7 @@ import pytest
 from protocol.keys import KeyExprError, Keys
 from protocol.session import (
     DEFAULT_ENDPOINT, ConfigError, ZenohSettings, add_session_arguments, endpoint_host, run_id_from, settings_from,
+    truthy,
 )
 
 
@@ -99,3 +100,8 @@ def test_clients_ignore_the_listen_variable_and_refuse_the_flag():
     assert settings_from(_parse([], "router"), env=env, default_mode="router").listen == ("tcp/127.0.0.1:7000",)
     with pytest.raises(ConfigError, match="does not listen"):
         settings_from(_parse(["--listen", "tcp/127.0.0.1:7001"]), env={})
+
+
+def test_yes_no_text_is_read_the_same_everywhere():
+    assert all(truthy(v) for v in ("1", "true", "Yes", " on ", True))
+    assert not any(truthy(v) for v in ("0", "false", "no", "off", "", None, False))

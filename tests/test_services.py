@@ -7,11 +7,12 @@ from scipy.sparse.csgraph import connected_components
 
 from actors.fourrooms import FourRoomsVectorEnv, agent_hash
 from actors.rollout import HierarchicalActor
-from actors.service import ActorService, Latest
+from actors.service import ActorService
 from actors.service import build_parser as actor_parser
 from learner.service import LearnerService
 from learner.service import build_parser as learner_parser
 from nets.policy import build_model
+from plumbing.responder import Latest
 from plumbing.runtime import EventLog, StopSignal
 from protocol import StateEdges, decode, encode
 from protocol.models import policy_spec, to_weights
@@ -98,6 +99,8 @@ def test_latest_wins_mailbox():
     box.put(2)
     assert box.event.is_set() and box.take() == 2 and box.take() is None and not box.event.is_set()
     assert box.arrived == 2
+    box.put(3)
+    assert box.peek() == 3 and box.peek() == 3 and box.take() == 3  # a peek leaves the value for the next reader
 
 
 def test_environment_variables_configure_the_processes(monkeypatch):

@@ -109,7 +109,7 @@ def test_published_weights_rebuild_the_worker_outputs_and_a_restart_resumes(tmp_
     for _ in range(10):
         svc.step()
     assert [e["iteration"] for e in svc.evals] == [5, 10] and svc.counts["published"] == 2
-    w = decode(svc.latest.get(), expect=Weights)
+    w = decode(svc.latest.peek(), expect=Weights)
     assert w.version == 10 and w.model.arch == "spectral" and {"chol.factor", "chol.sigma"} <= set(w.tensors)
     fresh = build_spectral(w.model)
     load_weights(fresh, w)
@@ -166,7 +166,7 @@ def test_the_network_reads_the_agent_view_of_every_kind(tmp_path, obs):
     assert svc.counts["accepted"] == 2 and svc.store.num_states <= ROOM.num_free
     for _ in range(2):
         svc.step()
-    w = decode(svc.latest.get(), expect=Weights)
+    w = decode(svc.latest.peek(), expect=Weights)
     fresh = build_spectral(w.model)
     load_weights(fresh, w)
     with torch.no_grad():
