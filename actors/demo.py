@@ -23,7 +23,8 @@ def build_parser() -> argparse.ArgumentParser:
         "and print env-steps/s and episode statistics.",
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
-    p.add_argument("--size", type=int, default=None, help="grid side incl. walls (even >= 8; default 16, 13 for classic)")
+    p.add_argument("--size", type=int, default=None,
+                   help="grid side incl. walls (even >= 8; default 16, 13 for classic)")
     p.add_argument("--mode", choices=MODES, default="stochastic")
     p.add_argument("--obs", choices=OBS_KINDS, default="coords")
     p.add_argument("--layout", choices=LAYOUTS, default="thesis")
@@ -60,7 +61,8 @@ def run(args: argparse.Namespace) -> dict:
             optimal += int(ep["optimal_steps"][done].sum())
         if now - last >= 1.0:
             last = now
-            print(f"  {now - start:5.1f}s  {steps / (now - start):12,.0f} env-steps/s  episodes {episodes:,}", flush=True)
+            print(f"  {now - start:5.1f}s  {steps / (now - start):12,.0f} env-steps/s  episodes {episodes:,}",
+                  flush=True)
     elapsed = time.perf_counter() - start
     summary = {
         "env_steps": steps,

@@ -55,7 +55,7 @@ def main() -> None:
     arrays = [v for v in to_map(chunk).values() if isinstance(v, np.ndarray)]
     payload = sum(a.nbytes for a in arrays)
     frame = encode(chunk)
-    run = lambda fn: best_rate(fn, payload, args.rounds, args.iters)  # noqa: E731
+    run = lambda fn: best_rate(fn, payload, args.rounds, args.iters)
     copy = run(lambda: [a.tobytes() for a in arrays])
     both = run(lambda: decode(encode(chunk)))
     enc = run(lambda: encode(chunk))

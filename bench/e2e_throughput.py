@@ -48,7 +48,7 @@ def in_process(updates: int) -> dict:
 
 
 def _events(path: Path) -> list[dict]:
-    return [json.loads(l) for l in path.read_text().splitlines() if l.startswith("{")]
+    return [json.loads(line) for line in path.read_text().splitlines() if line.startswith("{")]
 
 
 def distributed(updates: int) -> dict:
@@ -73,7 +73,8 @@ def distributed(updates: int) -> dict:
     return {"steps_per_s": (ups[-1]["env_steps"] - ups[0]["env_steps"]) / wall, "wall_s": wall,
             "learner_updating_s": stopped["updating_s"], "learner_waiting_s": stopped["waiting_s"],
             "learner_decode_s": stopped["decode_s"],
-            "actors_acting_s": sum(a["acting_s"] for a in a_stop), "actors_publish_s": sum(a["publish_s"] for a in a_stop),
+            "actors_acting_s": sum(a["acting_s"] for a in a_stop),
+            "actors_publish_s": sum(a["publish_s"] for a in a_stop),
             "actors_waiting_s": sum(a["waiting_s"] for a in a_stop),
             "chunks_received": stopped["received"], "chunks_trained": stopped.get("trained", 0),
             "chunks_stale": stopped.get("dropped_stale", 0)}
@@ -99,7 +100,8 @@ def main() -> None:
     dist = _median_run(dists)
     figures = {**{f"inprocess_{k}": v for k, v in local.items()}, **{f"distributed_{k}": v for k, v in dist.items()},
                "distributed_over_inprocess": dist["steps_per_s"] / local["steps_per_s"],
-               **{f"round{i + 1}_ratio": d["steps_per_s"] / l["steps_per_s"] for i, (l, d) in enumerate(zip(locals_, dists))}}
+               **{f"round{i + 1}_ratio": d["steps_per_s"] / lo["steps_per_s"]
+                  for i, (lo, d) in enumerate(zip(locals_, dists))}}
     rows = [["in-process", local["steps_per_s"], local["wall_s"], f"acting {local['acting_s']:.1f}s, "
              f"updating {local['updating_s']:.1f}s"],
             ["distributed", dist["steps_per_s"], dist["wall_s"],

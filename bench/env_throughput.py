@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import time
+from functools import partial
 
 import gymnasium as gym
 import numpy as np
@@ -63,7 +64,7 @@ def main() -> None:
             vec = FourRoomsVectorEnv(num_envs=b, size=args.size, obs=obs)
             vec.reset(seed=0)
             batched = rate(vec.step, b, args.seconds, actions)
-            sync = gym.vector.SyncVectorEnv([lambda: FourRoomsEnv(size=args.size, obs=obs)] * b)
+            sync = gym.vector.SyncVectorEnv([partial(FourRoomsEnv, size=args.size, obs=obs)] * b)
             sync.reset(seed=0)
             synced = rate(sync.step, b, args.seconds, actions)
             sync.close()

@@ -36,9 +36,13 @@ def stream(total: int, seed: int = 0):
         b = np.where(room.cell_id[b] >= 0, b, a)
         ok = (a != g) & (b != g)
         a, b, g = a[ok], b[ok], g[ok]
-        obs = lambda c: np.stack([c // n, c % n, g // n, g % n], 1).astype(np.uint8)  # noqa: E731
         yield StateEdges(actor_id="bench", seq=0, hash_s=state_hash(n, a, g[:, None]),
-                         hash_next=state_hash(n, b, g[:, None]), obs=obs(a), next_obs=obs(b))
+                         hash_next=state_hash(n, b, g[:, None]), obs=coords(a, g, n), next_obs=coords(b, g, n))
+
+
+def coords(cells: np.ndarray, goals: np.ndarray, n: int) -> np.ndarray:
+    """The ``coords`` observation of flat agent cells beside their goals: (row, col, goal row, goal col)."""
+    return np.stack([cells // n, cells % n, goals // n, goals % n], 1).astype(np.uint8)
 
 
 def python_baseline(messages) -> float:

@@ -119,7 +119,8 @@ def main() -> None:
     p.add_argument("--n36-steps", type=int, default=30_000_000)
     p.add_argument("--only", default=None, help="comma-separated run names")
     p.add_argument("--workers", type=int, default=2)
-    p.add_argument("--reuse", action="store_true", help="read back finished runs under bench/results/learning whose config.json matches, and "
+    p.add_argument("--reuse", action="store_true",
+                   help="read back finished runs under bench/results/learning whose config.json matches, and "
                         "resume unfinished ones from their checkpoints")
     p.add_argument("--extra", action="append", default=None, metavar="ARG",
                    help="one more learner.local argument for every run, repeatable: --extra=--gamma --extra=0.95")

@@ -106,7 +106,7 @@ def main() -> None:
         rows.append([kind, seed, r["wall_s"], r["env_steps"], r["update_s"], r["untrained"]["success_rate"],
                      r["untrained"]["ratio_to_optimal"], r["final"]["success_rate"], r["final"]["ratio_to_optimal"],
                      r.get("spectral_score", "")])
-    mean = lambda kind, k: statistics.mean(r[k] for (kd, _), r in results.items() if kd == kind)  # noqa: E731
+    mean = lambda kind, k: statistics.mean(r[k] for (kd, _), r in results.items() if kd == kind)
     median_update = {kind: statistics.median(r["update_s"] for (kd, _), r in results.items() if kd == kind)
                      for kind in ("service", "local")}
     figures.update({

@@ -126,8 +126,10 @@ def main() -> None:
     p.add_argument("--hidden", type=int, nargs="+", default=list(SpectralConfig.hidden))
     p.add_argument("--encoder", default=SpectralConfig.encoder, help="rgb CNN: flatten or keypoints")
     p.add_argument("--lr", type=float, default=1e-3, help="Adam's, for the baselines")
-    p.add_argument("--gn-subsample", type=int, default=1, help="thesis method: Gauss-Newton products on every n-th state")
-    p.add_argument("--patience", type=int, default=SpectralConfig.patience, help="thesis method: window of the rate decay")
+    p.add_argument("--gn-subsample", type=int, default=1,
+                   help="thesis method: Gauss-Newton products on every n-th state")
+    p.add_argument("--patience", type=int, default=SpectralConfig.patience,
+                   help="thesis method: window of the rate decay")
     p.add_argument("--decay", type=float, default=None,
                    help=f"thesis method: rate factor per window without improvement (default {SpectralConfig.decay}, "
                         + ", ".join(f"{r} {d['decay']}" for r, d in ROOM_THESIS.items()) + ")")
@@ -169,7 +171,8 @@ def main() -> None:
                     targets.append(target(f"{key}.mean_score", ">=", ROOMS[room_name][-1]))
             if "thesis" in args.methods.split(","):
                 for base in (m for m in args.methods.split(",") if m != "thesis"):
-                    t, b = figures[f"{room_name}.{obs}.thesis.mean_score"], figures[f"{room_name}.{obs}.{base}.mean_score"]
+                    t = figures[f"{room_name}.{obs}.thesis.mean_score"]
+                    b = figures[f"{room_name}.{obs}.{base}.mean_score"]
                     figures[f"{room_name}.{obs}.thesis_over_{base}"] = t / b if b else float("nan")
     write(args.name, figures, targets, rows,
           ["room", "obs", "method", "seeds", "iters", "samples", "score", "min", "whitened", "subspace",

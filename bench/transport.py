@@ -125,7 +125,8 @@ def broadcast_latency(a, b, n: int) -> dict:
     sub.undeclare()
     pub.undeclare()
     ms = np.array(latencies) * 1e3
-    return {"weights_bytes": size, "latency_median_ms": float(np.median(ms)), "latency_p99_ms": float(np.percentile(ms, 99))}
+    return {"weights_bytes": size, "latency_median_ms": float(np.median(ms)),
+            "latency_p99_ms": float(np.percentile(ms, 99))}
 
 
 def main() -> None:
@@ -152,7 +153,8 @@ def main() -> None:
         router.wait(10)
     figures = {**tp, **lat}
     rows = [["raw put/subscribe (limit)", tp["raw_MBps"], tp["raw_chunks_per_s"], ""],
-            ["chunks: encode+put+decode", tp["ours_MBps"], tp["ours_chunks_per_s"], f"{tp['ours_over_raw']:.2f} of raw"],
+            ["chunks: encode+put+decode", tp["ours_MBps"], tp["ours_chunks_per_s"],
+             f"{tp['ours_over_raw']:.2f} of raw"],
             ["weights: publish -> applied", "", "", f"median {lat['latency_median_ms']:.2f} ms, "
              f"p99 {lat['latency_p99_ms']:.2f} ms ({lat['weights_bytes']:,} bytes)"]]
     print(f"chunk frame {tp['chunk_bytes']:,} bytes, {args.chunks} chunks; {args.broadcasts} weight broadcasts; "

@@ -54,7 +54,8 @@ def main() -> None:
     rows = [[algo, r["update_s"], r["acting_s"], r["steps_per_s"]] for algo, r in res.items()]
     encoder = args.encoder or default_encoder(args.obs)
     print(f"16,384-step batch, n=16 stochastic, obs={args.obs}, encoder={encoder}, {args.threads} torch thread(s)")
-    name = "update_time" if args.obs == "onehot" and encoder == default_encoder("onehot") else f"update_time_{args.obs}_{encoder}"
+    default = args.obs == "onehot" and encoder == default_encoder("onehot")
+    name = "update_time" if default else f"update_time_{args.obs}_{encoder}"
     write(name, figures, [target("trhpo_over_trpo_update_s", "<=", 2.0)], rows,
           ["algo", "update s", "acting s", "env-steps/s of learning"])
 

@@ -166,7 +166,8 @@ def _process(where: str, name: str, raw) -> Process:
         replicas=_number(f"{where}.replicas", raw.get("replicas", 1), int, 1),
         signal=_number(f"{where}.shutdown.signal", sd.get("signal", 15), int, 1),
         shutdown_timeout=_number(f"{where}.shutdown.timeout_seconds", sd.get("timeout_seconds", 10)),
-        log_location=raw.get("log_location"), working_dir=raw.get("working_dir"), disabled=bool(raw.get("disabled", False)))
+        log_location=raw.get("log_location"), working_dir=raw.get("working_dir"),
+        disabled=bool(raw.get("disabled", False)))
 
 
 def load(path: Path, environ: dict[str, str] | None = None) -> Project:

@@ -58,7 +58,8 @@ def progress_line(r: dict) -> str:
     return (f"update {r['version']}/{r.get('total_updates', '?')}  {r['env_steps']:,} env steps  "
             f"{r['steps_per_s']:,.0f} steps/s  success {_short(succ) if succ is not None else '-'}  "
             f"steps/opt {_short(ratio) if ratio is not None else '-'}  "
-            f"ETA <= {format_duration(eta) if eta is not None else '?'}  ({format_duration(r.get('wall_s', 0))} so far)")
+            f"ETA <= {format_duration(eta) if eta is not None else '?'}  "
+            f"({format_duration(r.get('wall_s', 0))} so far)")
 
 
 def final_report(r: dict) -> str:
@@ -108,7 +109,8 @@ class Runner:
         self.env["PATH"] = os.pathsep.join([str(Path(sys.executable).parent), self.env.get("PATH", "")])
         self.order = project.order(only)
         self.instances: dict[str, list[Instance]] = {
-            name: [Instance(project.processes[name], r, name if project.processes[name].replicas == 1 else f"{name}-{r}")
+            name: [Instance(project.processes[name], r,
+                            name if project.processes[name].replicas == 1 else f"{name}-{r}")
                    for r in range(project.processes[name].replicas)] for name in self.order}
         self._wake = threading.Event()
         self._out = threading.Lock()

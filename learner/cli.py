@@ -29,7 +29,8 @@ def add_train_arguments(p: argparse.ArgumentParser, *, threads_help: str | None 
     alg.add_argument("--option-duration", type=int, default=d.option_duration, help="tau, steps between gate decisions")
     alg.add_argument("--mi-weight", type=float, default=d.mi_weight, help="lambda, weight of the mutual information")
     alg.add_argument("--usage-weight", type=float, default=d.usage_weight,
-                     help="eta, weight of KL(uniform || gate's mean option choice) subtracted from the gate's objective")
+                     help="eta, weight of KL(uniform || gate's mean option choice) subtracted from the gate's "
+                          "objective")
     alg.add_argument("--entropy-weight", type=float, default=d.entropy_weight,
                      help="beta, weight of the options' action entropy in their surrogates")
     alg.add_argument("--mi-over", choices=["state_action", "state"], default=d.mi_over,

@@ -23,7 +23,7 @@ def write_curve(out: Path, rows: list[dict]) -> None:
 def _style(label: str, labels: list[str], points: int) -> dict:
     """One colour per family (the label without its "-s<seed>"), one line style per seed, and
     markers for a series of a few points (a run that stopped at its target)."""
-    family = lambda name: re.sub(r"-s\d+$", "", name)  # noqa: E731
+    family = lambda name: re.sub(r"-s\d+$", "", name)
     families = list(dict.fromkeys(family(n) for n in labels))
     seeds = [n for n in labels if family(n) == family(label)]
     style = {"color": f"C{families.index(family(label)) % 10}", "ls": ("-", "--", ":", "-.")[seeds.index(label) % 4]}

@@ -106,5 +106,6 @@ def evaluate(model, env_options: dict, episodes: int, option_duration: int, seed
         "mean_steps": float(length.mean()),
         "mean_optimal_steps": float(first_opt.mean()),
         "ratio_to_optimal": float(length.mean() / first_opt.mean()),
-        "ratio_to_optimal_successes": float(length[success].mean() / first_opt[success].mean()) if success.any() else float("nan"),
+        "ratio_to_optimal_successes": (float(length[success].mean() / first_opt[success].mean())
+                                       if success.any() else float("nan")),
     }

@@ -144,7 +144,8 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     final = trainer.curve[-1] if trainer.curve else {}
     print(json.dumps({"out": str(out), "updates": trainer.updates, "env_steps": trainer.env_steps,
-                      "wall_s": round(time.perf_counter() - t0, 1), "target": target.describe(), "target_reached": target.reached(trainer.curve),
+                      "wall_s": round(time.perf_counter() - t0, 1), "target": target.describe(),
+                      "target_reached": target.reached(trainer.curve),
                       **report(trainer.curve),
                       **{k: final[k] for k in ("success_rate", "ratio_to_optimal", "greedy_success_rate",
                                                "greedy_ratio_to_optimal", "mi", "usage_entropy") if k in final},

@@ -255,8 +255,8 @@ class LearnerService:
         stale = [self.version - 1 - v for v in versions]
         figures = {k: stats[k] for k in LOGGED if k in stats}
         for o in range(self.cfg.options):
-            figures.update({k: stats[k] for k in (f"usage{o}", f"option{o}.kl", f"option{o}.gain", f"option{o}.accepted")
-                            if k in stats})
+            names = (f"usage{o}", f"option{o}.kl", f"option{o}.gain", f"option{o}.accepted")
+            figures.update({k: stats[k] for k in names if k in stats})
         figures["gate.accepted"] = stats.get("gate.accepted", float("nan"))
         successes = sum(float(c.rewards.sum()) for c in chunks)
         endings = sum(int((c.terminated | c.truncated).sum()) for c in chunks)

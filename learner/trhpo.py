@@ -65,7 +65,7 @@ def advantage_part(model, rollout, cfg: TrainConfig) -> dict[str, np.ndarray]:
                               boot_gate if hier else boot_opt, cfg.gamma, cfg.gae_lambda)
     adv_g, ret_g = gate_gae(rollout.rewards, rollout.terminated, rollout.truncated, rollout.decisions, v_gate,
                             boot_gate, cfg.gamma, cfg.gae_lambda)
-    flat = lambda a: np.ascontiguousarray(a).reshape(-1)  # noqa: E731
+    flat = lambda a: np.ascontiguousarray(a).reshape(-1)
     return {"x": x, "actions": flat(rollout.actions), "options": flat(opts), "decisions": flat(rollout.decisions),
             "logp_action": flat(rollout.logp_action), "logp_option": flat(rollout.logp_option),
             "adv_option": flat(adv_o), "ret_option": flat(ret_o), "adv_gate": flat(adv_g), "ret_gate": flat(ret_g)}
@@ -79,7 +79,7 @@ def make_batch(model, rollouts, cfg: TrainConfig) -> Batch:
 def join_parts(parts: list[dict]) -> Batch:
     cat = {k: (torch.cat([p[k] for p in parts]) if k == "x" else np.concatenate([p[k] for p in parts]))
            for k in parts[0]}
-    t = lambda k, dtype=torch.float32: torch.as_tensor(cat[k]).to(dtype)  # noqa: E731
+    t = lambda k, dtype=torch.float32: torch.as_tensor(cat[k]).to(dtype)
     return Batch(x=cat["x"], actions=t("actions", torch.long), options=t("options", torch.long),
                  decisions=t("decisions", torch.bool), logp_action=t("logp_action"), logp_option=t("logp_option"),
                  adv_option=t("adv_option"), ret_option=t("ret_option"), adv_gate=t("adv_gate"),
@@ -236,12 +236,13 @@ def diagnostics(model, batch: Batch, gate_old, opt_old) -> dict:
     info = mutual_information(gate_new, _taken(opt_new, batch.actions))
     lhs, rhs = hierarchical_kl(gate_old, gate_new, opt_old, opt_new)
     usage = torch.bincount(batch.options, minlength=model.k).double() / batch.options.numel()
-    ent = lambda lp: -(lp.exp() * lp).sum(-1).mean().item()  # noqa: E731
+    ent = lambda lp: -(lp.exp() * lp).sum(-1).mean().item()
     out = {"mi": info.mi.item(), "h_o": info.h_o.item(), "h_o_given_x": info.h_o_given_x.item(),
            "usage_shortfall": usage_shortfall(gate_new[batch.decisions]).item() if batch.decisions.any() else 0.0,
            "kl_hier": lhs.mean().item(), "kl_hier_bound": rhs.mean().item(),
            "usage_entropy": float(-(usage[usage > 0] * usage[usage > 0].log()).sum()) + 0.0,  # + 0.0: no "-0.0" for k=1
-           "entropy_option": ent(opt_new.gather(1, batch.options.view(-1, 1, 1).expand(-1, 1, opt_new.shape[2])).squeeze(1)),
+           "entropy_option": ent(opt_new.gather(1, batch.options.view(-1, 1, 1).expand(-1, 1, opt_new.shape[2]))
+                                 .squeeze(1)),
            "entropy_gate": ent(gate_new)}
     out.update({f"usage{o}": float(u) for o, u in enumerate(usage)})
     return out

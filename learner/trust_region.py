@@ -25,7 +25,7 @@ whole network or one member of an ensemble (one option's weights).
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Callable, Sequence
+from collections.abc import Callable, Sequence
 
 import torch
 

@@ -7,7 +7,7 @@ covariance constraint) both solve their systems with it.
 
 from __future__ import annotations
 
-from typing import Callable
+from collections.abc import Callable
 
 import torch
 

@@ -9,7 +9,7 @@ import itertools
 import queue
 import threading
 import time
-from typing import Callable
+from collections.abc import Callable
 
 from protocol.codec import encode
 from protocol.messages import Heartbeat

@@ -11,7 +11,8 @@ import sys
 import threading
 import time
 from pathlib import Path
-from typing import Any, Callable, TextIO
+from typing import Any, TextIO
+from collections.abc import Callable
 
 from protocol.session import add_session_arguments, truthy
 
@@ -136,7 +137,8 @@ def add_process_arguments(parser: argparse.ArgumentParser, *, default_mode: str 
     """What every eigenhrl process takes beside its own flags: telemetry sink, run folder,
     Zenoh session; then every flag defaults to its EIGENHRL_<FLAG> environment variable."""
     g = parser.add_argument_group("run")
-    g.add_argument("--rerun", default="save", help="telemetry: save (runs/<run-id>/<process>.rrd) | off | connect=<url>")
+    g.add_argument("--rerun", default="save",
+                   help="telemetry: save (runs/<run-id>/<process>.rrd) | off | connect=<url>")
     g.add_argument("--run-dir", type=Path, default=None, help="default runs/<run-id>")
     add_session_arguments(parser, default_mode=default_mode)
     env_defaults(parser)

@@ -124,7 +124,8 @@ def _decode(data, max_bytes: int) -> Message:
     if not isinstance(header, dict) or set(header) != {"v", "t", "f"}:
         raise MalformedMessage("header must be a map with exactly the keys v, t, f")
     if header["v"] != SCHEMA_VERSION:
-        raise SchemaVersionError(f"schema version {header['v']!r} is not supported (this build speaks {SCHEMA_VERSION})")
+        raise SchemaVersionError(
+            f"schema version {header['v']!r} is not supported (this build speaks {SCHEMA_VERSION})")
     cls = MESSAGE_TYPES.get(header["t"]) if isinstance(header["t"], str) else None
     if cls is None:
         raise UnknownMessageType(f"unknown message type {header['t']!r}; known: {', '.join(MESSAGE_TYPES)}")

@@ -25,12 +25,12 @@ INTS = ("int8", "int16", "int32", "int64", "uint8", "uint16", "uint32", "uint64"
 NUMERIC = FLOATS + INTS + ("bool",)
 
 
-def wire(spec: "Spec", **kwargs: Any):
+def wire(spec: Spec, **kwargs: Any):
     """A dataclass field whose wire type is ``spec``."""
     return field(metadata={"wire": spec}, **kwargs)
 
 
-def wire_specs(cls) -> dict[str, "Spec"]:
+def wire_specs(cls) -> dict[str, Spec]:
     return {f.name: f.metadata["wire"] for f in fields(cls)}
 
 
@@ -171,7 +171,8 @@ def build(cls, values: dict, prefix: str = ""):
         raise FieldError(f"{cls.__name__}: missing field(s) {', '.join(prefix + m for m in sorted(missing))}")
     extra = values.keys() - specs.keys()
     if extra:
-        raise FieldError(f"{cls.__name__}: unknown field(s) {', '.join(prefix + str(e) for e in sorted(map(str, extra)))}")
+        names = ", ".join(prefix + str(e) for e in sorted(map(str, extra)))
+        raise FieldError(f"{cls.__name__}: unknown field(s) {names}")
     return cls(**{k: values[k] for k in specs})
 
 

@@ -21,7 +21,7 @@ import ipaddress
 import json
 import os
 from dataclasses import dataclass, field
-from typing import Mapping
+from collections.abc import Mapping
 
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
 MODES = ("router", "peer", "client")
@@ -110,9 +110,11 @@ def add_session_arguments(parser: argparse.ArgumentParser, *, default_mode: str 
                    "(env EIGENHRL_RUN_ID; default 'default')")
     g.add_argument("--zenoh-mode", choices=MODES, default=None, help=f"env EIGENHRL_ZENOH_MODE; default {default_mode}")
     g.add_argument("--connect", action="append", default=None, metavar="ENDPOINT",
-                   help=f"endpoint to connect to, repeatable (env EIGENHRL_ZENOH_CONNECT; clients default {DEFAULT_ENDPOINT})")
+                   help="endpoint to connect to, repeatable "
+                        f"(env EIGENHRL_ZENOH_CONNECT; clients default {DEFAULT_ENDPOINT})")
     g.add_argument("--listen", action="append", default=None, metavar="ENDPOINT",
-                   help=f"endpoint to listen on, repeatable (env EIGENHRL_ZENOH_LISTEN; the router defaults to {DEFAULT_ENDPOINT})")
+                   help="endpoint to listen on, repeatable "
+                        f"(env EIGENHRL_ZENOH_LISTEN; the router defaults to {DEFAULT_ENDPOINT})")
     g.add_argument("--multicast-scouting", action="store_true", default=None,
                    help="enable multicast scouting (env EIGENHRL_ZENOH_SCOUTING; off by default)")
     g.add_argument("--allow-remote", action="store_true", default=None,

@@ -110,7 +110,8 @@ class AdamStep:
             m = edge_form(y_u, y_v, b.edges_per_state)
             a = y_s.T @ y_s / y_s.shape[0]
             k = m.shape[0]
-            loss = (torch.arange(k, 0, -1, dtype=m.dtype) * m.diagonal()).sum() + self.beta * ((a - torch.eye(k)) ** 2).sum()
+            loss = ((torch.arange(k, 0, -1, dtype=m.dtype) * m.diagonal()).sum()
+                    + self.beta * ((a - torch.eye(k)) ** 2).sum())
             rayleigh = m.diagonal().detach()
         _adam_step(self.opt, list(self.net.parameters()), loss)
         return {"loss": float(loss.detach()), "rayleigh": rayleigh.numpy()}

@@ -93,7 +93,8 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--layout", choices=LAYOUTS, default="thesis", help="as the actors'")
     w = p.add_argument_group("worker")
     w.add_argument("--max-states", type=int, default=200_000, help="graph store bound, in distinct states")
-    w.add_argument("--max-edges", type=int, default=None, help="graph store bound, in distinct edges (default 3x states)")
+    w.add_argument("--max-edges", type=int, default=None,
+                   help="graph store bound, in distinct edges (default 3x states)")
     w.add_argument("--min-states", type=int, default=500,
                    help="states to collect before training (capped at half the states the world has)")
     w.add_argument("--publish-every", type=int, default=50, help="iterations between weight broadcasts")
@@ -108,7 +109,8 @@ def build_parser() -> argparse.ArgumentParser:
                         "of the time, until one scores below it again; 0: never settle")
     w.add_argument("--settled-duty", type=float, default=0.1,
                    help="share of the wall time a settled worker trains (it ingests and serves the rest)")
-    w.add_argument("--threads", type=int, default=1, help="torch threads; 1, so the learner and actors keep their cores")
+    w.add_argument("--threads", type=int, default=1,
+                   help="torch threads; 1, so the learner and actors keep their cores")
     w.add_argument("--nice", type=int, default=10,
                    help="added to the process' niceness: it trains all the time, so it yields the CPU to the "
                         "learner and actors whenever they want it")

@@ -50,7 +50,7 @@ has to track; bounding that change lets the layer keep up at rate α.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Callable
+from collections.abc import Callable
 
 import torch
 

@@ -77,7 +77,7 @@ def _reference_gate_gae(r, term, trunc, dec, vg, boot, gamma, lam):
     for b in range(n_env):
         starts = [t for t in range(t_len) if dec[t, b]]
         segs = []
-        for i, s in enumerate(starts):
+        for s in starts:
             ret, disc, t = 0.0, 1.0, s
             while True:
                 ret += disc * r[t, b]

@@ -3,9 +3,7 @@ import json
 import numpy as np
 import pytest
 
-pytest.importorskip("sklearn")
-
-from spectral_worker.cluster import (  # noqa: E402
+from spectral_worker.cluster import (
     GraphSampler,
     combinatorial_laplacian,
     exact_embedding,
@@ -13,7 +11,7 @@ from spectral_worker.cluster import (  # noqa: E402
     kmeans_accuracy,
     knn_graph,
 )
-from tests.conftest import run_python  # noqa: E402
+from tests.conftest import run_python
 
 
 def test_hungarian_accuracy_permuted_labelling_is_perfect():

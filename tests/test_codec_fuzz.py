@@ -78,7 +78,7 @@ obs_dtypes = st.sampled_from([np.uint8, np.int64, np.float32])
 def test_random_valid_chunks_round_trip(t, b, obs_shape, dtype, data):
     elements = {"min_value": 0, "max_value": 9} if dtype != np.float32 else \
         {"min_value": -1e6, "max_value": 1e6}
-    arr = lambda shape, dt, **kw: data.draw(hnp.arrays(dt, shape, **kw))  # noqa: E731
+    arr = lambda shape, dt, **kw: data.draw(hnp.arrays(dt, shape, **kw))
     term = arr((t, b), np.bool_)
     m = TrajectoryChunk(
         actor_id="a", incarnation=data.draw(st.integers(0, 2**63 - 1)), seq=data.draw(st.integers(0, 2**40)),

@@ -44,8 +44,8 @@ def test_check_names_a_missing_process():
     out = subprocess.run([sys.executable, "-m", "deploy", "check", "learner", "nope"], cwd=ROOT,
                          capture_output=True, text=True, timeout=60)
     assert out.returncode == 2 and "no process named 'nope'" in out.stderr
-    out = subprocess.run([sys.executable, "-m", "deploy", "check", "-f", "deploy/process-compose.yaml", "learner"], cwd=ROOT,
-                         capture_output=True, text=True, timeout=60)
+    out = subprocess.run([sys.executable, "-m", "deploy", "check", "-f", "deploy/process-compose.yaml", "learner"],
+                         cwd=ROOT, capture_output=True, text=True, timeout=60)
     assert out.returncode == 0 and "ok (router, learner)" in out.stdout
 
 
@@ -53,10 +53,12 @@ def test_check_names_a_missing_process():
     ({"processes": {"a": {"command": "true", "watch": []}}}, "processes.a: watch not supported"),
     ({"processes": {"a": {"command": "true"}}, "shell": {}}, "shell not supported"),
     ({"processes": {"a": {"command": "true", "readiness_probe": {"http_get": {}}}}}, "http_get not supported"),
-    ({"processes": {"a": {"command": "true", "depends_on": {"b": {"condition": "process_started"}}}}}, "unknown process 'b'"),
+    ({"processes": {"a": {"command": "true", "depends_on": {"b": {"condition": "process_started"}}}}},
+     "unknown process 'b'"),
     ({"processes": {"a": {"command": "true", "depends_on": {"a": {}}}}}, "cycle"),
     ({"processes": {"a": {"command": "true", "availability": {"restart": "sometimes"}}}}, "restart"),
-    ({"processes": {"a": {"command": "true"}, "b": {"command": "true", "depends_on": {"a": {"condition": "process_healthy"}}}}},
+    ({"processes": {"a": {"command": "true"},
+                    "b": {"command": "true", "depends_on": {"a": {"condition": "process_healthy"}}}}},
      "no readiness_probe"),
     ({"processes": {}}, "no processes"),
 ])

@@ -60,11 +60,10 @@ def test_following_distances_reaches_the_goal_in_exactly_that_many_steps():
         steps, terminated = 0, False
         while not terminated:
             r, c = env.agent_cell
-            # pick the action whose target cell is one step closer
-            for a, (dr, dc) in enumerate(ACTION_DELTAS):
-                nxt = room.cell_id[room.flat(r + dr, c + dc)]
-                if nxt >= 0 and d[nxt, goal] == d[room.cell_id[env._agent], goal] - 1:
-                    break
+            here = d[room.cell_id[env._agent], goal]
+            targets = [room.cell_id[room.flat(r + dr, c + dc)] for dr, dc in ACTION_DELTAS]
+            # the action whose target cell is one step closer
+            a = next(a for a, nxt in enumerate(targets) if nxt >= 0 and d[nxt, goal] == here - 1)
             _, reward, terminated, truncated, _ = env.step(a)
             steps += 1
             assert not truncated

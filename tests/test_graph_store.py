@@ -40,7 +40,7 @@ def _walk_edges(room, n, rng, seed_goal=None):
 
 def _message(room, a, b, goal):
     g = np.full((a.size, 1), goal)
-    coords = lambda c: np.stack([c // room.size, c % room.size, g[:, 0] // room.size, g[:, 0] % room.size], 1)  # noqa: E731
+    coords = lambda c: np.stack([c // room.size, c % room.size, g[:, 0] // room.size, g[:, 0] % room.size], 1)
     return StateEdges(actor_id="t", seq=0, hash_s=state_hash(room.size, a, g), hash_next=state_hash(room.size, b, g),
                       obs=coords(a), next_obs=coords(b))
 

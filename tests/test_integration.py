@@ -57,7 +57,8 @@ def _leftovers(run_id: str) -> list[int]:
 def test_full_topology_trains_and_shuts_down_cleanly(tmp_path, mode):
     deploy = yaml.safe_load((ROOT / "deploy" / "process-compose.yaml").read_text())
     learner_env = deploy["processes"]["learner"]["environment"]
-    deploy["processes"]["learner"]["environment"] = [e for e in learner_env if "EXIT_WHEN_DONE" not in e and "TARGET" not in e]
+    deploy["processes"]["learner"]["environment"] = [e for e in learner_env
+                                                     if "EXIT_WHEN_DONE" not in e and "TARGET" not in e]
     deploy["processes"]["spectral"]["environment"] = SPECTRAL_ENV
     compose = tmp_path / "process-compose.yaml"
     compose.write_text(yaml.safe_dump(deploy))

@@ -107,7 +107,7 @@ def test_the_shipped_deploy_file_keeps_the_busy_threads_within_two_cores(monkeyp
     from tests.conftest import ROOT
 
     doc = yaml.safe_load((ROOT / "deploy" / "process-compose.yaml").read_text())
-    env = lambda name: dict(e.split("=", 1) for e in doc["processes"][name].get("environment", []))  # noqa: E731
+    env = lambda name: dict(e.split("=", 1) for e in doc["processes"][name].get("environment", []))
     learner_env = env("learner")
     assert learner_env["EIGENHRL_TARGET_SUCCESS"] == "0.95" and learner_env["EIGENHRL_TARGET_RATIO"] == "1.2"
     for name in [k for k in __import__("os").environ if k.startswith("EIGENHRL_")]:

@@ -56,9 +56,11 @@ def test_learner_sorts_what_arrives(learner):
 
 def test_learner_encoder_flag_reaches_the_published_spec(tmp_path):
     args = learner_parser().parse_args(SMALL + ["--obs", "onehot", "--run-dir", str(tmp_path)])
-    assert LearnerService(args, EventLog("learner", Lines()), StopSignal()).trainer.model.spec.params["encoder"] == "keypoints"
+    service = LearnerService(args, EventLog("learner", Lines()), StopSignal())
+    assert service.trainer.model.spec.params["encoder"] == "keypoints"
     args = learner_parser().parse_args(SMALL + ["--obs", "onehot", "--encoder", "mlp", "--run-dir", str(tmp_path)])
-    assert LearnerService(args, EventLog("learner", Lines()), StopSignal()).trainer.model.spec.params["encoder"] == "mlp"
+    service = LearnerService(args, EventLog("learner", Lines()), StopSignal())
+    assert service.trainer.model.spec.params["encoder"] == "mlp"
 
 
 def test_learner_drops_stale_chunks_unless_within_the_lag(tmp_path):

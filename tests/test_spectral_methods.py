@@ -95,7 +95,8 @@ def test_spectralnet_whitens_each_batch_brutally_and_stays_finite():
     # (the failure the thesis describes), so only finiteness and the per-batch layer are asserted.
     torch.set_num_threads(1)
     n, k = 8, 3
-    trainer = SpectralTrainer("onehot", (n,), n, SpectralConfig(method="spectralnet", k=k, lr=1e-3, hidden=(32,), seed=0))
+    cfg = SpectralConfig(method="spectralnet", k=k, lr=1e-3, hidden=(32,), seed=0)
+    trainer = SpectralTrainer("onehot", (n,), n, cfg)
     sampler = FullPath(n)
     x = trainer.net.preprocess(sampler.obs)
     for _ in range(200):

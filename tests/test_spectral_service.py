@@ -87,7 +87,8 @@ def test_input_is_decoded_strictly_and_counted(tmp_path):
     svc = service(tmp_path)
     svc.receive(b"not a frame")
     # full states (agent and goal coordinates), as actors sent before edges were between agent cells
-    wrong = StateEdges(actor_id="x", seq=0, hash_s=np.arange(3, dtype=np.uint64), hash_next=np.arange(3, dtype=np.uint64),
+    hashes = np.arange(3, dtype=np.uint64)
+    wrong = StateEdges(actor_id="x", seq=0, hash_s=hashes, hash_next=hashes,
                        obs=np.zeros((3, 4), np.int64), next_obs=np.zeros((3, 4), np.int64))
     svc.receive(encode(wrong))
     svc.receive(encode(to_weights(svc.published_modules(), svc.spec, 0)))  # a valid frame of another type

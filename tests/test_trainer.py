@@ -188,7 +188,7 @@ def test_usage_weight_moves_the_gate_towards_an_option_it_has_stopped_picking():
     with torch.no_grad():
         base.model.gate.out.bias[0, 0] = -4.0  # the gate almost never picks option 0
     probe = base.model.preprocess(base.actor.collect(8).obs.reshape(-1, *base.env.single_observation_space.shape))
-    share = lambda t: t.model.gate_logp(probe).exp()[:, 0].mean().item()  # noqa: E731
+    share = lambda t: t.model.gate_logp(probe).exp()[:, 0].mean().item()
     before = share(base)
     shares = {}
     for eta in (0.0, 1.0):

@@ -74,7 +74,8 @@ def _problem(seed):
 
     def surrogate():
         lp = torch.log_softmax(net(x), -1)
-        return (torch.exp(lp.gather(1, actions[:, None]).squeeze(1) - old.gather(1, actions[:, None]).squeeze(1)) * adv).mean()
+        ratio = torch.exp(lp.gather(1, actions[:, None]).squeeze(1) - old.gather(1, actions[:, None]).squeeze(1))
+        return (ratio * adv).mean()
 
     def kl():
         return categorical_kl(old, torch.log_softmax(net(x), -1)).mean()

@@ -71,7 +71,8 @@ def test_autoreset_same_step_and_episode_statistics():
             assert np.array_equal(ep["optimal_steps"][done], start_opt[done])
             assert (length[trunc] == 40).all()
             # the returned obs is already the next episode's first observation
-            new_opt = optimal_steps(env.room, obs[done, 0] * 16 + obs[done, 1], (obs[done, 2] * 16 + obs[done, 3])[:, None])
+            goals = (obs[done, 2] * 16 + obs[done, 3])[:, None]
+            new_opt = optimal_steps(env.room, obs[done, 0] * 16 + obs[done, 1], goals)
             assert (new_opt >= 1).all()
             start_opt[done] = new_opt
             length[done] = 0
