@@ -21,6 +21,7 @@ pytestmark = pytest.mark.timeout(120)
     ("spectral_worker.cluster", ["--iterations", "--neighbors", "--methods"]),
     ("spectral_worker.heatmaps", ["--size", "--iterations", "--out"]),
 ])
+@pytest.mark.slow
 def test_help(module, words):
     out = run_python("-m", module, "--help")
     assert out.returncode == 0
@@ -34,6 +35,7 @@ def test_console_scripts_are_installed(script):
     assert Path(path).exists(), f"{script} not installed next to {sys.executable}"
 
 
+@pytest.mark.slow
 def test_demo_steps_the_batched_env_and_reports():
     out = run_python("-m", "actors.demo", "--num-envs", "256", "--seconds", "1", "--json", "--seed", "1")
     assert out.returncode == 0, out.stderr
@@ -45,6 +47,7 @@ def test_demo_steps_the_batched_env_and_reports():
     assert "four-room demo" in lines[0]
 
 
+@pytest.mark.slow
 def test_demo_bad_config_says_what_is_wrong():
     out = run_python("-m", "actors.demo", "--size", "9", "--seconds", "0.1")
     assert out.returncode == 2 and "even integer" in out.stderr

@@ -39,6 +39,7 @@ def test_hungarian_accuracy_rejects_mismatched_lengths():
         hungarian_accuracy([0, 1], [0])
 
 
+@pytest.mark.slow
 def test_exact_spectral_clustering_separates_blobs():
     from sklearn.datasets import make_blobs
 
@@ -61,6 +62,7 @@ def test_graph_sampler_counts_each_edge_once():
 
 
 @pytest.mark.timeout(180)
+@pytest.mark.slow
 def test_cli_runs_end_to_end(tmp_path):
     out = tmp_path / "digits.json"
     proc = run_python("-m", "spectral_worker.cluster", "--iterations", "3", "--batch", "64", "--hidden", "16",

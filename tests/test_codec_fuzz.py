@@ -1,6 +1,7 @@
 """Property-based tests: whatever bytes arrive, decode raises only ProtocolError."""
 
 import numpy as np
+import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
@@ -75,6 +76,7 @@ obs_dtypes = st.sampled_from([np.uint8, np.int64, np.float32])
 
 @FAST
 @given(st.integers(0, 6), st.integers(1, 5), st.lists(st.integers(1, 4), max_size=3), obs_dtypes, st.data())
+@pytest.mark.slow
 def test_random_valid_chunks_round_trip(t, b, obs_shape, dtype, data):
     elements = {"min_value": 0, "max_value": 9} if dtype != np.float32 else \
         {"min_value": -1e6, "max_value": 1e6}

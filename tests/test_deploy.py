@@ -40,6 +40,7 @@ def test_named_processes_start_with_their_dependencies_only():
         project.order(("actors",))
 
 
+@pytest.mark.slow
 def test_check_names_a_missing_process():
     out = subprocess.run([sys.executable, "-m", "deploy", "check", "learner", "nope"], cwd=ROOT,
                          capture_output=True, text=True, timeout=60)
@@ -89,6 +90,7 @@ def _up(tmp_path, doc, timeout=60, signal_after=None):
     return proc.returncode, events, out
 
 
+@pytest.mark.slow
 def test_order_health_replicas_and_exit_on_end(tmp_path):
     doc = {"processes": {
         "first": {"command": "sleep 0.5; touch ready; sleep 30",
@@ -109,6 +111,7 @@ def test_order_health_replicas_and_exit_on_end(tmp_path):
     assert stopped.index("second-0") < stopped.index("first")  # dependents stop first
 
 
+@pytest.mark.slow
 def test_restart_on_failure_with_backoff_then_give_up(tmp_path):
     doc = {"processes": {"flaky": {"command": "echo run >> runs.txt; exit 3",
                                    "availability": {"restart": "on_failure", "backoff_seconds": 0.3,
@@ -119,6 +122,7 @@ def test_restart_on_failure_with_backoff_then_give_up(tmp_path):
     assert [e["event"] for e in events].count("restarting") == 2
 
 
+@pytest.mark.slow
 def test_sigterm_stops_everything_including_grandchildren(tmp_path):
     doc = {"processes": {"parent": {"command": "trap '' TERM; sleep 300 & echo $$! > child.pid; wait",
                                     "shutdown": {"signal": 15, "timeout_seconds": 1}}}}
@@ -137,6 +141,7 @@ def test_sigterm_stops_everything_including_grandchildren(tmp_path):
     assert any(e["event"] == "kill" for e in events)  # both ignore SIGTERM, so the group was killed after 1 s
 
 
+@pytest.mark.slow
 def test_check_command(tmp_path):
     out = subprocess.run([sys.executable, "-m", "deploy", "check", "-f", str(ROOT / "deploy" / "process-compose.yaml")],
                          capture_output=True, text=True, timeout=60)

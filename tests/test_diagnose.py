@@ -28,6 +28,7 @@ def test_optimal_actions_are_exactly_those_that_shorten_the_path():
     assert optimal_actions(room, np.array([above]), np.array([g]))[0].tolist() == [a == "down" for a in ACTIONS]
 
 
+@pytest.mark.slow
 def test_report_on_a_checkpoint(tmp_path, capsys):
     cfg = TrainConfig(size=8, obs="onehot", num_envs=8, batch_steps=64, total_steps=64, eval_episodes=4, threads=1)
     trainer = Trainer(cfg)

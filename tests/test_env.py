@@ -21,6 +21,7 @@ def test_check_env(obs, mode, layout):
     check_env(env.unwrapped, skip_render_check=False)
 
 
+@pytest.mark.slow
 def test_make_with_module_prefix_in_a_fresh_process():
     code = ("import gymnasium as gym, json, sys; "
             "e = gym.make('actors:eigenhrl/FourRooms-v0', size=16, mode='stochastic', obs='rgb', layout='thesis'); "

@@ -112,6 +112,7 @@ def _same_in_every_process(expr: str) -> set[str]:
     return outs
 
 
+@pytest.mark.slow
 def test_state_hash_is_stable_across_processes():
     expr = "state_hash(16, np.array([17]), np.array([[222]]))[0]"
     assert _same_in_every_process(expr) == {str(int(state_hash(16, np.array([17]), np.array([[222]]))[0]))}
@@ -135,5 +136,6 @@ def test_agent_hash_ignores_goals_and_tells_cells_and_sizes_apart():
 
 
 @pytest.mark.timeout(120)
+@pytest.mark.slow
 def test_agent_hash_is_stable_across_processes():
     assert _same_in_every_process("agent_hash(16, np.array([17]))[0]") == {str(int(agent_hash(16, np.array([17]))[0]))}

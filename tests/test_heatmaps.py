@@ -111,6 +111,7 @@ def test_log_heatmaps_with_telemetry_off_is_a_no_op():
 
 
 @pytest.mark.timeout(180)
+@pytest.mark.slow
 def test_cli_writes_pngs(tmp_path):
     proc = run_python("-m", "spectral_worker.heatmaps", "--size", "8", "--iterations", "2", "--k", "4",
                       "--out", str(tmp_path), timeout=170)

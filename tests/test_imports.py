@@ -9,6 +9,7 @@ package but not each other, so neither can break the other.
 """
 
 import ast
+import functools
 import graphlib
 from pathlib import Path
 
@@ -53,6 +54,11 @@ def import_graph(root: Path = ROOT, packages=PACKAGES) -> dict[str, set[str]]:
     return graph
 
 
+@functools.cache
+def project_graph() -> dict[str, set[str]]:
+    return import_graph()
+
+
 def describe(graph: dict[str, set[str]]) -> str:
     order = list(graphlib.TopologicalSorter(graph).static_order())
     lines = ["packages (each after what it imports): " + ", ".join(order), "edges (importer -> imported):"]
@@ -68,17 +74,17 @@ def test_the_walker_sees_function_level_imports_and_skips_relative_ones(tmp_path
 
 
 def test_packages_import_each_other_one_way_only():
-    graph = import_graph()
+    graph = project_graph()
     print("\n" + describe(graph))  # raises graphlib.CycleError, naming the cycle, if there is one
     assert graph["learner"] >= {"actors", "nets", "protocol"}  # the walk saw the edges it should
 
 
 def test_protocol_imports_no_other_package_of_the_project():
-    assert import_graph()["protocol"] == set()
+    assert project_graph()["protocol"] == set()
 
 
 def test_every_edge_is_an_allowed_one():
-    graph = import_graph()
+    graph = project_graph()
     extra = {p: sorted(deps - ALLOWED[p]) for p, deps in graph.items() if deps - ALLOWED[p]}
     assert not extra, f"imports outside the allowed graph: {extra}"
 

@@ -15,7 +15,7 @@ from plumbing.runtime import free_port
 from plumbing.telemetry import read_scalars
 from tests.conftest import ROOT
 
-pytestmark = pytest.mark.timeout(420)
+pytestmark = [pytest.mark.slow, pytest.mark.timeout(420)]
 
 UPDATES = 8
 SPECTRAL_ITERATIONS = 100

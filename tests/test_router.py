@@ -12,7 +12,7 @@ from tests import factories
 from tests.procs import Proc
 from tests.test_codec import assert_same
 
-pytestmark = pytest.mark.timeout(90)
+pytestmark = [pytest.mark.slow, pytest.mark.timeout(90)]  # every test here starts a router process
 
 
 @pytest.fixture

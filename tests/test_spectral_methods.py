@@ -21,6 +21,7 @@ def _cosines(trainer, n, vectors, k):
     return np.abs((f / np.linalg.norm(f, axis=0)).T @ vectors[:, :k]).diagonal()
 
 
+@pytest.mark.slow
 def test_thesis_update_recovers_the_path_eigenvectors_in_order():
     torch.set_num_threads(1)
     n, k = 8, 4
@@ -34,6 +35,7 @@ def test_thesis_update_recovers_the_path_eigenvectors_in_order():
 
 
 @pytest.mark.parametrize("gn_subsample", [1, 2])
+@pytest.mark.slow
 def test_thesis_step_never_accepts_a_worse_quotient(gn_subsample):
     torch.set_num_threads(1)
     n, k = 8, 3
@@ -77,6 +79,7 @@ def _span_similarity(trainer, n, vectors, k):
     return float(np.mean(np.linalg.svd(qf.T @ vectors[:, :k], compute_uv=False) ** 2))
 
 
+@pytest.mark.slow
 def test_allo_learns_the_span_without_nans():
     torch.set_num_threads(1)
     n, k = 8, 3
@@ -131,6 +134,7 @@ def test_independence_is_one_for_orthogonal_columns_and_zero_for_a_collapsed_one
 
 
 @pytest.mark.parametrize("guarded", [True, False])
+@pytest.mark.slow
 def test_thesis_step_refuses_to_collapse_a_column_onto_the_constant(guarded):
     """A quotient that rewards collapse, as the jittered sampled quotient does near it: the
     second output is w·1 + (1−w)·f and the objective 1 − w. Unguarded, the steps drive

@@ -37,6 +37,7 @@ def test_rank_deficient_batches_give_no_nans():
     assert torch.isfinite(layer.sigma).all()
 
 
+@pytest.mark.slow
 def test_sequential_quotient_orders_the_eigenvectors_of_a_path():
     torch.set_num_threads(1)
     n, k = 8, 4

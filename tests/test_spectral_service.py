@@ -129,6 +129,7 @@ def test_published_weights_rebuild_the_worker_outputs_and_a_restart_resumes(tmp_
         service(tmp_path, "--k", "3")  # another network: refused, not silently replaced
 
 
+@pytest.mark.slow
 def test_training_survives_the_rest_of_the_room_arriving_in_a_burst(tmp_path):
     """Training starts on the 18 states of one short message; the other 15 arrive at once at
     iteration 15. The outputs must not collapse onto the constant (the process once did, under
@@ -175,6 +176,7 @@ def test_the_network_reads_the_agent_view_of_every_kind(tmp_path, obs):
     assert y.shape == (ROOM.num_free, 3) and np.allclose(y, svc.trainer.evaluate_on(svc.evaluation.obs), atol=1e-5)
 
 
+@pytest.mark.slow
 def test_the_worker_learns_the_stochastic_room_beyond_the_constant(tmp_path):
     """Stochastic mode, edges as the actors send them: the goals differ from episode to episode, but the
     graph is the room's, so the worker learns its eigenvectors, not only the constant (on full states,
@@ -196,6 +198,7 @@ def test_the_worker_learns_the_stochastic_room_beyond_the_constant(tmp_path):
     assert min(svc.evals[-1]["per_vector"][1:]) > 0.5, svc.evals[-1]
 
 
+@pytest.mark.slow
 def test_a_settled_worker_rests_between_steps_and_unsettles_when_the_score_falls(tmp_path):
     """Once an evaluation reaches --settle-score, every step is followed by a rest of (1/duty - 1) times
     the step's time, in which the worker keeps ingesting; an evaluation below the score ends the rests."""
@@ -271,6 +274,7 @@ class Feeder:
         self.pub.undeclare()
 
 
+@pytest.mark.slow
 def test_worker_learns_from_the_stream_publishes_and_stops_cleanly(tmp_path, port):
     run_id, ep = "sptest", f"tcp/127.0.0.1:{port}"
     router = Proc("-m", "plumbing.router", "--listen", ep, "--run-id", run_id, "--rerun", "off")

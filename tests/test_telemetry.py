@@ -14,6 +14,7 @@ def test_saved_recording_reads_back(tmp_path):
     assert "learner/nan_is_skipped" not in series and t.failures == 0
 
 
+@pytest.mark.slow
 def test_off_writes_nothing_and_no_viewer_does_not_crash(tmp_path):
     off = Telemetry("r", "p", "p", "off", tmp_path)
     off.scalars({"x": 1.0})

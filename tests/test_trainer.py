@@ -19,6 +19,7 @@ def _params(model):
 
 
 @pytest.mark.parametrize("algo", ["trpo", "trhpo"])
+@pytest.mark.slow
 def test_short_training_improves_steps_to_goal(algo):
     trainer = Trainer(TrainConfig(algo=algo, seed=3, max_kl=0.02, **SMALL))
     before = trainer.evaluate()
@@ -55,7 +56,8 @@ def test_same_seed_same_result_and_other_seed_differs():
     assert not torch.equal(p1, p3)
 
 
-@pytest.mark.parametrize("obs,encoder", [("coords", None), ("onehot", "keypoints")])  # keypoints: centres are state
+# keypoints: centres are state
+@pytest.mark.parametrize("obs,encoder", [("coords", None), pytest.param("onehot", "keypoints", marks=pytest.mark.slow)])
 def test_checkpoint_then_resume_gives_the_same_next_update(tmp_path, obs, encoder):
     cfg = TrainConfig(algo="trhpo", seed=5, **{**SMALL, "obs": obs, "encoder": encoder})
     straight = Trainer(cfg)
@@ -76,6 +78,7 @@ def test_checkpoint_then_resume_gives_the_same_next_update(tmp_path, obs, encode
         assert got[k] == expected[k], k
 
 
+@pytest.mark.slow
 def test_trhpo_keeps_all_options_in_use():
     t = Trainer(TrainConfig(algo="trhpo", seed=0, mi_weight=0.05, **SMALL))
     for _ in range(15):
@@ -84,6 +87,7 @@ def test_trhpo_keeps_all_options_in_use():
     assert (usage > 0.05).all() and stats["usage_entropy"] > 0.8 * np.log(4)
 
 
+@pytest.mark.slow
 def test_cli_writes_curve_plot_and_checkpoint_and_resumes(tmp_path, capsys):
     args = ["--size", "8", "--mode", "deterministic", "--obs", "coords", "--num-envs", "8", "--batch-steps", "256",
             "--eval-every", "2", "--eval-episodes", "8", "--threads", "1", "--max-steps", "100", "--out", str(tmp_path)]
@@ -106,6 +110,7 @@ def test_cli_writes_curve_plot_and_checkpoint_and_resumes(tmp_path, capsys):
     assert final["untrained"]["update"] == 0 and final["final"]["update"] == 8 and "wall_s" in final
 
 
+@pytest.mark.slow
 def test_cli_stops_once_both_bounds_hold_over_two_evaluations(tmp_path, capsys):
     args = ["--size", "8", "--mode", "deterministic", "--obs", "coords", "--num-envs", "8", "--batch-steps", "256",
             "--eval-every", "1", "--eval-episodes", "8", "--max-steps", "100", "--total-steps", "25600"]
@@ -137,6 +142,7 @@ def test_target_needs_consecutive_trained_evaluations_and_checks_its_bounds():
             Target(**kwargs)
 
 
+@pytest.mark.slow
 def test_cli_help_and_bad_config():
     out = run_python("-m", "learner.local", "--help")
     assert out.returncode == 0
@@ -237,7 +243,8 @@ def _acted_evaluation(model, env_options, episodes, tau, seed):
     return length, success
 
 
-@pytest.mark.parametrize("obs", ["coords", "onehot", "rgb"])
+@pytest.mark.parametrize("obs", ["coords", pytest.param("onehot", marks=pytest.mark.slow),
+                                 pytest.param("rgb", marks=pytest.mark.slow)])
 def test_tabulated_evaluation_draws_what_the_acting_policy_draws(obs):
     """The policy table gives every episode the length and outcome that acting step by step gives,
     on a stochastic room where the episodes differ, from a policy that is no longer uniform."""
