@@ -23,50 +23,21 @@ from __future__ import annotations
 
 import argparse
 import os
-from dataclasses import dataclass
-import threading
 import time
 import zlib
+from dataclasses import dataclass
 
 import numpy as np
 
+from plumbing.flags import add_config_arguments, config_of, require, setting
+from plumbing.responder import Latest, health_responder
+from plumbing.runtime import EventLog, StopSignal, add_process_arguments, incarnation, run_service
+from plumbing.telemetry import Telemetry
 from protocol import ProtocolError, StateEdges, Weights, decode, encode
 from protocol.keys import Keys
-from protocol.flags import add_config_arguments, config_of, require, setting
-from protocol.responder import health_responder
-from protocol.runtime import EventLog, StopSignal, incarnation, run_service
-from protocol.session import add_process_arguments, run_id_from, settings_from
-from protocol.telemetry import Telemetry
+from protocol.session import run_id_from, settings_from
 
 from .fourrooms import FourRoomsVectorEnv, WorldConfig
-
-
-class Latest:
-    """Latest-wins mailbox filled by a Zenoh callback (which only stores)."""
-
-    def __init__(self):
-        self._lock = threading.Lock()
-        self._value = None
-        self.arrived = 0
-        self.event = threading.Event()
-        self.arrived_at = 0.0
-
-    def put(self, value) -> None:
-        with self._lock:
-            self._value = value
-            self.arrived += 1
-            self.arrived_at = time.monotonic()
-        self.event.set()
-
-    def take(self):
-        return self.take_timed()[0]
-
-    def take_timed(self):
-        """(value, seconds since it arrived), or (None, 0.0)."""
-        with self._lock:
-            value, self._value = self._value, None
-            self.event.clear()
-            return value, (time.monotonic() - self.arrived_at if value is not None else 0.0)
 
 
 @dataclass
@@ -80,7 +51,8 @@ class ActorConfig:
     chunks_per_version: int = setting(1, "chunks to send per policy version before waiting for the next one "
                                          "(0: never wait); on-policy learning drops chunks of superseded versions, "
                                          "so producing more only burns CPU")
-    version_wait: float = setting(5.0, "seconds to wait for a new version before sending more chunks of the current one")
+    version_wait: float = setting(5.0, "seconds to wait for a new version before sending more chunks of the "
+                                       "current one")
     edges: bool = setting(True, "publish the state-graph edges (--no-edges: do not)")
     metrics_every: float = setting(2.0, "seconds between metrics")
 
@@ -184,7 +156,8 @@ class ActorService:
         return True
 
     def _load(self, w: Weights) -> None:
-        from protocol.models import build_model, load_weights
+        from nets.policy import build_model
+        from protocol.models import load_weights
 
         p = w.model.params
         if p.get("obs") != self.world.obs or p.get("size") != self.env.room.size:

@@ -13,7 +13,7 @@ out (``deploy up router learner actor``): it learns from the edges, which
 the in-process trainer does not. The learner broadcasts each new policy
 before it fits the values, so the actors' collection overlaps that fit.
 
-    python bench/e2e_throughput.py [--updates 30] [--rounds 3]
+    python -m bench.e2e_throughput [--updates 30] [--rounds 3]
 """
 
 from __future__ import annotations
@@ -27,13 +27,12 @@ import tempfile
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-from bench.report import target, write  # noqa: E402
-from learner.config import TrainConfig  # noqa: E402
-from learner.trainer import Trainer  # noqa: E402
-from tests.conftest import free_port  # noqa: E402
+from bench.report import target, write
+from learner.config import TrainConfig
+from learner.trainer import Trainer
+from plumbing.runtime import free_port
 
+ROOT = Path(__file__).resolve().parents[1]
 CONFIG = dict(size=16, mode="stochastic", obs="onehot", algo="trhpo", options=4, batch_steps=4096)
 
 
@@ -49,7 +48,7 @@ def in_process(updates: int) -> dict:
 
 
 def _events(path: Path) -> list[dict]:
-    return [json.loads(l) for l in path.read_text().splitlines() if l.startswith("{")]
+    return [json.loads(line) for line in path.read_text().splitlines() if line.startswith("{")]
 
 
 def distributed(updates: int) -> dict:
@@ -75,7 +74,8 @@ def distributed(updates: int) -> dict:
     return {"steps_per_s": (ups[-1]["env_steps"] - ups[0]["env_steps"]) / wall, "wall_s": wall,
             "learner_updating_s": stopped["updating_s"], "learner_waiting_s": stopped["waiting_s"],
             "learner_decode_s": stopped["decode_s"],
-            "actors_acting_s": sum(a["acting_s"] for a in a_stop), "actors_publish_s": sum(a["publish_s"] for a in a_stop),
+            "actors_acting_s": sum(a["acting_s"] for a in a_stop),
+            "actors_publish_s": sum(a["publish_s"] for a in a_stop),
             "actors_waiting_s": sum(a["waiting_s"] for a in a_stop),
             "chunks_received": stopped["received"], "chunks_trained": stopped.get("trained", 0),
             "chunks_stale": stopped.get("dropped_stale", 0)}
@@ -87,7 +87,7 @@ def _median_run(runs: list[dict]) -> dict:
 
 
 def main() -> None:
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p = argparse.ArgumentParser(prog="python -m bench.e2e_throughput", description=__doc__.split("\n\n")[0])
     p.add_argument("--updates", type=int, default=30)
     p.add_argument("--rounds", type=int, default=3, help="alternating in-process / distributed runs")
     args = p.parse_args()
@@ -101,7 +101,8 @@ def main() -> None:
     dist = _median_run(dists)
     figures = {**{f"inprocess_{k}": v for k, v in local.items()}, **{f"distributed_{k}": v for k, v in dist.items()},
                "distributed_over_inprocess": dist["steps_per_s"] / local["steps_per_s"],
-               **{f"round{i + 1}_ratio": d["steps_per_s"] / l["steps_per_s"] for i, (l, d) in enumerate(zip(locals_, dists))}}
+               **{f"round{i + 1}_ratio": d["steps_per_s"] / lo["steps_per_s"]
+                  for i, (lo, d) in enumerate(zip(locals_, dists))}}
     rows = [["in-process", local["steps_per_s"], local["wall_s"], f"acting {local['acting_s']:.1f}s, "
              f"updating {local['updating_s']:.1f}s"],
             ["distributed", dist["steps_per_s"], dist["wall_s"],

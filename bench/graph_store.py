@@ -5,23 +5,20 @@ observations, in messages of 4096 edges, hashed as the actors hash them,
 until all 1,202,312 (agent, goal) states have been seen. The baseline is a
 plain Python dict/set store of the same stream, on a prefix of it.
 
-    python bench/graph_store.py [--edges 12000000]
+    python -m bench.graph_store [--edges 12000000]
 """
 
 from __future__ import annotations
 
 import argparse
-import sys
 import time
-from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from actors.fourrooms import make_layout, state_hash  # noqa: E402
-from bench.report import target, write  # noqa: E402
-from protocol import StateEdges  # noqa: E402
-from spectral_worker.graph_store import GraphStore  # noqa: E402
+from actors.fourrooms import make_layout, state_hash
+from bench.report import target, write
+from protocol import StateEdges
+from spectral_worker.graph_store import GraphStore
 
 BATCH = 4096
 
@@ -39,9 +36,13 @@ def stream(total: int, seed: int = 0):
         b = np.where(room.cell_id[b] >= 0, b, a)
         ok = (a != g) & (b != g)
         a, b, g = a[ok], b[ok], g[ok]
-        obs = lambda c: np.stack([c // n, c % n, g // n, g % n], 1).astype(np.uint8)  # noqa: E731
         yield StateEdges(actor_id="bench", seq=0, hash_s=state_hash(n, a, g[:, None]),
-                         hash_next=state_hash(n, b, g[:, None]), obs=obs(a), next_obs=obs(b))
+                         hash_next=state_hash(n, b, g[:, None]), obs=coords(a, g, n), next_obs=coords(b, g, n))
+
+
+def coords(cells: np.ndarray, goals: np.ndarray, n: int) -> np.ndarray:
+    """The ``coords`` observation of flat agent cells beside their goals: (row, col, goal row, goal col)."""
+    return np.stack([cells // n, cells % n, goals // n, goals % n], 1).astype(np.uint8)
 
 
 def python_baseline(messages) -> float:
@@ -58,7 +59,7 @@ def python_baseline(messages) -> float:
 
 
 def main() -> None:
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p = argparse.ArgumentParser(prog="python -m bench.graph_store", description=__doc__.split("\n\n")[0])
     p.add_argument("--edges", type=int, default=12_000_000)
     args = p.parse_args()
     messages = list(stream(args.edges))

@@ -17,8 +17,8 @@ as ``greedy_*``. Runs:
                                   the greedy policy: an episode that fails runs to the
                                   12,000-step limit, so evaluations cost more than training
 
-    python bench/learning.py [--seeds 3] [--only trpo-s0,trhpo-s0] [--workers 2] [--extra=--gamma --extra=0.95]
-    python bench/learning.py --reuse ...   # read back finished runs, resume unfinished ones
+    python -m bench.learning [--seeds 3] [--only trpo-s0,trhpo-s0] [--workers 2] [--extra=--gamma --extra=0.95]
+    python -m bench.learning --reuse ...   # read back finished runs, resume unfinished ones
 """
 
 from __future__ import annotations
@@ -30,12 +30,11 @@ import sys
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
+from bench.report import RESULTS, target, write
+from learner.curves import plot_curves
+from learner.runs import option_usage, parsed, previous_run
+
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-from bench.report import RESULTS, target, write  # noqa: E402
-from learner.curves import plot_curves  # noqa: E402
-
-
 MIN_USAGE = 0.05  # an option "in use" keeps at least a fifth of its fair share 1/k (k=4)
 N36_SUCCESS = 0.8  # the n=36 target; those runs stop once they reach it
 # n=36: a random walk finds the goal about once in 5,000 steps, so a 4,096-step batch of 64 envs held
@@ -67,51 +66,6 @@ def runs(args) -> dict[str, list[str]]:
     out["trpo-n36-s0"] = n36 + ["--algo", "trpo", "--seed", "0"]
     out["trhpo-n36-s0"] = n36 + ["--algo", "trhpo", "--seed", "0"]
     return out
-
-
-def parsed(flags: list[str]):
-    from learner.local import build_parser
-
-    return build_parser().parse_args([*flags, "--out", "unused"])
-
-
-def expected_config(flags: list[str]) -> dict:
-    """The config.json that ``python -m learner.local <flags>`` writes."""
-    return _config_of(parsed(flags))
-
-
-def _config_of(args) -> dict:
-    from learner.local import config_from
-
-    return json.loads(json.dumps(config_from(args).to_dict()))
-
-
-def _trained_alike(a: dict, b: dict) -> bool:
-    from learner.config import PREDATING, UNUSED_BY_TRPO
-
-    a, b = ({**PREDATING, **c} for c in (a, b))
-    if a.get("algo") == b.get("algo") == "trpo":
-        a, b = ({k: v for k, v in c.items() if k not in UNUSED_BY_TRPO} for c in (a, b))
-    return a == b
-
-
-def previous_run(out: Path, flags: list[str]) -> str | None:
-    """"finished" or "resumable" when ``out`` holds a run of exactly these flags, else None.
-
-    A run is finished when its budget is spent, or when it stopped at ``--target-success``."""
-    args = parsed(flags)
-    want, stop_at = _config_of(args), args.target_success
-    try:
-        same = _trained_alike(json.loads((out / "config.json").read_text()), want)
-        rows = json.loads((out / "curve.json").read_text()) if (out / "curve.json").exists() else []
-    except (OSError, ValueError):
-        return None
-    if not same:
-        return None
-    if rows and (rows[-1]["env_steps"] + want["batch_steps"] > want["total_steps"]
-                 or (stop_at is not None and rows[-1]["success_rate"] >= stop_at)):
-        return "finished"
-    return "resumable" if (out / "checkpoint.pt").exists() else None
 
 
 def run_one(name: str, flags: list[str], folder: Path, reuse: bool = False) -> list[dict]:
@@ -151,13 +105,6 @@ def untrained(flags: list[str]) -> dict:
     return Trainer(config_from(parsed(flags))).evaluate()
 
 
-def option_usage(out: Path, last: int = 10) -> list[float]:
-    """Each option's share of the steps over the run's last ``last`` updates (updates.jsonl)."""
-    rows = [json.loads(line) for line in (out / "updates.jsonl").read_text().splitlines()[-last:]]
-    k = sum(1 for key in rows[-1] if key.startswith("usage") and key[5:].isdigit())
-    return [sum(r[f"usage{o}"] for r in rows) / len(rows) for o in range(k)]
-
-
 def first_reaching(rows: list[dict], success: float, ratio: float | None) -> float:
     for r in rows:
         if r["success_rate"] >= success and (ratio is None or r["ratio_to_optimal"] <= ratio):
@@ -166,13 +113,14 @@ def first_reaching(rows: list[dict], success: float, ratio: float | None) -> flo
 
 
 def main() -> None:
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p = argparse.ArgumentParser(prog="python -m bench.learning", description=__doc__.split("\n\n")[0])
     p.add_argument("--seeds", type=int, default=3)
     p.add_argument("--total-steps", type=int, default=3_000_000)
     p.add_argument("--n36-steps", type=int, default=30_000_000)
     p.add_argument("--only", default=None, help="comma-separated run names")
     p.add_argument("--workers", type=int, default=2)
-    p.add_argument("--reuse", action="store_true", help="read back finished runs under bench/results/learning whose config.json matches, and "
+    p.add_argument("--reuse", action="store_true",
+                   help="read back finished runs under bench/results/learning whose config.json matches, and "
                         "resume unfinished ones from their checkpoints")
     p.add_argument("--extra", action="append", default=None, metavar="ARG",
                    help="one more learner.local argument for every run, repeatable: --extra=--gamma --extra=0.95")

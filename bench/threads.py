@@ -5,10 +5,11 @@ batches) runs a few updates at each setting in this one process; the busy
 neighbour is a spawned single-threaded process that burns CPU meanwhile, as
 another job on a shared laptop would. libgomp spin-waits at its barriers, so
 a 2-thread team that shares its cores with a busy thread can collapse; the
-table shows by how much, and the chosen default (``protocol.cores``) is the
-setting whose worst case is best.
+table shows by how much. The defaults follow the setting whose worst case is
+best: ``TrainConfig.threads`` for the in-process trainer, and
+``plumbing.runtime.fit_threads`` for a service's ``--threads 0``.
 
-    python bench/threads.py [--updates 6]
+    python -m bench.threads [--updates 6]
 """
 
 from __future__ import annotations
@@ -16,14 +17,11 @@ from __future__ import annotations
 import argparse
 import multiprocessing as mp
 import statistics
-import sys
 import time
-from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from bench.report import target, write  # noqa: E402
-from learner.config import TrainConfig  # noqa: E402
-from learner.trainer import Trainer  # noqa: E402
+from bench.report import target, write
+from learner.config import TrainConfig
+from learner.trainer import Trainer
 
 
 def burn(stop) -> None:
@@ -48,7 +46,7 @@ def steps_per_s(trainer: Trainer, threads: int, updates: int) -> float:
 
 
 def main() -> None:
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p = argparse.ArgumentParser(prog="python -m bench.threads", description=__doc__.split("\n\n")[0])
     p.add_argument("--updates", type=int, default=6)
     args = p.parse_args()
     trainer = Trainer(TrainConfig(threads=1, seed=0))

@@ -8,7 +8,7 @@ default TRHPO network; latency runs from just before encoding on the learner's
 side to the moment the receiving side has decoded and loaded them into its
 model (one process, two sessions, one clock).
 
-    python bench/transport.py [--chunks 300] [--broadcasts 200] [--rounds 3]
+    python -m bench.transport [--chunks 300] [--broadcasts 200] [--rounds 3]
 """
 
 from __future__ import annotations
@@ -19,21 +19,18 @@ import subprocess
 import sys
 import threading
 import time
-from pathlib import Path
 
 import numpy as np
+import zenoh
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-import zenoh  # noqa: E402
-
-from actors.fourrooms import FourRoomsVectorEnv  # noqa: E402
-from actors.rollout import HierarchicalActor  # noqa: E402
-from bench.report import target, write  # noqa: E402
-from protocol import decode, encode  # noqa: E402
-from protocol.models import build_model, load_weights, policy_spec, to_weights  # noqa: E402
-from protocol.session import ZenohSettings  # noqa: E402
-from tests.conftest import free_port  # noqa: E402
+from actors.fourrooms import FourRoomsVectorEnv
+from actors.rollout import HierarchicalActor
+from bench.report import target, write
+from nets.policy import build_model
+from plumbing.runtime import free_port
+from protocol import decode, encode
+from protocol.models import load_weights, policy_spec, to_weights
+from protocol.session import ZenohSettings
 
 QOS = {"congestion_control": zenoh.CongestionControl.BLOCK, "reliability": zenoh.Reliability.RELIABLE}
 
@@ -128,17 +125,18 @@ def broadcast_latency(a, b, n: int) -> dict:
     sub.undeclare()
     pub.undeclare()
     ms = np.array(latencies) * 1e3
-    return {"weights_bytes": size, "latency_median_ms": float(np.median(ms)), "latency_p99_ms": float(np.percentile(ms, 99))}
+    return {"weights_bytes": size, "latency_median_ms": float(np.median(ms)),
+            "latency_p99_ms": float(np.percentile(ms, 99))}
 
 
 def main() -> None:
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p = argparse.ArgumentParser(prog="python -m bench.transport", description=__doc__.split("\n\n")[0])
     p.add_argument("--chunks", type=int, default=300)
     p.add_argument("--broadcasts", type=int, default=200)
     p.add_argument("--rounds", type=int, default=3, help="alternating raw/ours chunk rounds; the median is reported")
     args = p.parse_args()
     port = free_port()
-    router = subprocess.Popen([sys.executable, "-m", "protocol.router", "--listen", f"tcp/127.0.0.1:{port}"],
+    router = subprocess.Popen([sys.executable, "-m", "plumbing.router", "--listen", f"tcp/127.0.0.1:{port}"],
                               stdout=subprocess.PIPE, text=True)
     try:
         router.stdout.readline()
@@ -155,7 +153,8 @@ def main() -> None:
         router.wait(10)
     figures = {**tp, **lat}
     rows = [["raw put/subscribe (limit)", tp["raw_MBps"], tp["raw_chunks_per_s"], ""],
-            ["chunks: encode+put+decode", tp["ours_MBps"], tp["ours_chunks_per_s"], f"{tp['ours_over_raw']:.2f} of raw"],
+            ["chunks: encode+put+decode", tp["ours_MBps"], tp["ours_chunks_per_s"],
+             f"{tp['ours_over_raw']:.2f} of raw"],
             ["weights: publish -> applied", "", "", f"median {lat['latency_median_ms']:.2f} ms, "
              f"p99 {lat['latency_p99_ms']:.2f} ms ({lat['weights_bytes']:,} bytes)"]]
     print(f"chunk frame {tp['chunk_bytes']:,} bytes, {args.chunks} chunks; {args.broadcasts} weight broadcasts; "

@@ -13,7 +13,7 @@ from __future__ import annotations
 import argparse
 
 from actors.fourrooms import WorldConfig
-from protocol.flags import add_config_arguments, config_of
+from plumbing.flags import add_config_arguments, config_of
 
 from .config import TrainConfig
 from .stopping import Target

@@ -5,7 +5,8 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass
 
 from actors.fourrooms import WorldConfig
-from protocol.flags import setting
+from plumbing.flags import setting
+from protocol.models import check_encoder
 
 ALGOS = ("trpo", "trhpo")
 KL_BOUNDS = ("plain", "adaptive")
@@ -82,8 +83,6 @@ class TrainConfig:
         if self.kl_bound not in KL_BOUNDS:
             raise ValueError(f"kl_bound must be one of {', '.join(KL_BOUNDS)}; got {self.kl_bound!r}")
         if self.encoder is not None:
-            from protocol.models import check_encoder  # here: the config itself needs no torch
-
             check_encoder(self.obs, self.encoder)
         if self.algo == "trpo":
             self.options = 1

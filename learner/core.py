@@ -24,7 +24,8 @@ from dataclasses import dataclass
 import torch
 
 from actors.fourrooms import FourRoomsVectorEnv
-from protocol.models import build_model, policy_spec
+from nets.policy import build_model
+from protocol.models import policy_spec
 
 from .config import PREDATING, TrainConfig
 from .evaluate import evaluate

@@ -26,13 +26,13 @@ from pathlib import Path
 
 import numpy as np
 
+from plumbing.flags import add_config_arguments, config_of, require, setting
+from plumbing.responder import Latest, Responder, close_service, enqueue_payloads, health_responder
+from plumbing.runtime import EventLog, StopSignal, add_process_arguments, fit_threads, incarnation, run_service
+from plumbing.telemetry import Telemetry
 from protocol import ProtocolError, TrajectoryChunk, decode, encode
-from protocol.flags import add_config_arguments, config_of, require, setting
 from protocol.keys import Keys
-from protocol.responder import LatestFrame, Responder, close_service, enqueue_payloads, health_responder
-from protocol.runtime import EventLog, StopSignal, fit_threads, incarnation, run_service
-from protocol.session import add_process_arguments, run_id_from, settings_from
-from protocol.telemetry import Telemetry
+from protocol.session import run_id_from, settings_from
 
 from .cli import add_train_arguments, config_from, target_from
 from .stopping import report
@@ -89,7 +89,7 @@ class LearnerService:
         self.pending: list = []
         self.pending_steps = 0
         self.done = False
-        self.latest = LatestFrame()  # the weights frame the now-queryable serves
+        self.latest = Latest()  # the weights frame the now-queryable serves
         self.ckpt = self.run_dir / "learner" / "checkpoint.pt"
         self.timers = {"decode_s": 0.0, "waiting_s": 0.0, "updating_s": 0.0, "evaluating_s": 0.0}
 
@@ -111,7 +111,7 @@ class LearnerService:
             history=True)
         self.weights_pub = self.session.declare_publisher(
             keys.weights(), congestion_control=zenoh.CongestionControl.BLOCK, reliability=zenoh.Reliability.RELIABLE)
-        self.now = Responder(self.session, keys.weights_now(), self.latest.get)
+        self.now = Responder(self.session, keys.weights_now(), self.latest.peek)
         self.health = health_responder(self.session, keys, "learner", "learner", incarnation())
         self.token = self.session.liveliness().declare_token(keys.alive("learner", "learner"))
         self.tele = Telemetry(keys.run_id, "learner", "learner", self.args.rerun, self.run_dir)
@@ -124,12 +124,12 @@ class LearnerService:
         from protocol.models import to_weights
 
         frame = encode(to_weights(self.learner.model, self.learner.model.spec, self.version))
-        self.latest.set(frame)
+        self.latest.put(frame)
         self.weights_pub.put(frame)
         self.log("weights", version=self.version, bytes=len(frame))
 
     def resume(self) -> None:
-        from . import checkpoint
+        from plumbing import checkpoint
 
         if self.ckpt.exists():
             state = checkpoint.load(self.ckpt)
@@ -138,7 +138,7 @@ class LearnerService:
             self.log("resumed", path=str(self.ckpt), version=self.version)
 
     def save(self) -> None:
-        from . import checkpoint
+        from plumbing import checkpoint
 
         checkpoint.save(self.ckpt, {"trainer": self.learner.state_dict(), "counts": dict(self.counts)})
 
@@ -282,8 +282,8 @@ class LearnerService:
     def _figures(self, stats: dict, row: dict | None) -> dict:
         figures = {k: stats[k] for k in LOGGED if k in stats}
         for o in range(self.cfg.options):
-            figures.update({k: stats[k] for k in (f"usage{o}", f"option{o}.kl", f"option{o}.gain", f"option{o}.accepted")
-                            if k in stats})
+            names = (f"usage{o}", f"option{o}.kl", f"option{o}.gain", f"option{o}.accepted")
+            figures.update({k: stats[k] for k in names if k in stats})
         figures.update({"gate.accepted": stats.get("gate.accepted", float("nan")), "update_s": stats["update_s"],
                         "mean_return": stats["train_success"]})
         if row is not None:

@@ -13,7 +13,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from protocol.flags import setting
+from plumbing.flags import setting
 
 
 @dataclass(frozen=True)

@@ -25,11 +25,11 @@ whole network or one member of an ensemble (one option's weights).
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Callable, Sequence
+from collections.abc import Callable, Sequence
 
 import torch
 
-from protocol.linalg import conjugate_gradient
+from nets.linalg import conjugate_gradient
 
 
 @dataclass

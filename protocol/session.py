@@ -21,10 +21,8 @@ import ipaddress
 import json
 import os
 from dataclasses import dataclass, field
-from pathlib import Path
-from typing import Mapping
+from collections.abc import Mapping
 
-from .flags import truthy
 
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
 MODES = ("router", "peer", "client")
@@ -37,6 +35,11 @@ class ConfigError(ValueError):
 
 def _split(value: str | None) -> tuple[str, ...]:
     return tuple(v.strip() for v in (value or "").split(",") if v.strip())
+
+
+def truthy(value) -> bool:
+    """A yes/no setting written as text (a flag's argument, an environment variable): 1, true, yes or on."""
+    return str(value or "").strip().lower() in ("1", "true", "yes", "on")
 
 
 def endpoint_host(endpoint: str) -> str:
@@ -82,10 +85,6 @@ class ZenohSettings:
                         f"{kind} endpoint {ep!r} is not on loopback; pass --allow-remote "
                         "(EIGENHRL_ALLOW_REMOTE=1) to use other hosts")
 
-    @classmethod
-    def router_default(cls) -> ZenohSettings:
-        return cls(mode="router", connect=(), listen=(DEFAULT_ENDPOINT,))
-
     def to_config(self):
         """A ``zenoh.Config`` for these settings (imports zenoh)."""
         import zenoh
@@ -112,9 +111,11 @@ def add_session_arguments(parser: argparse.ArgumentParser, *, default_mode: str 
                    "(env EIGENHRL_RUN_ID; default 'default')")
     g.add_argument("--zenoh-mode", choices=MODES, default=None, help=f"env EIGENHRL_ZENOH_MODE; default {default_mode}")
     g.add_argument("--connect", action="append", default=None, metavar="ENDPOINT",
-                   help=f"endpoint to connect to, repeatable (env EIGENHRL_ZENOH_CONNECT; clients default {DEFAULT_ENDPOINT})")
+                   help="endpoint to connect to, repeatable "
+                        f"(env EIGENHRL_ZENOH_CONNECT; clients default {DEFAULT_ENDPOINT})")
     g.add_argument("--listen", action="append", default=None, metavar="ENDPOINT",
-                   help=f"endpoint to listen on, repeatable (env EIGENHRL_ZENOH_LISTEN; the router defaults to {DEFAULT_ENDPOINT})")
+                   help="endpoint to listen on, repeatable "
+                        f"(env EIGENHRL_ZENOH_LISTEN; the router defaults to {DEFAULT_ENDPOINT})")
     g.add_argument("--multicast-scouting", action="store_true", default=None,
                    help="enable multicast scouting (env EIGENHRL_ZENOH_SCOUTING; off by default)")
     g.add_argument("--allow-remote", action="store_true", default=None,
@@ -141,24 +142,11 @@ def settings_from(args: argparse.Namespace | None = None, env: Mapping[str, str]
     remote = get("allow_remote")
     return ZenohSettings(
         mode=mode, connect=connect, listen=listen,
-        multicast_scouting=truthy(env.get("EIGENHRL_ZENOH_SCOUTING", "")) if scouting is None else scouting,
-        allow_remote=truthy(env.get("EIGENHRL_ALLOW_REMOTE", "")) if remote is None else remote,
+        multicast_scouting=truthy(env.get("EIGENHRL_ZENOH_SCOUTING")) if scouting is None else scouting,
+        allow_remote=truthy(env.get("EIGENHRL_ALLOW_REMOTE")) if remote is None else remote,
     )
 
 
 def run_id_from(args: argparse.Namespace | None = None, env: Mapping[str, str] | None = None) -> str:
     env = os.environ if env is None else env
     return getattr(args, "run_id", None) or env.get("EIGENHRL_RUN_ID") or "default"
-
-
-def add_process_arguments(parser: argparse.ArgumentParser, *, scope: str, default_mode: str = "client") -> None:
-    """What every eigenhrl process takes beside its own flags: telemetry sink, run folder,
-    Zenoh session; then every flag defaults to its environment variable, EIGENHRL_<FLAG> for those
-    every process shares and EIGENHRL_<SCOPE>_<FLAG> for the process' own (protocol.flags)."""
-    from .flags import env_defaults
-
-    g = parser.add_argument_group("run")
-    g.add_argument("--rerun", default="save", help="telemetry: save (runs/<run-id>/<process>.rrd) | off | connect=<url>")
-    g.add_argument("--run-dir", type=Path, default=None, help="default runs/<run-id>")
-    add_session_arguments(parser, default_mode=default_mode)
-    env_defaults(parser, scope)

@@ -26,7 +26,7 @@ per_vector [1, 0, 0, 0, 0, 0, 0, 0], having learned only the constant.
 Checkpoints are atomic, under ``<run-dir>/spectral/``; a restart resumes the
 trainer from there (the graph store refills from the stream). It announces
 itself with a liveliness token, answers ``health/spectral`` (``python -m
-protocol.probe spectral``), logs to Rerun under ``spectral`` and stops
+plumbing.probe spectral``), logs to Rerun under ``spectral`` and stops
 cleanly on SIGTERM/SIGINT with a final ``stopped`` event.
 
 With ``--settle-score S``, a worker whose last exact evaluation scored at
@@ -51,12 +51,12 @@ from pathlib import Path
 import numpy as np
 
 from actors.fourrooms import WorldConfig
+from plumbing.flags import add_config_arguments, config_of, setting
+from plumbing.responder import Latest, Responder, close_service, enqueue_payloads, health_responder
+from plumbing.runtime import EventLog, StopSignal, add_process_arguments, incarnation, run_service
 from protocol import ProtocolError, StateEdges, decode, encode
-from protocol.flags import add_config_arguments, config_of, setting
 from protocol.keys import Keys
-from protocol.responder import LatestFrame, Responder, close_service, enqueue_payloads, health_responder
-from protocol.runtime import EventLog, StopSignal, incarnation, run_service
-from protocol.session import add_process_arguments, run_id_from, settings_from
+from protocol.session import run_id_from, settings_from
 
 NAME = "spectral"
 
@@ -77,7 +77,8 @@ class WorkerConfig:
     metrics_every: float = setting(2.0, "seconds between telemetry points")
     settle_score: float = setting(0.0, "once an exact evaluation scores at least this (mean_score), train only "
                                        "--settled-duty of the time, until one scores below it again; 0: never settle")
-    settled_duty: float = setting(0.1, "share of the wall time a settled worker trains (it ingests and serves the rest)")
+    settled_duty: float = setting(0.1, "share of the wall time a settled worker trains (it ingests and serves "
+                                       "the rest)")
     threads: int = setting(1, "torch threads; 1, so the learner and actors keep their cores")
     nice: int = setting(10, "added to the process' niceness: it trains all the time, so it yields the CPU to the "
                             "learner and actors whenever they want it")
@@ -157,7 +158,7 @@ class SpectralService:
         whitens = getattr(getattr(self.trainer, "method", None), "whitens", True)
         self.spec = spectral_spec(args.obs, self.obs_shape, room.size, self.cfg.k, self.cfg.hidden,
                                   whiten=bool(whitens), encoder=self.cfg.encoder)
-        self.latest = LatestFrame()  # the weights frame the now-queryable serves
+        self.latest = Latest()  # the weights frame the now-queryable serves
         self.timers = {"ingest_s": 0.0, "train_s": 0.0, "eval_s": 0.0, "waiting_s": 0.0, "settled_s": 0.0}
         self.resume()
 
@@ -179,7 +180,7 @@ class SpectralService:
     def open(self) -> None:
         import zenoh
 
-        from protocol.telemetry import Telemetry
+        from plumbing.telemetry import Telemetry
 
         keys = self.keys
         self.inbox: queue.Queue = queue.Queue(maxsize=self.args.queue_size)
@@ -188,7 +189,7 @@ class SpectralService:
         self.weights_pub = self.session.declare_publisher(
             keys.weights(NAME), congestion_control=zenoh.CongestionControl.BLOCK,
             reliability=zenoh.Reliability.RELIABLE)
-        self.now = Responder(self.session, keys.weights_now(NAME), self.latest.get)
+        self.now = Responder(self.session, keys.weights_now(NAME), self.latest.peek)
         self.health = health_responder(self.session, keys, NAME, "spectral", incarnation())
         self.token = self.session.liveliness().declare_token(keys.alive("spectral", NAME))
         self.tele = Telemetry(keys.run_id, NAME, NAME, self.args.rerun, self.run_dir)
@@ -256,7 +257,7 @@ class SpectralService:
             self.counts["publish_refused"] += 1
             self.log("bad_weights", version=self.iterations, error=str(exc))
             return
-        self.latest.set(frame)
+        self.latest.put(frame)
         self.weights_pub.put(frame)
         self.counts["published"] += 1
         self.log("weights", version=self.iterations, bytes=len(frame))
@@ -275,14 +276,14 @@ class SpectralService:
         return ev
 
     def save(self) -> None:
-        from learner import checkpoint
+        from plumbing import checkpoint
 
         # the trainer whole: each method keeps its own optimiser state (Adam moments, duals, step sizes)
         checkpoint.save(self.ckpt, {"spec": self.spec.params, "trainer": self.trainer, "counts": dict(self.counts),
                                     "by_actor": dict(self.by_actor), "evals": self.evals})
 
     def resume(self) -> None:
-        from learner import checkpoint
+        from plumbing import checkpoint
 
         if not self.ckpt.exists():
             return

@@ -50,11 +50,11 @@ has to track; bounding that change lets the layer keep up at rate α.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Callable
+from collections.abc import Callable
 
 import torch
 
-from protocol.linalg import conjugate_gradient
+from nets.linalg import conjugate_gradient
 
 
 @dataclass

@@ -14,13 +14,12 @@ import numpy as np
 import torch
 
 from actors.fourrooms import Layout, adjacency
-from protocol.flags import setting
+from plumbing.flags import setting
 from actors.fourrooms.observe import Observer
+from nets.spectral import RGB_ENCODERS, CholeskyLayer, SpectralNetwork, sequential_quotient
 
 from .baselines import AdamStep, AlloStep, Batch, SpectralNetStep, edge_form
-from .network import RGB_ENCODERS, CholeskyLayer, SpectralNetwork, sequential_quotient
 from .thesis_step import ThesisStep, ThesisStepConfig
-
 
 METHODS = ("thesis", "spectralnet", "allo", "adam")
 

@@ -40,12 +40,13 @@ def test_named_processes_start_with_their_dependencies_only():
         project.order(("actors",))
 
 
+@pytest.mark.slow
 def test_check_names_a_missing_process():
     out = subprocess.run([sys.executable, "-m", "deploy", "check", "learner", "nope"], cwd=ROOT,
                          capture_output=True, text=True, timeout=60)
     assert out.returncode == 2 and "no process named 'nope'" in out.stderr
-    out = subprocess.run([sys.executable, "-m", "deploy", "check", "-f", "deploy/process-compose.yaml", "learner"], cwd=ROOT,
-                         capture_output=True, text=True, timeout=60)
+    out = subprocess.run([sys.executable, "-m", "deploy", "check", "-f", "deploy/process-compose.yaml", "learner"],
+                         cwd=ROOT, capture_output=True, text=True, timeout=60)
     assert out.returncode == 0 and "ok (router, learner)" in out.stdout
 
 
@@ -53,10 +54,12 @@ def test_check_names_a_missing_process():
     ({"processes": {"a": {"command": "true", "watch": []}}}, "processes.a: watch not supported"),
     ({"processes": {"a": {"command": "true"}}, "shell": {}}, "shell not supported"),
     ({"processes": {"a": {"command": "true", "readiness_probe": {"http_get": {}}}}}, "http_get not supported"),
-    ({"processes": {"a": {"command": "true", "depends_on": {"b": {"condition": "process_started"}}}}}, "unknown process 'b'"),
+    ({"processes": {"a": {"command": "true", "depends_on": {"b": {"condition": "process_started"}}}}},
+     "unknown process 'b'"),
     ({"processes": {"a": {"command": "true", "depends_on": {"a": {}}}}}, "cycle"),
     ({"processes": {"a": {"command": "true", "availability": {"restart": "sometimes"}}}}, "restart"),
-    ({"processes": {"a": {"command": "true"}, "b": {"command": "true", "depends_on": {"a": {"condition": "process_healthy"}}}}},
+    ({"processes": {"a": {"command": "true"},
+                    "b": {"command": "true", "depends_on": {"a": {"condition": "process_healthy"}}}}},
      "no readiness_probe"),
     ({"processes": {}}, "no processes"),
 ])
@@ -87,6 +90,7 @@ def _up(tmp_path, doc, timeout=60, signal_after=None):
     return proc.returncode, events, out
 
 
+@pytest.mark.slow
 def test_order_health_replicas_and_exit_on_end(tmp_path):
     doc = {"processes": {
         "first": {"command": "sleep 0.5; touch ready; sleep 30",
@@ -107,6 +111,7 @@ def test_order_health_replicas_and_exit_on_end(tmp_path):
     assert stopped.index("second-0") < stopped.index("first")  # dependents stop first
 
 
+@pytest.mark.slow
 def test_restart_on_failure_with_backoff_then_give_up(tmp_path):
     doc = {"processes": {"flaky": {"command": "echo run >> runs.txt; exit 3",
                                    "availability": {"restart": "on_failure", "backoff_seconds": 0.3,
@@ -117,6 +122,7 @@ def test_restart_on_failure_with_backoff_then_give_up(tmp_path):
     assert [e["event"] for e in events].count("restarting") == 2
 
 
+@pytest.mark.slow
 def test_sigterm_stops_everything_including_grandchildren(tmp_path):
     doc = {"processes": {"parent": {"command": "trap '' TERM; sleep 300 & echo $$! > child.pid; wait",
                                     "shutdown": {"signal": 15, "timeout_seconds": 1}}}}
@@ -135,6 +141,7 @@ def test_sigterm_stops_everything_including_grandchildren(tmp_path):
     assert any(e["event"] == "kill" for e in events)  # both ignore SIGTERM, so the group was killed after 1 s
 
 
+@pytest.mark.slow
 def test_check_command(tmp_path):
     out = subprocess.run([sys.executable, "-m", "deploy", "check", "-f", str(ROOT / "deploy" / "process-compose.yaml")],
                          capture_output=True, text=True, timeout=60)

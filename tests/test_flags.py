@@ -9,7 +9,7 @@ from actors.service import build_parser as actor_parser
 from learner.config import TrainConfig
 from learner.local import build_parser as local_parser
 from learner.service import build_parser as learner_parser
-from protocol.flags import env_defaults, env_name
+from plumbing.flags import env_defaults, env_name
 from spectral_worker.service import build_parser as spectral_parser
 
 
@@ -42,7 +42,7 @@ def test_shared_variables_reach_every_process_and_scoped_ones_only_their_own(mon
     monkeypatch.setenv("EIGENHRL_SIZE", "8")
     monkeypatch.setenv("EIGENHRL_LEARNER_EVAL_EVERY", "7")
     monkeypatch.setenv("EIGENHRL_SPECTRAL_EVAL_EVERY", "25")
-    learner, spectral, actor = learner_parser().parse_args([]), spectral_parser().parse_args([]), actor_parser().parse_args([])
+    learner, spectral, actor = (parser().parse_args([]) for parser in (learner_parser, spectral_parser, actor_parser))
     assert learner.size == spectral.size == actor.size == 8
     assert learner.eval_every == 7 and spectral.eval_every == 25  # updates, iterations: no crosstalk
     assert learner_parser().parse_args(["--eval-every", "3"]).eval_every == 3  # flags win

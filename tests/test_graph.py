@@ -60,11 +60,10 @@ def test_following_distances_reaches_the_goal_in_exactly_that_many_steps():
         steps, terminated = 0, False
         while not terminated:
             r, c = env.agent_cell
-            # pick the action whose target cell is one step closer
-            for a, (dr, dc) in enumerate(ACTION_DELTAS):
-                nxt = room.cell_id[room.flat(r + dr, c + dc)]
-                if nxt >= 0 and d[nxt, goal] == d[room.cell_id[env._agent], goal] - 1:
-                    break
+            here = d[room.cell_id[env._agent], goal]
+            targets = [room.cell_id[room.flat(r + dr, c + dc)] for dr, dc in ACTION_DELTAS]
+            # the action whose target cell is one step closer
+            a = next(a for a, nxt in enumerate(targets) if nxt >= 0 and d[nxt, goal] == here - 1)
             _, reward, terminated, truncated, _ = env.step(a)
             steps += 1
             assert not truncated
@@ -113,6 +112,7 @@ def _same_in_every_process(expr: str) -> set[str]:
     return outs
 
 
+@pytest.mark.slow
 def test_state_hash_is_stable_across_processes():
     expr = "state_hash(16, np.array([17]), np.array([[222]]))[0]"
     assert _same_in_every_process(expr) == {str(int(state_hash(16, np.array([17]), np.array([[222]]))[0]))}
@@ -136,5 +136,6 @@ def test_agent_hash_ignores_goals_and_tells_cells_and_sizes_apart():
 
 
 @pytest.mark.timeout(120)
+@pytest.mark.slow
 def test_agent_hash_is_stable_across_processes():
     assert _same_in_every_process("agent_hash(16, np.array([17]))[0]") == {str(int(agent_hash(16, np.array([17]))[0]))}

@@ -9,7 +9,7 @@ from deploy.runner import summarise
 from learner.local import build_parser as local_parser
 from learner.service import LearnerService
 from learner.service import build_parser as service_parser
-from protocol.runtime import EventLog, StopSignal, fit_threads
+from plumbing.runtime import EventLog, StopSignal, fit_threads
 from tests.factories import Lines
 from tests.test_services import SMALL, _chunk
 
@@ -105,7 +105,7 @@ def test_the_shipped_deploy_file_keeps_the_busy_threads_within_two_cores(monkeyp
     from tests.conftest import ROOT
 
     doc = yaml.safe_load((ROOT / "deploy" / "process-compose.yaml").read_text())
-    env = lambda name: dict(e.split("=", 1) for e in doc["processes"][name].get("environment", []))  # noqa: E731
+    env = lambda name: dict(e.split("=", 1) for e in doc["processes"][name].get("environment", []))
     learner_env = env("learner")
     assert learner_env["EIGENHRL_LEARNER_TARGET_SUCCESS"] == "0.95"
     assert learner_env["EIGENHRL_LEARNER_TARGET_RATIO"] == "1.2"

@@ -2,19 +2,20 @@
 
 import numpy as np
 import pytest
-
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
 from actors.fourrooms import FourRoomsVectorEnv, agent_hash
 from actors.rollout import HierarchicalActor
-from actors.service import ActorService, Latest
+from actors.service import ActorService
 from actors.service import build_parser as actor_parser
 from learner.service import LearnerService
 from learner.service import build_parser as learner_parser
+from nets.policy import build_model
+from plumbing.responder import Latest
+from plumbing.runtime import EventLog, StopSignal
 from protocol import StateEdges, decode, encode
-from protocol.models import build_model, policy_spec, to_weights
-from protocol.runtime import EventLog, StopSignal
+from protocol.models import policy_spec, to_weights
 from tests.factories import Lines
 
 SMALL = ["--size", "8", "--mode", "deterministic", "--obs", "coords", "--rerun", "off"]
@@ -55,9 +56,11 @@ def test_learner_sorts_what_arrives(learner):
 
 def test_learner_encoder_flag_reaches_the_published_spec(tmp_path):
     args = learner_parser().parse_args(SMALL + ["--obs", "onehot", "--run-dir", str(tmp_path)])
-    assert LearnerService(args, EventLog("learner", Lines()), StopSignal()).learner.model.spec.params["encoder"] == "keypoints"
+    service = LearnerService(args, EventLog("learner", Lines()), StopSignal())
+    assert service.learner.model.spec.params["encoder"] == "keypoints"
     args = learner_parser().parse_args(SMALL + ["--obs", "onehot", "--encoder", "mlp", "--run-dir", str(tmp_path)])
-    assert LearnerService(args, EventLog("learner", Lines()), StopSignal()).learner.model.spec.params["encoder"] == "mlp"
+    service = LearnerService(args, EventLog("learner", Lines()), StopSignal())
+    assert service.learner.model.spec.params["encoder"] == "mlp"
 
 
 def test_learner_drops_stale_chunks_unless_within_the_lag(tmp_path):
@@ -103,6 +106,8 @@ def test_latest_wins_mailbox():
     box.put(2)
     assert box.event.is_set() and box.take() == 2 and box.take() is None and not box.event.is_set()
     assert box.arrived == 2
+    box.put(3)
+    assert box.peek() == 3 and box.peek() == 3 and box.take() == 3  # a peek leaves the value for the next reader
 
 
 def test_environment_variables_configure_the_processes(monkeypatch):

@@ -10,12 +10,13 @@ import torch
 import zenoh
 
 from actors.fourrooms import FourRoomsVectorEnv, RoomConfig, make_layout
+from nets.spectral import build_spectral
+from plumbing.runtime import EventLog, StopSignal
+from plumbing.telemetry import Telemetry
 from protocol import StateEdges, Weights, decode, encode
 from protocol.keys import Keys
-from protocol.models import build_spectral, load_weights, to_weights
-from protocol.runtime import EventLog, StopSignal
+from protocol.models import load_weights, to_weights
 from protocol.session import ZenohSettings
-from protocol.telemetry import Telemetry
 from spectral_worker.exact_eval import ExactEvaluation
 from spectral_worker.service import SpectralService, build_parser, main
 from spectral_worker.spectrum import exact_spectrum, score
@@ -86,7 +87,8 @@ def test_input_is_decoded_strictly_and_counted(tmp_path):
     svc = service(tmp_path)
     svc.receive(b"not a frame")
     # full states (agent and goal coordinates), as actors sent before edges were between agent cells
-    wrong = StateEdges(actor_id="x", seq=0, hash_s=np.arange(3, dtype=np.uint64), hash_next=np.arange(3, dtype=np.uint64),
+    hashes = np.arange(3, dtype=np.uint64)
+    wrong = StateEdges(actor_id="x", seq=0, hash_s=hashes, hash_next=hashes,
                        obs=np.zeros((3, 4), np.int64), next_obs=np.zeros((3, 4), np.int64))
     svc.receive(encode(wrong))
     svc.receive(encode(to_weights(svc.published_modules(), svc.spec, 0)))  # a valid frame of another type
@@ -108,7 +110,7 @@ def test_published_weights_rebuild_the_worker_outputs_and_a_restart_resumes(tmp_
     for _ in range(10):
         svc.step()
     assert [e["iteration"] for e in svc.evals] == [5, 10] and svc.counts["published"] == 2
-    w = decode(svc.latest.get(), expect=Weights)
+    w = decode(svc.latest.peek(), expect=Weights)
     assert w.version == 10 and w.model.arch == "spectral" and {"chol.factor", "chol.sigma"} <= set(w.tensors)
     fresh = build_spectral(w.model)
     load_weights(fresh, w)
@@ -127,6 +129,7 @@ def test_published_weights_rebuild_the_worker_outputs_and_a_restart_resumes(tmp_
         service(tmp_path, "--k", "3")  # another network: refused, not silently replaced
 
 
+@pytest.mark.slow
 def test_training_survives_the_rest_of_the_room_arriving_in_a_burst(tmp_path):
     """Training starts on the 18 states of one short message; the other 15 arrive at once at
     iteration 15. The outputs must not collapse onto the constant (the process once did, under
@@ -165,7 +168,7 @@ def test_the_network_reads_the_agent_view_of_every_kind(tmp_path, obs):
     assert svc.counts["accepted"] == 2 and svc.store.num_states <= ROOM.num_free
     for _ in range(2):
         svc.step()
-    w = decode(svc.latest.get(), expect=Weights)
+    w = decode(svc.latest.peek(), expect=Weights)
     fresh = build_spectral(w.model)
     load_weights(fresh, w)
     with torch.no_grad():
@@ -173,6 +176,7 @@ def test_the_network_reads_the_agent_view_of_every_kind(tmp_path, obs):
     assert y.shape == (ROOM.num_free, 3) and np.allclose(y, svc.trainer.evaluate_on(svc.evaluation.obs), atol=1e-5)
 
 
+@pytest.mark.slow
 def test_the_worker_learns_the_stochastic_room_beyond_the_constant(tmp_path):
     """Stochastic mode, edges as the actors send them: the goals differ from episode to episode, but the
     graph is the room's, so the worker learns its eigenvectors, not only the constant (on full states,
@@ -194,6 +198,7 @@ def test_the_worker_learns_the_stochastic_room_beyond_the_constant(tmp_path):
     assert min(svc.evals[-1]["per_vector"][1:]) > 0.5, svc.evals[-1]
 
 
+@pytest.mark.slow
 def test_a_settled_worker_rests_between_steps_and_unsettles_when_the_score_falls(tmp_path):
     """Once an evaluation reaches --settle-score, every step is followed by a rest of (1/duty - 1) times
     the step's time, in which the worker keeps ingesting; an evaluation below the score ends the rests."""
@@ -269,9 +274,10 @@ class Feeder:
         self.pub.undeclare()
 
 
+@pytest.mark.slow
 def test_worker_learns_from_the_stream_publishes_and_stops_cleanly(tmp_path, port):
     run_id, ep = "sptest", f"tcp/127.0.0.1:{port}"
-    router = Proc("-m", "protocol.router", "--listen", ep, "--run-id", run_id, "--rerun", "off")
+    router = Proc("-m", "plumbing.router", "--listen", ep, "--run-id", run_id, "--rerun", "off")
     worker = None
     session = feeder = None
     try:
@@ -287,7 +293,7 @@ def test_worker_learns_from_the_stream_publishes_and_stops_cleanly(tmp_path, por
         worker.wait_event("eval", timeout=60)  # data arrived: training has begun
         feeder.pub.put(b"\x00 not an edge message")
         finished = worker.wait_event("finished", timeout=90)
-        probe = run_python("-m", "protocol.probe", "spectral", "--connect", ep, "--run-id", run_id, timeout=30)
+        probe = run_python("-m", "plumbing.probe", "spectral", "--connect", ep, "--run-id", run_id, timeout=30)
         assert probe.returncode == 0, probe.stderr
         replies = list(session.get(keys.weights_now("spectral"), timeout=5.0))
         assert len(replies) == 1 and decode(replies[0].ok.payload.to_bytes(), expect=Weights).version == 120

@@ -2,11 +2,11 @@ import pytest
 import torch
 from torch import nn
 
-from protocol.linalg import conjugate_gradient
 from learner.information import categorical_kl
 from learner.trust_region import (
     ParamSlice, TrustRegionConfig, assign, fisher_vector_product, flat, slices_of, trust_region_step,
 )
+from nets.linalg import conjugate_gradient
 
 
 @pytest.mark.parametrize("n, seed", [(5, 0), (20, 1), (50, 2)])
@@ -74,7 +74,8 @@ def _problem(seed):
 
     def surrogate():
         lp = torch.log_softmax(net(x), -1)
-        return (torch.exp(lp.gather(1, actions[:, None]).squeeze(1) - old.gather(1, actions[:, None]).squeeze(1)) * adv).mean()
+        ratio = torch.exp(lp.gather(1, actions[:, None]).squeeze(1) - old.gather(1, actions[:, None]).squeeze(1))
+        return (ratio * adv).mean()
 
     def kl():
         return categorical_kl(old, torch.log_softmax(net(x), -1)).mean()

@@ -8,5 +8,6 @@ from .vector import FourRoomsVectorEnv
 
 __all__ = [
     "ACTION_DELTAS", "LAYOUTS", "MODES", "OBS_KINDS", "FourRoomsEnv", "FourRoomsVectorEnv", "Layout",
-    "RoomConfig", "WorldConfig", "adjacency", "agent_hash", "distances", "laplacian", "make_layout", "optimal_steps", "state_hash",
+    "RoomConfig", "WorldConfig", "adjacency", "agent_hash", "distances", "laplacian", "make_layout", "optimal_steps",
+    "state_hash",
 ]

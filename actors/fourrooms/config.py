@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from dataclasses import asdict, dataclass
 
-from protocol.flags import setting
+from plumbing.flags import setting
 
 from .layout import LAYOUTS, Layout, make_layout
 

@@ -1,14 +1,20 @@
-"""What every process main loop needs: structured log lines and a stop signal."""
+"""What every process main loop needs: structured log lines, a stop signal, its flags and threads."""
 
 from __future__ import annotations
 
+import argparse
 import json
 import os
 import signal
+import socket
 import sys
 import threading
 import time
-from typing import Any, Callable, TextIO
+from pathlib import Path
+from typing import Any, TextIO
+from collections.abc import Callable
+
+from protocol.session import add_session_arguments
 
 
 class EventLog:
@@ -33,8 +39,6 @@ class EventLog:
 
 def read_events(path, event: str | None = None) -> list[dict]:
     """The structured lines of an EventLog file (of one ``event``, if given); other lines are skipped."""
-    from pathlib import Path
-
     out = []
     path = Path(path)
     if path.exists():
@@ -100,6 +104,27 @@ def fit_threads(requested: int, busy_elsewhere: int = 0, cores: int | None = Non
 def incarnation() -> int:
     """A fresh 63-bit id for this start of a process."""
     return int.from_bytes(os.urandom(8), "little") >> 1
+
+
+def add_process_arguments(parser: argparse.ArgumentParser, *, scope: str, default_mode: str = "client") -> None:
+    """What every eigenhrl process takes beside its own flags: telemetry sink, run folder,
+    Zenoh session; then every flag defaults to its environment variable, EIGENHRL_<FLAG> for those
+    every process shares and EIGENHRL_<SCOPE>_<FLAG> for the process' own (plumbing.flags)."""
+    from .flags import env_defaults
+
+    g = parser.add_argument_group("run")
+    g.add_argument("--rerun", default="save",
+                   help="telemetry: save (runs/<run-id>/<process>.rrd) | off | connect=<url>")
+    g.add_argument("--run-dir", type=Path, default=None, help="default runs/<run-id>")
+    add_session_arguments(parser, default_mode=default_mode)
+    env_defaults(parser, scope)
+
+
+def free_port() -> int:
+    """A loopback TCP port that nothing listens on now, for a router started by a test or a benchmark."""
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
 
 
 def run_service(make: Callable[[], Any]) -> int:

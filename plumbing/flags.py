@@ -26,6 +26,8 @@ import os
 import sys
 from collections.abc import Iterable, Mapping
 
+from protocol.session import truthy
+
 PREFIX = "EIGENHRL_"
 
 # the flags that mean the same in every process of a run: read unscoped
@@ -49,11 +51,6 @@ def require(config, checks: Mapping[str, bool], what: str = "") -> None:
     if bad:
         raise ValueError(f"invalid {what + ' ' if what else ''}setting(s): "
                          + ", ".join(f"{b}={getattr(config, b)!r}" for b in bad))
-
-
-def truthy(raw) -> bool:
-    """``1``, ``true``, ``yes`` or ``on`` (any case) as True; anything else False."""
-    return str(raw).strip().lower() in ("1", "true", "yes", "on")
 
 
 def _nullable(kind):
