@@ -9,6 +9,7 @@ from plumbing.flags import setting
 from protocol.models import check_encoder
 
 ALGOS = ("trpo", "trhpo")
+EIGEN_SOURCES = ("none", "exact")
 KL_BOUNDS = ("plain", "adaptive")
 
 
@@ -18,7 +19,8 @@ UNUSED_BY_TRPO = ("mi_weight", "mi_over", "gate_max_kl", "usage_weight")
 
 # Settings added after configs were first saved (checkpoints, run folders), with the value those older
 # runs trained with: a saved config that lacks one means this.
-PREDATING = {"usage_weight": 0.0}  # the gate had no usage term
+PREDATING = {"usage_weight": 0.0,  # the gate had no usage term
+             "eigenoptions": "none", "eigenfunctions": 2}  # nor eigenoptions
 
 
 @dataclass
@@ -40,6 +42,10 @@ class TrainConfig:
     mi_weight: float = setting(0.1, "lambda, weight of the mutual information I(O; X) in the objectives")
     usage_weight: float = setting(1.0, "eta, weight of KL(uniform || gate's mean option choice) subtracted from "
                                        "the gate's objective (it revives dying options)")
+    eigenoptions: str = setting("none", "source of the eigenfunctions whose eigenoptions join the task options "
+                                        "(learner/eigenoptions.py): none, or exact (the room's Laplacian)",
+                                choices=EIGEN_SOURCES)
+    eigenfunctions: int = setting(2, "m: eigenfunctions used, two eigenoptions each (+phi_i and -phi_i)")
     entropy_weight: float = setting(0.0, "beta, weight of the mean entropy of each option's actions over its states")
     mi_over: str = setting("state_action", "X of the mutual information: (s, a) as in the thesis, or s alone "
                                            "(the gate's I(O; S))", choices=("state_action", "state"))
@@ -86,6 +92,8 @@ class TrainConfig:
             check_encoder(self.obs, self.encoder)
         if self.algo == "trpo":
             self.options = 1
+            if self.eigenoptions != "none":
+                raise ValueError("eigenoptions need a gate to pick them: use algo=trhpo")
         checks = {
             "options": self.options >= 1, "option_duration": self.option_duration >= 1,
             "mi_weight": self.mi_weight >= 0, "usage_weight": self.usage_weight >= 0,
@@ -94,7 +102,8 @@ class TrainConfig:
             "gamma": 0 < self.gamma <= 1, "gae_lambda": 0 <= self.gae_lambda <= 1,
             "num_envs": self.num_envs >= 1, "fisher_subsample": self.fisher_subsample >= 1,
             "threads": self.threads >= 1, "eval_every": self.eval_every >= 1,
-            "checkpoint_every": self.checkpoint_every >= 1, "cg_iters": self.cg_iters >= 1,
+            "checkpoint_every": self.checkpoint_every >= 1, "eigenfunctions": self.eigenfunctions >= 1,
+            "cg_iters": self.cg_iters >= 1,
             "value_epochs": self.value_epochs >= 1, "value_minibatch": self.value_minibatch >= 1,
             "batch_steps": self.batch_steps >= self.num_envs and self.batch_steps % self.num_envs == 0,
             "total_steps": self.total_steps >= self.batch_steps, "eval_episodes": self.eval_episodes >= 1,
@@ -107,6 +116,11 @@ class TrainConfig:
     @property
     def rollout_length(self) -> int:
         return self.batch_steps // self.num_envs
+
+    @property
+    def num_eigenoptions(self) -> int:
+        """2m with eigenoptions, else 0; they follow the task options in the gate's choice."""
+        return 0 if self.eigenoptions == "none" else 2 * self.eigenfunctions
 
     @property
     def delta_gate(self) -> float:

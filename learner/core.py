@@ -28,7 +28,8 @@ from nets.policy import build_model
 from protocol.models import policy_spec
 
 from .config import PREDATING, TrainConfig
-from .evaluate import evaluate
+from .eigenoptions import exact_table
+from .evaluate import eigenoption_quality, evaluate
 from .stopping import Target
 from .trhpo import advantage_part, fit_values, join_parts, policy_update
 
@@ -40,8 +41,8 @@ RESUMABLE = ("total_steps", "eval_every", "eval_greedy", "threads", "checkpoint_
 
 def spec_for(cfg: TrainConfig, obs_shape, size: int):
     """The policy's ModelSpec for a run's settings."""
-    return policy_spec(cfg.obs, obs_shape, size, cfg.options, cfg.hidden, cfg.channels, cfg.encoder,
-                       cfg.option_duration)
+    return policy_spec(cfg.obs, obs_shape, size, cfg.options + cfg.num_eigenoptions, cfg.hidden, cfg.channels,
+                       cfg.encoder, cfg.option_duration)
 
 
 @dataclass
@@ -61,6 +62,7 @@ class Learner:
         self.model = build_model(spec_for(cfg, self.obs_shape, probe.room.size))
         self.value_optimiser = torch.optim.Adam(self.model.values.parameters(), lr=cfg.value_lr)
         self.generator = torch.Generator().manual_seed(cfg.seed)
+        self.phi = exact_table(probe.room, cfg.eigenfunctions) if cfg.eigenoptions == "exact" else None
         self.updates, self.env_steps = 0, 0
         self.curve: list[dict] = []
         self.timers = Timers()
@@ -73,7 +75,7 @@ class Learner:
     # learning ---------------------------------------------------------------------------
     def prepare(self, rollout) -> dict:
         """The rollout's advantages under the current values (trhpo.advantage_part)."""
-        return advantage_part(self.model, rollout, self.cfg)
+        return advantage_part(self.model, rollout, self.cfg, self.phi)
 
     def update(self, parts: list[dict], on_policy=None) -> dict:
         """One update on prepared parts of the current policy's data; returns its figures."""
@@ -127,6 +129,9 @@ class Learner:
             greedy = evaluate(self.model, self.env_options, self.cfg.eval_episodes, self.cfg.option_duration,
                               seed=seed, greedy=True)
             result.update({f"greedy_{k}": v for k, v in greedy.items()})
+        if self.phi is not None:
+            result.update(eigenoption_quality(self.model, self.env_options, self.phi, self.cfg.options,
+                                              self.cfg.gamma))
         self.timers.evaluating += time.perf_counter() - t0
         return result
 

@@ -109,3 +109,23 @@ def evaluate(model, env_options: dict, episodes: int, option_duration: int, seed
         "ratio_to_optimal_successes": (float(length[success].mean() / first_opt[success].mean())
                                        if success.any() else float("nan")),
     }
+
+
+@torch.no_grad()
+def eigenoption_quality(model, env_options: dict, phi: np.ndarray, task_options: int, gamma: float) -> dict:
+    """Per eigenoption, over 4 fixed goals, the share of its cells where its greedy action is optimal for
+    its eigenpurpose (learner/eigenoptions.py ``optimal_shares``): ``eigen<j>.optimal``."""
+    from actors.fourrooms.observe import Observer
+
+    from .eigenoptions import fixed_goals, optimal_shares
+
+    room = FourRoomsVectorEnv(num_envs=1, **env_options).room
+    goals = fixed_goals(room)
+    cells = room.free_flat
+    agent = np.tile(cells, goals.size)
+    goal = np.repeat(goals, cells.size)[:, None]
+    x = model.preprocess(Observer(env_options["obs"], room)(agent, goal))
+    greedy = model.option_logp(x).argmax(-1).numpy()  # (G*C, k + E)
+    eigen = greedy[:, task_options:].T.reshape(-1, goals.size, cells.size)  # (E, G, C)
+    shares = optimal_shares(eigen, phi, room, gamma)
+    return {f"eigen{j}.optimal": float(share) for j, share in enumerate(shares)}

@@ -281,7 +281,7 @@ class LearnerService:
 
     def _figures(self, stats: dict, row: dict | None) -> dict:
         figures = {k: stats[k] for k in LOGGED if k in stats}
-        for o in range(self.cfg.options):
+        for o in range(self.learner.model.k):  # task options, then eigenoptions
             names = (f"usage{o}", f"option{o}.kl", f"option{o}.gain", f"option{o}.accepted")
             figures.update({k: stats[k] for k in names if k in stats})
         figures.update({"gate.accepted": stats.get("gate.accepted", float("nan")), "update_s": stats["update_s"],

@@ -22,6 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
+from . import eigenoptions
 from .advantages import gate_gae, normalise, option_gae
 from .config import TrainConfig
 from .information import categorical_kl, hierarchical_kl, mutual_information, usage_shortfall
@@ -44,11 +45,14 @@ class Batch:
     ret_gate: torch.Tensor  # (N,)
 
 
-def advantage_part(model, rollout, cfg: TrainConfig) -> dict[str, np.ndarray]:
+def advantage_part(model, rollout, cfg: TrainConfig, phi: np.ndarray | None = None) -> dict[str, np.ndarray]:
     """GAE of one rollout (T, B) under the current values, flattened to T·B steps.
 
     Parts of several rollouts of the same policy version can be computed as
     they arrive and joined by :func:`join_parts` into the update's batch.
+    ``phi`` (n*n, m): the eigenfunctions of the eigenoptions, which follow the
+    task options; their steps get on-option advantages of their intrinsic
+    rewards (learner/eigenoptions.py).
     """
     t_len, b = rollout.actions.shape
     x = model.preprocess(rollout.obs.reshape(t_len * b, *rollout.obs.shape[2:]))
@@ -65,10 +69,24 @@ def advantage_part(model, rollout, cfg: TrainConfig) -> dict[str, np.ndarray]:
                               boot_gate if hier else boot_opt, cfg.gamma, cfg.gae_lambda)
     adv_g, ret_g = gate_gae(rollout.rewards, rollout.terminated, rollout.truncated, rollout.decisions, v_gate,
                             boot_gate, cfg.gamma, cfg.gae_lambda)
+    if phi is not None:
+        adv_o, ret_o = _with_eigenoptions(model, rollout, cfg, phi, v, vb, adv_o, ret_o)
     flat = lambda a: np.ascontiguousarray(a).reshape(-1)
     return {"x": x, "actions": flat(rollout.actions), "options": flat(opts), "decisions": flat(rollout.decisions),
             "logp_action": flat(rollout.logp_action), "logp_option": flat(rollout.logp_option),
             "adv_option": flat(adv_o), "ret_option": flat(ret_o), "adv_gate": flat(adv_g), "ret_gate": flat(ret_g)}
+
+
+def _with_eigenoptions(model, rollout, cfg, phi, v, vb, adv_o, ret_o):
+    """The option advantages and returns with the eigenoptions' steps replaced by their intrinsic ones."""
+    k = cfg.options
+    r = eigenoptions.signed_rewards(eigenoptions.intrinsic_rewards(rollout, phi, model.obs_kind, model.size))
+    column = np.where(rollout.options >= k, rollout.options - k, -1)
+    adv_e, ret_e = eigenoptions.on_option_gae(r, v[..., 1 + k:], vb[:, 1 + k:], column, rollout.decisions,
+                                              rollout.bootstrap_decision, rollout.terminated | rollout.truncated,
+                                              cfg.gamma, cfg.gae_lambda)
+    eigen = column >= 0
+    return np.where(eigen, adv_e, adv_o), np.where(eigen, ret_e, ret_o)
 
 
 def make_batch(model, rollouts, cfg: TrainConfig) -> Batch:
@@ -139,7 +157,8 @@ def option_step(model, o: int, batch: Batch, gate_now: torch.Tensor, opt_old: to
     others = taken
     column = torch.arange(others.shape[1]) == o
     x_mine, old_mine = batch.x[mine], opt_old[mine, o]
-    use_mi = cfg.mi_weight > 0 and model.k > 1 and cfg.mi_over == "state_action"  # Î(O; S) ignores the options
+    # Î(O; S) ignores the options; an eigenoption's reward makes it distinct already (learner/eigenoptions.py)
+    use_mi = cfg.mi_weight > 0 and model.k > 1 and cfg.mi_over == "state_action" and o < cfg.options
 
     def surrogate():
         if use_mi:

@@ -1,0 +1,193 @@
+"""Eigenoptions: options whose reward is the change of a Laplacian eigenfunction.
+
+After Machado, Bellemare and Bowling (2017): for each of the m smoothest
+non-constant eigenfunctions φ_i of the room's state graph there are two
+eigenoptions, with intrinsic rewards r = +(φ_i(s') − φ_i(s)) and
+r = −(φ_i(s') − φ_i(s)); they lead to the two ends of the room that φ_i
+separates. φ is a function of the agent's cell alone, the goal-free part of
+the state, as the spectral worker learns it.
+
+The choices this module makes, and why:
+
+- **Termination: a fixed duration.** An eigenoption runs for τ steps, like
+  every option of TRHPO: the gate decides again every τ steps. Machado et
+  al. end an eigenoption where no action raises its return; with a gate that
+  re-decides anyway, τ is the simpler rule and needs no learned values.
+- **On-option learning, over one execution.** An eigenoption learns from
+  the steps on which it was active, with the same trust-region step as the
+  task options and its own value head (regressed on intrinsic returns). Its
+  return at a step is the rise of its φ over the rest of that execution (up
+  to τ steps): nothing is bootstrapped beyond the point where it ends, so
+  its advantages never run into another option's steps and need no
+  importance weights. Bootstrapping instead over an unending discounted
+  return makes the telescoping rewards cancel: an action's advantage is
+  then about (1 − γ) times the φ it reaches, and on n=8 greedy walks of
+  such options oscillated between two cells short of the maximum.
+- **No Î term in an eigenoption's step.** The intrinsic reward already makes
+  each eigenoption act differently from the others; the gate's objective
+  (task reward, Î, usage) covers all k + 2m options.
+- **Scale and sign.** Each φ_i is scaled to unit variance over the free
+  cells, so the intrinsic rewards of all eigenoptions are comparable, and
+  its sign is fixed by making it positive at the first free cell (the
+  top-left corner); a flipped sign would swap two eigenoptions.
+
+Sources of φ (``--eigenoptions``): ``exact``, the eigenvectors of the
+room's combinatorial Laplacian, which isolates what eigenoptions do from
+how well φ is learned; ``none``, plain TRHPO.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from actors.fourrooms import Layout, laplacian
+from actors.fourrooms.observe import AGENT, GOAL
+
+def normalise_columns(phi_free: np.ndarray) -> np.ndarray:
+    """(free cells, m) functions scaled to unit variance over the cells, positive at the first cell."""
+    centred = phi_free - phi_free.mean(axis=0)
+    scaled = centred / np.maximum(centred.std(axis=0), 1e-12)
+    sign = np.where(scaled[0] < 0, -1.0, 1.0)
+    return scaled * sign
+
+
+def exact_table(room: Layout, m: int) -> np.ndarray:
+    """(n*n, m) float32: φ_1..φ_m of the combinatorial Laplacian at every flat cell (0 at walls)."""
+    if not 1 <= m < room.num_free:
+        raise ValueError(f"eigenfunctions must lie in [1, {room.num_free - 1}], got {m}")
+    _, vectors = np.linalg.eigh(laplacian(room).toarray())
+    table = np.zeros((room.size ** 2, m), dtype=np.float32)
+    table[room.free_flat] = normalise_columns(vectors[:, 1:m + 1])
+    return table
+
+
+def cells(obs: np.ndarray, kind: str, size: int, which: str = "agent") -> np.ndarray:
+    """Flat cell of the agent (or of the first goal) in each observation of a batch (B, *obs_shape)."""
+    obs = np.asarray(obs)
+    b = obs.shape[0]
+    if kind == "coords":
+        rc = obs[:, :2] if which == "agent" else obs[:, 2:4]
+        return (rc[:, 0] * size + rc[:, 1]).astype(np.int64)
+    if kind == "onehot":
+        plane = obs[:, 0 if which == "agent" else 1].reshape(b, -1)
+        return plane.argmax(axis=1).astype(np.int64)
+    colour = AGENT if which == "agent" else GOAL
+    hit = (obs.reshape(b, -1, 3) == colour).all(axis=2)
+    return hit.argmax(axis=1).astype(np.int64)
+
+
+def intrinsic_rewards(rollout, table: np.ndarray, kind: str, size: int) -> np.ndarray:
+    """(T, B, m) φ(s') − φ(s) of every step of a rollout.
+
+    s' is the next step's observation, or the bootstrap observation after the last step; an episode that
+    ended at the goal moved onto the goal's cell; one cut by the step limit gets 0 on its last step (its
+    last cell is not in the rollout: the next observation is already the new episode's)."""
+    t_len, b = rollout.actions.shape
+    flat = rollout.obs.reshape(t_len * b, *rollout.obs.shape[2:])
+    now = cells(flat, kind, size).reshape(t_len, b)
+    after = np.concatenate([now[1:], cells(rollout.bootstrap_obs, kind, size)[None]], axis=0)
+    goal = cells(flat, kind, size, which="goal").reshape(t_len, b)
+    after = np.where(rollout.terminated, goal, after)
+    r = table[after] - table[now]
+    return np.where(rollout.truncated[..., None], 0.0, r).astype(np.float32)
+
+
+def signed_rewards(r: np.ndarray) -> np.ndarray:
+    """(…, m) rewards of the m eigenfunctions → (…, 2m): +φ_i's then −φ_i's, the eigenoptions' order."""
+    return np.concatenate([r, -r], axis=-1)
+
+
+def on_option_gae(rewards: np.ndarray, values: np.ndarray, bootstrap: np.ndarray, options: np.ndarray,
+                  decisions: np.ndarray, bootstrap_decision: np.ndarray, done: np.ndarray, gamma: float,
+                  lam: float) -> tuple[np.ndarray, np.ndarray]:
+    """GAE of each eigenoption step over the rest of its segment, the τ steps of its one execution.
+
+    rewards, values: (T, B, E) the eigenoptions' rewards and intrinsic values at s_t; bootstrap (B, E)
+    their values after the last step; options (T, B) the active option's column in 0..E-1, or -1 for a
+    task option; decisions (T, B) where the gate chose (a segment starts), bootstrap_decision (B,) whether
+    it chooses after the last step; done (T, B) episode ends. A segment ends where the gate chooses next
+    or the episode ends, and nothing is bootstrapped beyond it: the option's return is the rise of its φ
+    over what is left of its execution. Returns the advantage and the return target (T, B) of the active
+    eigenoption (0 at task-option steps)."""
+    t_len, b, _ = rewards.shape
+    adv, ret = np.zeros((t_len, b)), np.zeros((t_len, b))
+    rows = np.arange(b)
+    col = np.maximum(options, 0)
+    running = np.zeros(b)
+    for t in range(t_len - 1, -1, -1):
+        last = t + 1 == t_len
+        ends = done[t] | (bootstrap_decision if last else decisions[t + 1])
+        v_next = bootstrap[rows, col[t]] if last else values[t + 1, rows, col[t]]
+        v_now = values[t, rows, col[t]]
+        delta = rewards[t, rows, col[t]] + gamma * np.where(ends, 0.0, v_next) - v_now
+        running = delta + gamma * lam * np.where(ends, 0.0, running)
+        mine = options[t] >= 0
+        adv[t] = np.where(mine, running, 0.0)
+        ret[t] = np.where(mine, running + v_now, 0.0)
+        running = np.where(mine, running, 0.0)
+    return adv, ret
+
+
+def fixed_goals(room: Layout, count: int = 4) -> np.ndarray:
+    """``count`` goal cells spread over the room (evenly spaced in the free cells' order), for per-cell maps."""
+    free = room.free_flat
+    return free[np.linspace(0, free.size - 1, count).round().astype(int)]
+
+
+def _moves(room: Layout) -> np.ndarray:
+    """(C, 4) the flat cell each action leads to from each free cell (a wall leaves the agent in place)."""
+    from actors.fourrooms import ACTION_DELTAS
+
+    n, free = room.size, room.free_flat
+    nxt = free[:, None] + (ACTION_DELTAS[:, 0] * n + ACTION_DELTAS[:, 1])[None, :]
+    return np.where(room.walls.ravel()[nxt], free[:, None], nxt)
+
+
+def eigenpurpose_q(phi_e: np.ndarray, room: Layout, gamma: float, iters: int = 2000) -> np.ndarray:
+    """(C, 4) optimal action values of one eigenpurpose, reward φ_e(s') − φ_e(s), in the deterministic room
+    (value iteration; phi_e (n*n,) is the signed eigenfunction)."""
+    nxt = _moves(room)
+    row = np.full(room.size ** 2, -1)
+    row[room.free_flat] = np.arange(room.free_flat.size)
+    reward = phi_e[nxt] - phi_e[room.free_flat][:, None]
+    v = np.zeros(room.free_flat.size)
+    for _ in range(iters):
+        q = reward + gamma * v[row[nxt]]
+        v_new = q.max(axis=1)
+        if np.abs(v_new - v).max() < 1e-10:
+            break
+        v = v_new
+    return reward + gamma * v[row[nxt]]
+
+
+def optimal_shares(greedy: np.ndarray, phi: np.ndarray, room: Layout, gamma: float) -> np.ndarray:
+    """Per eigenoption, the share of its cells where its greedy action is optimal for its eigenpurpose
+    (within 1e-6 of the best value).
+
+    greedy (E, G, C): each eigenoption's greedy action at every free cell (C, the room's order) for G goals;
+    phi (n*n, m). Its cells are those where some action has a positive optimal value (Machado et al.'s
+    initiation set: elsewhere the option would end)."""
+    signed = signed_rewards(phi)
+    shares = []
+    for e in range(greedy.shape[0]):
+        q = eigenpurpose_q(signed[:, e], room, gamma)
+        best = q.max(axis=1)
+        live = best > 1e-9
+        taken = np.take_along_axis(q[None].repeat(greedy.shape[1], 0), greedy[e][..., None], axis=2)[..., 0]
+        optimal = taken >= best[None] - 1e-6 * np.abs(best).max()
+        shares.append(float(optimal[:, live].mean()) if live.any() else float("nan"))
+    return np.array(shares)
+
+
+def greedy_walk(greedy: np.ndarray, room: Layout, steps: int) -> np.ndarray:
+    """(steps + 1, C) the flat cells visited from each free cell by ``steps`` greedy steps; greedy (C,) the
+    action at each free cell."""
+    nxt = _moves(room)
+    row = np.full(room.size ** 2, -1)
+    row[room.free_flat] = np.arange(room.free_flat.size)
+    at = np.arange(room.free_flat.size)
+    path = [at]
+    for _ in range(steps):
+        at = row[nxt[at, greedy[at]]]
+        path.append(at)
+    return room.free_flat[np.stack(path)]

@@ -1,0 +1,147 @@
+"""Eigenoptions (learner/eigenoptions.py): exact eigenfunctions, intrinsic rewards, on-option advantages, and
+options that learn to climb them."""
+
+import numpy as np
+import pytest
+import torch
+
+from actors.fourrooms import FourRoomsVectorEnv, laplacian, make_layout
+from actors.fourrooms.observe import Observer
+from actors.rollout import Rollout
+from learner import eigenoptions as eo
+from learner.config import TrainConfig
+from learner.trainer import Trainer
+
+ROOM = make_layout("thesis", 8)
+
+
+def test_the_exact_table_holds_scaled_laplacian_eigenvectors_with_a_fixed_sign():
+    table = eo.exact_table(ROOM, 3)
+    phi = table[ROOM.free_flat].astype(np.float64)
+    assert np.allclose(phi.mean(0), 0, atol=1e-6) and np.allclose(phi.std(0), 1, atol=1e-5)
+    assert (phi[0] > 0).all()  # positive at the first free cell
+    assert np.allclose(table[~np.isin(np.arange(64), ROOM.free_flat)], 0)
+    lap = laplacian(ROOM).toarray()
+    values = np.linalg.eigvalsh(lap)
+    for i in range(3):  # L φ_i = λ_{i+1} φ_i: the smoothest non-constant ones, in order
+        assert np.allclose(lap @ phi[:, i], values[i + 1] * phi[:, i], atol=1e-4)
+    with pytest.raises(ValueError, match="eigenfunctions"):
+        eo.exact_table(ROOM, 0)
+
+
+@pytest.mark.parametrize("kind", ["coords", "onehot", "rgb"])
+def test_cells_are_read_back_from_every_kind_of_observation(kind):
+    rng = np.random.default_rng(0)
+    picks = np.stack([rng.choice(ROOM.free_flat, 2, replace=False) for _ in range(20)])
+    obs = Observer(kind, ROOM)(picks[:, 0], picks[:, 1:])
+    assert (eo.cells(obs, kind, 8) == picks[:, 0]).all()
+    assert (eo.cells(obs, kind, 8, which="goal") == picks[:, 1]).all()
+
+
+def _walk(kind="onehot", t_len=40, b=6, max_steps=12, seed=1):
+    env = FourRoomsVectorEnv(num_envs=b, size=8, mode="stochastic", obs=kind, max_steps=max_steps)
+    obs, _ = env.reset(seed=seed)
+    rng = np.random.default_rng(seed)
+    rec = {k: [] for k in ("obs", "actions", "rewards", "terminated", "truncated", "agent", "next_agent")}
+    for _ in range(t_len):
+        a = rng.integers(4, size=b)
+        before = env.agent
+        rec["obs"].append(obs)
+        obs, r, term, trunc, info = env.step(a)
+        after = env.agent
+        if "final_agent" in info:
+            after[info["_final_agent"]] = info["final_agent"][info["_final_agent"]]
+        for k, v in zip(("actions", "rewards", "terminated", "truncated", "agent", "next_agent"),
+                        (a, r, term, trunc, before, after)):
+            rec[k].append(v)
+    arrays = {k: np.stack(v) for k, v in rec.items()}
+    zeros = np.zeros((t_len, b))
+    rollout = Rollout(obs=arrays["obs"], actions=arrays["actions"], options=zeros.astype(np.int64),
+                      decisions=zeros.astype(bool), rewards=arrays["rewards"], terminated=arrays["terminated"],
+                      truncated=arrays["truncated"], logp_action=zeros, logp_option=zeros, bootstrap_obs=obs,
+                      bootstrap_option=np.zeros(b, np.int64), bootstrap_decision=np.zeros(b, bool))
+    return rollout, arrays
+
+
+@pytest.mark.parametrize("kind", ["coords", "onehot", "rgb"])
+def test_intrinsic_rewards_are_the_change_of_phi_along_each_step(kind):
+    rollout, arrays = _walk(kind)
+    assert arrays["terminated"].any() and arrays["truncated"].any()  # both kinds of episode end are covered
+    table = eo.exact_table(ROOM, 2)
+    r = eo.intrinsic_rewards(rollout, table, kind, 8)
+    want = table[arrays["next_agent"]] - table[arrays["agent"]]
+    cut = arrays["truncated"]
+    assert np.allclose(r[~cut], want[~cut], atol=1e-6) and np.allclose(r[cut], 0)
+    signed = eo.signed_rewards(r)
+    assert signed.shape[-1] == 4 and np.allclose(signed[..., 2:], -signed[..., :2])
+
+
+def test_on_option_gae_runs_over_one_execution_of_the_option_only():
+    g, lam = 0.9, 0.5
+    rewards = np.array([[1.0, 0], [2, 0], [4, 0], [8, 0], [16, 0]])[:, None, :]  # (T=5, B=1, E=2)
+    values = np.array([[0.5, 9], [0.25, 9], [0.0, 9], [1.0, 9], [3.0, 9]])[:, None, :]
+    boot = np.array([[2.0, 9]])
+    options = np.array([0, 0, -1, 0, 0])[:, None]  # eigenoption 0 twice, a task option, eigenoption 0 again
+    decisions = np.array([1, 0, 1, 1, 0], bool)[:, None]
+    done = np.zeros((5, 1), bool)
+
+    def run(bootstrap_decision, done=done):
+        return eo.on_option_gae(rewards, values, boot, options, decisions, np.array([bootstrap_decision]), done,
+                                g, lam)
+    adv, ret = run(False)
+    d1 = 2 - 0.25  # its execution ends where the gate chooses next: no value beyond
+    d0 = 1 + g * 0.25 - 0.5
+    d4 = 16 + g * 2.0 - 3.0  # the execution goes on after the rollout: bootstrapped
+    d3 = 8 + g * 3.0 - 1.0
+    assert adv[:, 0] == pytest.approx([d0 + g * lam * d1, d1, 0.0, d3 + g * lam * d4, d4])
+    assert ret[:, 0] == pytest.approx([d0 + g * lam * d1 + 0.5, d1 + 0.25, 0.0, d3 + g * lam * d4 + 1.0, d4 + 3.0])
+    adv, _ = run(True)  # the gate chooses right after the rollout
+    assert adv[4, 0] == pytest.approx(16 - 3.0)
+    ended = done.copy()
+    ended[0, 0] = True  # an episode end cuts the execution
+    adv, _ = run(False, ended)
+    assert adv[0, 0] == pytest.approx(1 - 0.5)
+
+
+@pytest.fixture(scope="module")
+def trained():
+    """n=8 stochastic coords, m=1: options 0-1 are the task's, 2 climbs φ_2 (the first non-constant
+    eigenvector) and 3 descends it; 90 updates."""
+    cfg = TrainConfig(size=8, mode="stochastic", obs="coords", num_envs=32, batch_steps=1024, total_steps=200_000,
+                      eval_episodes=32, options=2, eigenoptions="exact", eigenfunctions=1, max_kl=0.02, seed=0)
+    t = Trainer(cfg)
+    before = t.evaluate()
+    for _ in range(90):
+        stats = t.train_update()
+    return t, before, stats
+
+
+@pytest.mark.slow
+def test_eigenoptions_join_the_gate_and_learn_to_climb_their_eigenfunction(trained):
+    t, before, stats = trained
+    assert t.model.k == 4 and t.model.spec.params["options"] == 4
+    assert min(stats[f"usage{o}"] for o in range(4)) > 0.02  # the gate keeps picking every option
+    after = t.evaluate()
+    shares = [(before[f"eigen{j}.optimal"], after[f"eigen{j}.optimal"]) for j in range(2)]
+    # the share of cells where the greedy action is optimal for the eigenpurpose: +φ_2 learns it in these 90
+    # updates; −φ_2, which the gate picks less here, gets better but slower
+    assert shares[0][1] >= 0.9 > shares[0][0] and shares[1][1] > shares[1][0] + 0.1, shares
+    with pytest.raises(ValueError, match="trhpo"):
+        TrainConfig(algo="trpo", eigenoptions="exact")
+
+
+@pytest.mark.slow
+def test_the_plus_phi2_eigenoption_walks_to_the_argmax_of_phi2_from_every_cell(trained):
+    """Greedily, from every cell, whatever the goal in the observation (the exact optimal policy of the
+    eigenpurpose does reach it from every cell of this room)."""
+    t, option = trained[0], 2
+    room, phi = t.env.room, t.learner.phi[:, 0]
+    top = room.free_flat[np.argmax(phi[room.free_flat])]
+    reached = []
+    for goal in eo.fixed_goals(room):
+        x = t.model.preprocess(Observer("coords", room)(room.free_flat, np.full((room.free_flat.size, 1), goal)))
+        with torch.no_grad():
+            greedy = t.model.option_logp(x, option).argmax(-1).numpy()
+        path = eo.greedy_walk(greedy, room, 4 * room.size)
+        reached.append(float((path == top).any(axis=0).mean()))
+    assert min(reached) >= 0.9 and np.mean(reached) >= 0.95, reached
