@@ -228,7 +228,7 @@ class ActorService:
         return False
 
     def _step(self, edges: list) -> dict:
-        # Edges between agent cells, not full states (module docstring; README, "The spectral worker").
+        # Edges between agent cells, not full states (module docstring; docs/results.md, "The spectral worker").
         # Hashes and observations are built for the distinct edges only, at publish time.
         env = self.env
         a0 = env.agent

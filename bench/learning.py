@@ -37,13 +37,10 @@ from learner.runs import option_usage, parsed, previous_run
 ROOT = Path(__file__).resolve().parents[1]
 MIN_USAGE = 0.05  # an option "in use" keeps at least a fifth of its fair share 1/k (k=4)
 N36_SUCCESS = 0.8  # the n=36 target; those runs stop once they reach it
-# n=36: a random walk finds the goal about once in 5,000 steps, so a 4,096-step batch of 64 envs held
-# about one reward and every trust-region step followed noise: success fell to 0.02 to 0.47 within
-# 1.6M steps (TRHPO seed 0, γ 0.95 or 0.99, β 0 to 0.03). 1,024 envs × 64 steps per update, with
-# β=0.01 to keep the options exploring, reached 0.93 after two updates; with more updates success
-# fell back to about 0.72 by 1.3M while successful episodes got shorter (issue #3's notes). With the
-# default η=1 as well: 0.996, 0.859, 0.742, 0.742 at 0.33, 0.66, 0.98, 1.31M; γ 0.997 or 0.999 fell
-# the same way, δ=0.003 and β=0.05 more slowly (0.81 and 0.80 at 1.31M).
+# n=36: a random walk rarely finds the goal, so a 4,096-step batch of 64 envs held almost no reward,
+# every trust-region step followed noise and success fell. 1,024 envs × 64 steps per update, with
+# β=0.01 to keep the options exploring, reach the target within a few updates; run on, success falls
+# back while successful episodes get shorter, whatever γ, δ or β (docs/results.md, "Learning on n=36").
 N36_FLAGS = ["--num-envs", "1024", "--batch-steps", "65536", "--entropy-weight", "0.01"]
 
 
@@ -60,7 +57,7 @@ def runs(args) -> dict[str, list[str]]:
     for s in range(args.seeds):
         out[f"trhpo-eta0-s{s}"] = n16 + ["--algo", "trhpo", "--usage-weight", "0", "--seed", str(s)]
     out["trhpo-lam0-s0"] = n16 + ["--algo", "trhpo", "--mi-weight", "0", "--usage-weight", "0", "--seed", "0"]
-    # keypoints: the CNN would take about 3 h here, and keypoints learned (1.00, 1.18x optimal at 3M, seed 0)
+    # keypoints: the CNN is far too slow here, and keypoints meets the target (docs/results.md, "The policy's encoders")
     out["trhpo-rgb-s0"] = [a if a != "onehot" else "rgb" for a in n16] + ["--algo", "trhpo", "--seed", "0",
                                                                           "--encoder", "keypoints"]
     out["trpo-n36-s0"] = n36 + ["--algo", "trpo", "--seed", "0"]

@@ -38,16 +38,14 @@ ROOMS = {
     "classic": ("classic", None, 50, 3000, 2048, 0.90),
 }
 # Per-room settings of the thesis method (flags override them). With d=50 the span is
-# found early (subspace 0.99 by iteration 300) and what remains is rotating the columns
-# inside it, which is slow; at decay 0.8 the rates had fallen to 1e-3 of the start by
-# iteration 500 and the score froze at 0.77 (the Rayleigh-Ritz rotation of the same span
-# scores 0.9998). Seed 0, 2000 iterations: decay 0.95 0.853, 0.97 0.869; with the
-# reference test 0.875; with damping 1e-2 too 0.893; the same at 3000 iterations 0.901.
+# found early and what remains is rotating the columns inside it, which is slow: at decay
+# 0.8 the rates fell too soon and the score froze, and a slower decay, the reference test
+# and damping 1e-2 each raised it (docs/results.md, "Spectral defaults").
 ROOM_THESIS = {"classic": {"decay": 0.97, "decay_test": "reference", "damping": 1e-2}}
 # The classic room is scored with onehot inputs whatever --obs says: from two
 # coordinates a freshly initialised MLP spans only a handful of independent
-# functions (the raw covariance has rank about 3 at k=50), so 50 columns start
-# degenerate; onehot planes give every state its own direction.
+# functions (docs/results.md, "Spectral accuracy"), so 50 columns start degenerate;
+# onehot planes give every state its own direction.
 OBS_OVERRIDE = {"classic": "onehot"}
 METHODS = ("thesis", "spectralnet", "allo")
 

@@ -4,8 +4,8 @@
 #   EIGENHRL_RUN_ID=myrun process-compose -f deploy/process-compose.yaml up
 #   python -m deploy up -f deploy/process-compose.yaml      # the bundled runner, no process-compose needed
 #
-# Readiness probes ask for up to 30 s (--wait) and run every 10 s: a probe is a Python start
-# (about 0.2 s of CPU), and probing every 2 s slowed the learner by up to a third on 2 cores.
+# Readiness probes ask for up to 30 s (--wait) and run every 10 s: a probe is a Python start,
+# and probing every 2 s slowed the learner on 2 cores (docs/results.md, "The distributed service").
 #
 # Processes take their settings from environment variables (every flag has one; see --help):
 # EIGENHRL_<FLAG> for what every process shares (the world and the run: EIGENHRL_SIZE,
@@ -97,7 +97,8 @@ processes:
       # and the run's report reads the live score from these evaluations
       - EIGENHRL_SPECTRAL_EVAL_EVERY=25
       # once its score reaches 0.97 it trains a tenth of the time, leaving its core to the learner
-      # and the actors, and trains all the time again if the score falls below
+      # and the actors, and trains all the time again if the score falls below (what it scored
+      # in the main job: docs/results.md, "The spectral worker")
       - EIGENHRL_SPECTRAL_SETTLE_SCORE=0.97
       - EIGENHRL_SPECTRAL_SETTLED_DUTY=0.1
     log_location: runs/${EIGENHRL_RUN_ID}/logs/spectral.log

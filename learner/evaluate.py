@@ -6,9 +6,9 @@ evaluation first tabulates the gate and the options at every free cell for
 each goal set its episodes drew (one batched forward pass), then steps the
 episodes with table look-ups. Stepping the network instead costs a forward
 pass per env step, and the few episodes that run to the step limit made
-that most of an evaluation's time (docs in the README, "Training in one
-process"). The draws are those of :class:`actors.rollout.HierarchicalActor`
-acting on the same envs: the same RNG, the same order.
+that most of an evaluation's time (docs/results.md, "Evaluation"). The draws
+are those of :class:`actors.rollout.HierarchicalActor` acting on the same
+envs: the same RNG, the same order.
 """
 
 from __future__ import annotations

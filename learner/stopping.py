@@ -1,11 +1,12 @@
 """When a run has learned enough to stop: the target both trainers share.
 
-Success at the step limit alone means little (a random walk reaches an n=36
-goal 78% of the time, and the untrained n=16 policy scores about 0.9), so the
-target asks for a success rate *and* a ratio of steps to the exact optimum,
-and for both to hold over ``hold`` consecutive evaluations, so one lucky
-evaluation does not end a run. It reads the learning curve, so a resumed run
-stops where an uninterrupted one would.
+Success at the step limit alone means little (a random walk reaches most
+n=36 goals before the limit, and the untrained n=16 policy most n=16 ones:
+docs/results.md, "Evaluation"), so the target asks for a success rate *and*
+a ratio of steps to the exact optimum, and for both to hold over ``hold``
+consecutive evaluations, so one lucky evaluation does not end a run. It
+reads the learning curve, so a resumed run stops where an uninterrupted one
+would.
 """
 
 from __future__ import annotations

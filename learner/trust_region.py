@@ -10,13 +10,12 @@ does, the parameters are left exactly as they were.
 By default (``damped_step=True``, as OpenAI baselines' TRPO) the step
 length comes from the damped curvature sᵀAs, so the full step's KL is only
 sᵀFs / sᵀAs of δ: with one-hot inputs many of F's eigenvalues are below a
-damping of 0.1, and the full steps measured on the n=16 onehot task reached
-10–20 % of δ. ``damped_step=False`` scales by the undamped sᵀFs, the
+damping of 0.1, so the full steps measured on the n=16 onehot task used only
+a small part of δ. ``damped_step=False`` scales by the undamped sᵀFs, the
 quadratic model of the KL itself, and so uses the whole trust region (the
-line search still enforces KL ≤ δ); on that task (TRHPO, n=16 stochastic
-onehot, seed 0) it did not learn faster over the first 0.7M steps, and it
-makes the gate collapse sooner in tests/test_trainer.py's small room, so it
-is not the default.
+line search still enforces KL ≤ δ); on that task it did not learn faster,
+and it makes the gate collapse sooner in tests/test_trainer.py's small room,
+so it is not the default (docs/results.md, "Training defaults").
 
 Parameters are given as :class:`ParamSlice`, so the same code updates a
 whole network or one member of an ensemble (one option's weights).

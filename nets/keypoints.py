@@ -14,8 +14,8 @@ Because a detector is linear, summing its responses along a row equals
 applying it to the row's summed channels. ``profiles`` therefore reduces an
 image to its W column sums and H row sums once, in preprocessing, and every
 forward pass costs that of (W + H) × P numbers instead of a C-channel map at
-full resolution (on n=36 rgb a full map made one spectral thesis step take
-40 s instead of about 1 s).
+full resolution (on n=36 rgb a full map made a spectral thesis step many
+times longer: docs/results.md, "Spectral defaults").
 
 Profiles are centred on a mean profile, set once from the first batch the
 network trains on (a data-dependent initialisation kept as a buffer, so it
@@ -27,10 +27,9 @@ With ``rate`` > 0 the positions are also standardised, by a running mean and
 standard deviation that every ``calibrate`` call moves at that rate (the
 spectral network calls it on each iteration's state batch, as its Cholesky
 layer moves its covariance). Before the detectors sharpen, the positions
-barely move with the agent: on n=36 rgb their standard deviation was 0.004
-at initialisation, and within 50 thesis steps the network drove the
-quotient to 0 on float32 round-off (the score stayed at 0.125 for 900
-iterations). Standardised, it scored 0.893 at iteration 80. The policy
+barely move with the agent, and on n=36 rgb the thesis step then drove the
+quotient to 0 on float32 round-off and learned nothing more; standardised,
+it learned (docs/results.md, "Spectral defaults"). The policy
 calls ``calibrate`` on each update's batch before it takes the old
 log-probabilities, so the inputs stay fixed within an update and move
 between updates, as running observation normalisation does in other
@@ -42,9 +41,8 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-# Detectors per network: the agent needs one, the goal (when drawn) another. Spectral
-# network, n=16 rgb, thesis method, seed 0: 4 scored 0.991 at iteration 600 and 16 scored
-# 0.991 at 500, but on n=36 (batch 4096) 16 made a step 3× as long.
+# Detectors per network: the agent needs one, the goal (when drawn) another. More scored no
+# better in the spectral network and made an n=36 step far longer (docs/results.md, "Spectral defaults").
 KEYPOINTS = 4
 
 

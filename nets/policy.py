@@ -30,9 +30,9 @@ from protocol.models import check_encoder, legacy_encoder
 
 from .keypoints import KEYPOINTS, AxisSoftArgmax, profiles
 
-# The keypoints encoders' standardisation rate (nets/keypoints.py), per update. TRHPO on n=16
-# rgb, seed 0, γ=0.95: without it success 0.83 at best (287k steps) and 0.58 at 3M; with it
-# 1.00 and steps/optimal 1.7 at 696k.
+# The keypoints encoders' standardisation rate (nets/keypoints.py), per update: without it TRHPO
+# on n=16 rgb peaked early and then lost its success, as the unscaled positions barely moved with
+# the agent (docs/results.md, "The policy's encoders").
 KEYPOINT_RATE = 0.05
 
 

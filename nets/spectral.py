@@ -45,8 +45,8 @@ def rgb_features(encoder: str, size: int, channels: int) -> tuple[nn.Module, int
             nn.Conv2d(channels, channels, 3, stride=2, padding=1), nn.ReLU(), nn.Flatten()), \
             channels * math.ceil(size / 2) ** 2
     if encoder == "keypoints":
-        # centred (uncentred, n=16, thesis method, seed 0: 0.78 at iteration 600 with 16 detectors;
-        # centred, 0.991 with 4) and standardised at the Cholesky layer's default rate (see keypoints.py)
+        # centred (uncentred profiles learned far slower) and standardised at the Cholesky layer's
+        # default rate (keypoints.py; docs/results.md, "Spectral defaults")
         return keypoints.AxisSoftArgmax(keypoints.KEYPOINTS, size, size, rate=0.05), 2 * keypoints.KEYPOINTS
     raise ValueError(f"rgb encoder must be one of {', '.join(RGB_ENCODERS)}; got {encoder!r}")
 
@@ -56,7 +56,7 @@ class PlanePositions(nn.Module):
 
     For the agent's plane, with its one lit cell, that is the agent's cell as coordinates. Read
     flat, a onehot plane gives the MLP one unrelated input per cell and no sense of which cells
-    are near, and it learned far slower (README, "The spectral worker").
+    are near, and it learned far slower (docs/results.md, "The spectral worker").
     """
 
     def __init__(self, size: int):

@@ -4,9 +4,9 @@ Queries ``eigenhrl/<run>/health/NAME`` through the router and expects a
 Heartbeat back; readiness probes of the deploy files call this.
 
 ``--wait S`` keeps asking for up to S seconds, so that a deploy file can
-probe rarely (each probe is a Python start, about 0.2 s of CPU: every 2 s on
-two processes it slowed the learner's updates by up to a third on 2 cores)
-and still see a process become ready as soon as it is.
+probe rarely (each probe is a Python start, and probing two processes every
+2 s slowed the learner's updates on 2 cores: docs/results.md, "The
+distributed service") and still see a process become ready as soon as it is.
 """
 
 from __future__ import annotations

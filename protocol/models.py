@@ -33,10 +33,9 @@ ENCODERS = ("mlp", "cnn", "keypoints")
 
 
 def default_encoder(obs: str) -> str:
-    """The encoder a new spec gets: keypoints for onehot and rgb. TRHPO on n=16 stochastic (γ=0.95)
-    reached 95% success within 1.2× optimal after 1.02, 1.15 and 1.11M steps from onehot planes
-    (seeds 0-2) and 1.19M from rgb frames; the MLP was at 1.89× after 3M (seed 0), and the CNN
-    learned 36× slower."""
+    """The encoder a new spec gets: keypoints for onehot and rgb, with which TRHPO meets the n=16
+    target where the MLP over flattened planes does not and the CNN learns far slower (docs/results.md,
+    "The policy's encoders")."""
     return "mlp" if obs == "coords" else "keypoints"
 
 

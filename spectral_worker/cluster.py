@@ -1,8 +1,8 @@
 """Clustering check: spectral clustering of handwritten digits with the spectral network.
 
 The thesis checks the spectral network outside reinforcement learning by
-spectral clustering (MNIST, 10 eigenvectors: 69.27% for the thesis' network,
-62.3% for SpectralNet). This check does the same on scikit-learn's 8×8
+spectral clustering (MNIST, 10 eigenvectors; the accuracies it reports are
+``THESIS_MNIST``). This check does the same on scikit-learn's 8×8
 digits (1,797 samples, 10 classes, ships offline), so it runs in minutes on
 one core:
 
@@ -16,9 +16,8 @@ one core:
 3. **Laplacian.** The combinatorial L = D − W, for two reasons: the network's
    sampler, like the graph store's, draws states uniformly and edges
    uniformly, which estimates exactly the combinatorial quotient fᵀLf / fᵀf;
-   and on this graph it clusters as well as the normalised ones (exact,
-   10 eigenvectors, seed 0: combinatorial 77.7%, symmetric normalised 77.5%,
-   random walk 77.6%).
+   and on this graph it clusters as well as the normalised ones
+   (docs/results.md, "Clustering").
 4. **Embedding.** The first ``--k`` (10) eigenvectors, the constant one
    included (it does not move k-means). The exact ones come from a dense
    ``numpy.linalg.eigh``. Learned ones are the trained network's outputs at
@@ -27,8 +26,8 @@ one core:
    layer's lag does not count against the representation; the accuracy of
    the raw layer outputs is reported too. Rows are *not* normalised to unit
    length by default: on this graph row normalisation (Ng-Jordan-Weiss) lowers
-   the exact accuracy by about one point (76.7%); ``--row-normalize`` turns
-   it on.
+   the exact accuracy a little (docs/results.md, "Clustering");
+   ``--row-normalize`` turns it on.
 5. **k-means** (``KMeans``, 10 clusters, ``n_init=10``, ``random_state`` =
    ``--seed``) and the accuracy after the best one-to-one matching of
    clusters to labels (Hungarian algorithm, ``linear_sum_assignment``).
@@ -39,8 +38,7 @@ and ``adam`` are accepted too.
 
     python -m spectral_worker.cluster --iterations 600 --out runs/cluster/digits.json
 
-The figures measured with that command are in the closing note of the
-spectral-worker issue; they move with the optimiser, so they are not repeated here.
+The figures measured with that command: docs/results.md, "Clustering".
 """
 
 from __future__ import annotations

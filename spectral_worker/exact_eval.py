@@ -10,9 +10,8 @@ spectrum.
 Why not full states: in stochastic mode the goal is part of the state and
 never changes within an episode, so the graph over (agent, goal) states is
 one disconnected copy of the room per goal (177 of them for n=16), and its
-lowest eigenspace is the per-goal constants. A worker deployed on such edges ran
-3,328 iterations over 31k states and ended at mean_score 0.125 with
-per_vector [1, 0, 0, 0, 0, 0, 0, 0]: it had learned only the constant. (That
+lowest eigenspace is the per-goal constants. A worker deployed on such edges
+learned only the constant (docs/results.md, "The spectral worker"). (That
 is also why there is no per-goal averaging, nor an ``--eval-goals``, any
 more.)
 """

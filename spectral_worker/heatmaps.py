@@ -28,8 +28,7 @@ rotation, writes PNGs and, unless ``--rerun off``, ``<out>/heatmaps.rrd``):
 
     python -m spectral_worker.heatmaps --size 16 --iterations 200 --out runs/heatmaps
 
-Measured (thesis method, n=16, 200 iterations, batch 512, 2×128 tanh on coords, seed 0):
-mean per-vector score 0.917 for the room, 0.923 for its rotation, about a minute each on one core.
+The scores it gave: docs/results.md, "Heatmaps".
 """
 
 from __future__ import annotations

@@ -20,8 +20,7 @@ cell alone (``actors.fourrooms.agent_hash``) and send its goal-free view
 (``dropped_wrong_shape``). With the goal in the state, the stochastic room's
 graph is one disconnected copy of the room per goal, whose lowest
 eigenspace is the per-goal constants: a worker deployed on full-state edges
-ran 3,328 iterations over 31k states and ended at mean_score 0.125,
-per_vector [1, 0, 0, 0, 0, 0, 0, 0], having learned only the constant.
+learned only the constant (docs/results.md, "The spectral worker").
 
 Checkpoints are atomic, under ``<run-dir>/spectral/``; a restart resumes the
 trainer from there (the graph store refills from the stream). It announces
@@ -34,7 +33,7 @@ least S trains only ``--settled-duty`` of the wall time, ingesting and
 serving in between, and goes back to training all the time as soon as an
 evaluation scores below S (new states, say). A representation that has
 converged then leaves the host's cores to the learner and the actors, whose
-updates a busy neighbour slows down (README, "The spectral worker").
+updates a busy neighbour slows down (docs/results.md, "Update time and threads").
 """
 
 from __future__ import annotations

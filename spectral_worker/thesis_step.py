@@ -25,15 +25,14 @@ One iteration, on a state batch and an edge batch:
    by ``decay``. Inside that ceiling δ moves as a classic trust-region radius:
    up after a full step is accepted, down after a rejection.
 
-Two choices the thesis leaves open, with what decided them (n=16 room,
-exact full batch, 2×128 tanh MLP):
+Two choices the thesis leaves open, with what decided them (measured on the
+n=16 room: docs/results.md, "The thesis step"):
 
 - the outputs Y of steps 3 and 5 are the network's own Ŷ, before the
   Cholesky layer. With the layer's output instead, the raw covariance drifted
-  to a condition number of about 1e10 within 150 iterations, float32
-  round-off in the quotient (about 1e-3) exceeded the gains, and the quotient
-  stalled at 3.86 against an optimum of 2.64; with Ŷ it reached 2.87 in
-  1,350 iterations (block-aware score 0.99);
+  until it was badly conditioned, float32 round-off in the quotient exceeded
+  the gains, and the quotient stalled far above its optimum, which it
+  approached with Ŷ;
 - G has rank at most k(k+1)/2, so the damping term alone sets the step in
   every direction that keeps the covariance. The damping uses a diagonal
   metric (a running RMS of g₀, as in Adam), and that metric is also CG's

@@ -103,8 +103,8 @@ class ExactSampler:
     its share, not by chance). On a room much smaller than a batch, independent
     draws put a few percent of noise on every covariance and edge form, more
     than many of the eigenvalue gaps that the columns must be rotated by; yet
-    on the classic room at d=50 it scored no better (0.781 against 0.782 at
-    iteration 400), so the benchmark keeps independent draws.
+    on the classic room at d=50 it scored no better (docs/results.md,
+    "Spectral defaults"), so the benchmark keeps independent draws.
     """
 
     def __init__(self, room: Layout, obs: str = "coords", goal_flat: int | None = None, shuffled: bool = False,
@@ -160,8 +160,8 @@ class ThesisMethod:
 
         # The constraint and the Grassmann distance act on the network's own outputs Ŷ:
         # the quotient cannot see their scale, and without d_g(Ŷ) pulling them towards
-        # orthonormal they drift to a covariance conditioned like 1e10, where float32
-        # round-off is larger than the gains (measured on n=16). The layer then only
+        # orthonormal they drift to a badly conditioned covariance, where float32 round-off
+        # is larger than the gains (docs/results.md, "The thesis step"). The layer then only
         # corrects what is left.
         reference = (lambda: quotient(self.reference)) if self.use_reference else None
         info = self.step.step(quotient, lambda: net(b.states), lambda: net(b.states[::self.gn_subsample]), reference)
