@@ -15,7 +15,7 @@ as ``greedy_*``. Runs:
                                   64k-step batches (N36_FLAGS); they stop at the target (80%
                                   success) and evaluate 256 episodes every 5 updates without
                                   the greedy policy: an episode that fails runs to the
-                                  12,000-step limit, so evaluations cost more than training
+                                  10,970-step limit (10 x 1,097 free cells), so evaluations cost more than training
 
     python -m bench.learning [--seeds 3] [--only trpo-s0,trhpo-s0] [--workers 2] [--extra=--gamma --extra=0.95]
     python -m bench.learning --reuse ...   # read back finished runs, resume unfinished ones

@@ -68,7 +68,7 @@ class TrainConfig:
     channels: int = setting(16, "convolution channels (--encoder cnn)")
     encoder: str | None = setting(None, "observation encoder (default: mlp for coords, keypoints for onehot and "
                                         "rgb); keypoints gives the MLP the positions of learned detectors "
-                                        "(protocol/keypoints.py); mlp on onehot flattens the planes; cnn reads "
+                                        "(nets/keypoints.py); mlp on onehot flattens the planes; cnn reads "
                                         "them as an image", choices=("mlp", "cnn", "keypoints"))
     # the run
     num_envs: int = setting(64, "batched envs the in-process trainer steps")
