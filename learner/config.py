@@ -9,7 +9,7 @@ from plumbing.flags import setting
 from protocol.models import check_encoder
 
 ALGOS = ("trpo", "trhpo")
-EIGEN_SOURCES = ("none", "exact")
+EIGEN_SOURCES = ("none", "exact", "learned")
 KL_BOUNDS = ("plain", "adaptive")
 
 
@@ -20,7 +20,7 @@ UNUSED_BY_TRPO = ("mi_weight", "mi_over", "gate_max_kl", "usage_weight")
 # Settings added after configs were first saved (checkpoints, run folders), with the value those older
 # runs trained with: a saved config that lacks one means this.
 PREDATING = {"usage_weight": 0.0,  # the gate had no usage term
-             "eigenoptions": "none", "eigenfunctions": 2}  # nor eigenoptions
+             "eigenoptions": "none", "eigenfunctions": 2, "spectral_weights": None}  # nor eigenoptions
 
 
 @dataclass
@@ -43,9 +43,12 @@ class TrainConfig:
     usage_weight: float = setting(1.0, "eta, weight of KL(uniform || gate's mean option choice) subtracted from "
                                        "the gate's objective (it revives dying options)")
     eigenoptions: str = setting("none", "source of the eigenfunctions whose eigenoptions join the task options "
-                                        "(learner/eigenoptions.py): none, or exact (the room's Laplacian)",
+                                        "(learner/eigenoptions.py): none, exact (the room's Laplacian) or learned "
+                                        "(a spectral worker's network, --spectral-weights)",
                                 choices=EIGEN_SOURCES)
     eigenfunctions: int = setting(2, "m: eigenfunctions used, two eigenoptions each (+phi_i and -phi_i)")
+    spectral_weights: str | None = setting(None, "learned: a spectral worker's published weights file "
+                                                 "(runs/<run-id>/spectral/weights.bin)")
     entropy_weight: float = setting(0.0, "beta, weight of the mean entropy of each option's actions over its states")
     mi_over: str = setting("state_action", "X of the mutual information: (s, a) as in the thesis, or s alone "
                                            "(the gate's I(O; S))", choices=("state_action", "state"))
@@ -94,6 +97,10 @@ class TrainConfig:
             self.options = 1
             if self.eigenoptions != "none":
                 raise ValueError("eigenoptions need a gate to pick them: use algo=trhpo")
+        if (self.eigenoptions == "learned") != (self.spectral_weights is not None):
+            raise ValueError("eigenoptions=learned reads its eigenfunctions from spectral_weights, a spectral "
+                             "worker's weights file, and only it does (the learner service's live "
+                             "subscription to weights/spectral is not built yet)")
         checks = {
             "options": self.options >= 1, "option_duration": self.option_duration >= 1,
             "mi_weight": self.mi_weight >= 0, "usage_weight": self.usage_weight >= 0,

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
+from pathlib import Path
 
 import torch
 
@@ -28,7 +29,7 @@ from nets.policy import build_model
 from protocol.models import policy_spec
 
 from .config import PREDATING, TrainConfig
-from .eigenoptions import exact_table
+from .eigenoptions import exact_table, learned_table
 from .evaluate import eigenoption_quality, evaluate
 from .stopping import Target
 from .trhpo import advantage_part, fit_values, join_parts, policy_update
@@ -62,7 +63,15 @@ class Learner:
         self.model = build_model(spec_for(cfg, self.obs_shape, probe.room.size))
         self.value_optimiser = torch.optim.Adam(self.model.values.parameters(), lr=cfg.value_lr)
         self.generator = torch.Generator().manual_seed(cfg.seed)
-        self.phi = exact_table(probe.room, cfg.eigenfunctions) if cfg.eigenoptions == "exact" else None
+        self.phi, self.phi_version = None, None
+        if cfg.eigenoptions == "exact":
+            self.phi = exact_table(probe.room, cfg.eigenfunctions)
+        elif cfg.eigenoptions == "learned":
+            path = Path(cfg.spectral_weights)
+            if not path.is_file():
+                raise ValueError(f"spectral_weights: no weights file at {path}")
+            frame = path.read_bytes()
+            self.phi, self.phi_version = learned_table(frame, probe.room, cfg.obs, cfg.eigenfunctions)
         self.updates, self.env_steps = 0, 0
         self.curve: list[dict] = []
         self.timers = Timers()
@@ -87,6 +96,8 @@ class Learner:
             on_policy()
         stats["value_loss"] = fit_values(self.model, self.value_optimiser, batch, self.cfg, self.generator)
         self.env_steps += int(batch.actions.numel())
+        if self.phi_version is not None:
+            stats["phi_version"] = self.phi_version  # the spectral network's version behind the intrinsic rewards
         stats["update_s"] = time.perf_counter() - t0
         self.timers.updating += stats["update_s"]
         return stats

@@ -33,7 +33,9 @@ The choices this module makes, and why:
 
 Sources of φ (``--eigenoptions``): ``exact``, the eigenvectors of the
 room's combinatorial Laplacian, which isolates what eigenoptions do from
-how well φ is learned; ``none``, plain TRHPO.
+how well φ is learned; ``learned``, the spectral worker's network from the
+weights file it publishes (``--spectral-weights``; the learner service does
+not yet follow ``weights/spectral`` live); ``none``, plain TRHPO.
 """
 
 from __future__ import annotations
@@ -59,6 +61,35 @@ def exact_table(room: Layout, m: int) -> np.ndarray:
     table = np.zeros((room.size ** 2, m), dtype=np.float32)
     table[room.free_flat] = normalise_columns(vectors[:, 1:m + 1])
     return table
+
+
+def learned_table(frame: bytes, room: Layout, kind: str, m: int) -> tuple[np.ndarray, int]:
+    """(n*n, m) float32 φ_1..φ_m from a spectral worker's weights frame, evaluated on the agent's goal-free
+    view of every free cell and normalised as the exact ones; and the frame's version.
+
+    The network's first output is its constant column, so φ_i is output i."""
+    import torch
+
+    from actors.fourrooms.observe import Observer
+    from nets.spectral import build_spectral
+    from protocol import Weights, decode
+    from protocol.models import load_weights
+
+    weights = decode(frame, expect=Weights)
+    modules = build_spectral(weights.model)
+    load_weights(modules, weights)
+    k = int(weights.model.params["k"])
+    if not 1 <= m < k:
+        raise ValueError(f"eigenfunctions must lie in [1, {k - 1}]: the spectral network has k={k} outputs, the "
+                         f"constant included; got {m}")
+    net = modules["net"]
+    with torch.no_grad():
+        y = modules["chol"](net(net.preprocess(Observer(kind, room).agent(room.free_flat)))).double().numpy()
+    if not np.isfinite(y).all():
+        raise ValueError(f"spectral weights version {weights.version} give non-finite outputs")
+    table = np.zeros((room.size ** 2, m), dtype=np.float32)
+    table[room.free_flat] = normalise_columns(y[:, 1:m + 1])
+    return table, int(weights.version)
 
 
 def cells(obs: np.ndarray, kind: str, size: int, which: str = "agent") -> np.ndarray:

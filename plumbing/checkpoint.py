@@ -24,6 +24,20 @@ def save(path: Path, state: dict) -> None:
         raise
 
 
+def write_bytes(path: Path, data: bytes) -> None:
+    """``data`` as the whole of ``path``, atomically (readers see the old file or the new one)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
 def load(path: Path) -> dict:
     # our own files only: they hold numpy RNG states, which need full unpickling
     return torch.load(Path(path), weights_only=False)

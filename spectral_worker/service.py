@@ -142,6 +142,7 @@ class SpectralService:
         self.keys = Keys(run_id_from(args))
         self.run_dir = args.run_dir or Path("runs") / self.keys.run_id
         self.ckpt = self.run_dir / NAME / "checkpoint.pt"
+        self.weights_file = self.run_dir / NAME / "weights.bin"  # the latest published frame
         room = self.room_cfg.room()
         space = agent_observation_space(args.obs, room)  # the actors send agent cells (module doc)
         self.obs_shape = tuple(space.shape)
@@ -248,6 +249,7 @@ class SpectralService:
         return nn.ModuleDict({"net": self.trainer.net, "chol": self.trainer.chol})
 
     def publish(self) -> None:
+        from plumbing import checkpoint
         from protocol.models import to_weights
 
         try:
@@ -258,6 +260,7 @@ class SpectralService:
             return
         self.latest.put(frame)
         self.weights_pub.put(frame)
+        checkpoint.write_bytes(self.weights_file, frame)  # for a learner outside the run (--spectral-weights)
         self.counts["published"] += 1
         self.log("weights", version=self.iterations, bytes=len(frame))
 

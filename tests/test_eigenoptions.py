@@ -145,3 +145,42 @@ def test_the_plus_phi2_eigenoption_walks_to_the_argmax_of_phi2_from_every_cell(t
         path = eo.greedy_walk(greedy, room, 4 * room.size)
         reached.append(float((path == top).any(axis=0).mean()))
     assert min(reached) >= 0.9 and np.mean(reached) >= 0.95, reached
+
+
+@pytest.mark.slow
+def test_learned_eigenfunctions_come_from_a_spectral_worker_s_weights_file(tmp_path):
+    """A spectral network trained on the n=8 room, published as the worker publishes it, gives the learner
+    eigenfunctions that span what the exact ones span; the run records the network's version."""
+    from plumbing import checkpoint
+    from protocol import encode
+    from protocol.models import spectral_spec, to_weights
+    from spectral_worker.spectrum import subspace_similarity
+    from spectral_worker.train import ExactSampler, SpectralConfig, SpectralTrainer
+    from torch import nn
+
+    sampler = ExactSampler(ROOM, "coords", agent_only=True)
+    cfg = SpectralConfig(k=3, hidden=(64, 64), state_batch=256, edge_batch=256)
+    spectral = SpectralTrainer("coords", sampler.obs.shape[1:], 8, cfg)
+    for _ in range(150):
+        spectral.step(sampler)
+    spec = spectral_spec("coords", sampler.obs.shape[1:], 8, 3, (64, 64))
+    frame = encode(to_weights(nn.ModuleDict({"net": spectral.net, "chol": spectral.chol}), spec, 150))
+    path = tmp_path / "weights.bin"
+    checkpoint.write_bytes(path, frame)
+
+    table, version = eo.learned_table(frame, ROOM, "coords", 2)
+    exact = eo.exact_table(ROOM, 2)
+    assert version == 150 and subspace_similarity(table[ROOM.free_flat], exact[ROOM.free_flat]) > 0.95
+    phi = table[ROOM.free_flat]
+    assert np.allclose(phi.std(0), 1, atol=1e-4) and (phi[0] > 0).all()
+    with pytest.raises(ValueError, match="k=3"):
+        eo.learned_table(frame, ROOM, "coords", 3)
+
+    run = TrainConfig(size=8, mode="stochastic", obs="coords", num_envs=16, batch_steps=512, eval_episodes=16,
+                      options=2, eigenoptions="learned", eigenfunctions=2, spectral_weights=str(path))
+    t = Trainer(run)
+    assert t.model.k == 6 and t.train_update()["phi_version"] == 150
+    with pytest.raises(ValueError, match="spectral_weights"):
+        TrainConfig(eigenoptions="learned")
+    with pytest.raises(ValueError, match="no weights file"):
+        Trainer(TrainConfig(**{**run.to_dict(), "hidden": (64, 64), "spectral_weights": str(tmp_path / "none")}))
