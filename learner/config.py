@@ -48,7 +48,8 @@ class TrainConfig:
                                 choices=EIGEN_SOURCES)
     eigenfunctions: int = setting(2, "m: eigenfunctions used, two eigenoptions each (+phi_i and -phi_i)")
     spectral_weights: str | None = setting(None, "learned: a spectral worker's published weights file "
-                                                 "(runs/<run-id>/spectral/weights.bin)")
+                                                 "(runs/<run-id>/spectral/weights.bin); the learner service "
+                                                 "without it follows weights/spectral live")
     entropy_weight: float = setting(0.0, "beta, weight of the mean entropy of each option's actions over its states")
     mi_over: str = setting("state_action", "X of the mutual information: (s, a) as in the thesis, or s alone "
                                            "(the gate's I(O; S))", choices=("state_action", "state"))
@@ -97,10 +98,8 @@ class TrainConfig:
             self.options = 1
             if self.eigenoptions != "none":
                 raise ValueError("eigenoptions need a gate to pick them: use algo=trhpo")
-        if (self.eigenoptions == "learned") != (self.spectral_weights is not None):
-            raise ValueError("eigenoptions=learned reads its eigenfunctions from spectral_weights, a spectral "
-                             "worker's weights file, and only it does (the learner service's live "
-                             "subscription to weights/spectral is not built yet)")
+        if self.spectral_weights is not None and self.eigenoptions != "learned":
+            raise ValueError("spectral_weights is read by eigenoptions=learned only")
         checks = {
             "options": self.options >= 1, "option_duration": self.option_duration >= 1,
             "mi_weight": self.mi_weight >= 0, "usage_weight": self.usage_weight >= 0,

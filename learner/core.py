@@ -43,7 +43,7 @@ RESUMABLE = ("total_steps", "eval_every", "eval_greedy", "threads", "checkpoint_
 def spec_for(cfg: TrainConfig, obs_shape, size: int):
     """The policy's ModelSpec for a run's settings."""
     return policy_spec(cfg.obs, obs_shape, size, cfg.options + cfg.num_eigenoptions, cfg.hidden, cfg.channels,
-                       cfg.encoder, cfg.option_duration)
+                       cfg.encoder, cfg.option_duration, cfg.num_eigenoptions)
 
 
 @dataclass
@@ -63,15 +63,17 @@ class Learner:
         self.model = build_model(spec_for(cfg, self.obs_shape, probe.room.size))
         self.value_optimiser = torch.optim.Adam(self.model.values.parameters(), lr=cfg.value_lr)
         self.generator = torch.Generator().manual_seed(cfg.seed)
+        self.room = probe.room
         self.phi, self.phi_version = None, None
         if cfg.eigenoptions == "exact":
             self.phi = exact_table(probe.room, cfg.eigenfunctions)
-        elif cfg.eigenoptions == "learned":
+        elif cfg.eigenoptions == "learned" and cfg.spectral_weights is not None:
             path = Path(cfg.spectral_weights)
             if not path.is_file():
                 raise ValueError(f"spectral_weights: no weights file at {path}")
-            frame = path.read_bytes()
-            self.phi, self.phi_version = learned_table(frame, probe.room, cfg.obs, cfg.eigenfunctions)
+            self.set_phi(path.read_bytes())
+        if cfg.num_eigenoptions:
+            self.model.close_eigenoptions(self.phi is None)  # learned, live: closed until a φ arrives
         self.updates, self.env_steps = 0, 0
         self.curve: list[dict] = []
         self.timers = Timers()
@@ -80,6 +82,13 @@ class Learner:
     def env_options(self) -> dict:
         c = self.cfg
         return {"size": c.size, "mode": c.mode, "obs": c.obs, "layout": c.layout, "max_steps": c.max_steps}
+
+    def set_phi(self, frame: bytes) -> int:
+        """Eigenfunctions from a spectral worker's weights frame (learner/eigenoptions.py); opens the
+        eigenoptions. Returns the frame's version."""
+        self.phi, self.phi_version = learned_table(frame, self.room, self.cfg.obs, self.cfg.eigenfunctions)
+        self.model.close_eigenoptions(False)
+        return self.phi_version
 
     # learning ---------------------------------------------------------------------------
     def prepare(self, rollout) -> dict:
@@ -164,6 +173,8 @@ class Learner:
             raise ValueError("checkpoint was made with other settings: "
                              + ", ".join(f"{k}={saved[k]!r} (now {mine.get(k)!r})" for k in sorted(differ)))
         self.model.load_state_dict(state["model"])
+        if self.cfg.num_eigenoptions:  # φ is not in the checkpoint: closed until it is back
+            self.model.close_eigenoptions(self.phi is None)
         self.value_optimiser.load_state_dict(state["value_optimiser"])
         self.updates, self.env_steps, self.curve = state["updates"], state["env_steps"], list(state["curve"])
         self.generator.set_state(state["generator"])

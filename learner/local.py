@@ -77,6 +77,9 @@ def train(cfg: TrainConfig, out: Path, resume: bool = False, target: Target | No
     the service."""
     stream = stream or sys.stdout
     target = target or Target()
+    if cfg.eigenoptions == "learned" and cfg.spectral_weights is None:
+        raise ValueError("eigenoptions=learned in one process reads its eigenfunctions from --spectral-weights "
+                         "(a spectral worker's weights.bin); only the learner service follows weights/spectral")
     trainer = Trainer(cfg)
     ckpt = out / "checkpoint.pt"
     if resume:

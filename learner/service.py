@@ -10,6 +10,14 @@ sequence numbers are counted per actor incarnation. Actors joining and
 leaving are noticed through their liveliness tokens; the learner never waits
 for a particular actor.
 
+With ``--eigenoptions learned`` and no ``--spectral-weights`` file it
+follows the spectral worker live: it asks ``weights/spectral/now`` at start,
+subscribes to ``weights/spectral``, and between two batches takes the newest
+weights whose own score (the worker's last exact evaluation, in the spec)
+reaches ``--eigen-score``. Until then the gate keeps the eigenoptions
+closed (``eigenoptions_closed`` events say so), and every update logs the φ
+version behind its intrinsic rewards (``phi_version``).
+
 Checkpoints are atomic (model, values, optimiser, version, RNG, counters)
 under ``<run-dir>/learner/``; on restart it resumes from the newest one and
 the version counter continues.
@@ -30,7 +38,7 @@ from plumbing.flags import add_config_arguments, config_of, require, setting
 from plumbing.responder import Latest, Responder, close_service, enqueue_payloads, health_responder
 from plumbing.runtime import EventLog, StopSignal, add_process_arguments, fit_threads, incarnation, run_service
 from plumbing.telemetry import Telemetry
-from protocol import ProtocolError, TrajectoryChunk, decode, encode
+from protocol import ProtocolError, TrajectoryChunk, Weights, decode, encode
 from protocol.keys import Keys
 from protocol.session import run_id_from, settings_from
 
@@ -51,6 +59,8 @@ class ServiceConfig:
     total_updates: int | None = setting(None, "stop after this many updates (default: --total-steps / --batch-steps)")
     exit_when_done: bool = setting(False, "exit when done (else keep serving, counting late chunks, until SIGTERM)")
     queue_size: int = setting(256, "bounded input queue, in chunks")
+    eigen_score: float = setting(0.9, "eigenoptions=learned, live: the spectral worker's own score (mean_score of "
+                                      "its last exact evaluation) from which its eigenfunctions are used")
 
     def __post_init__(self) -> None:
         checks = {"host_busy": self.host_busy >= 0, "max_lag": self.max_lag >= 0, "queue_size": self.queue_size >= 1,
@@ -92,6 +102,7 @@ class LearnerService:
         self.latest = Latest()  # the weights frame the now-queryable serves
         self.ckpt = self.run_dir / "learner" / "checkpoint.pt"
         self.timers = {"decode_s": 0.0, "waiting_s": 0.0, "updating_s": 0.0, "evaluating_s": 0.0}
+        self.spectral_in = Latest()  # spectral weights, newest wins (follows_spectral)
 
     @property
     def version(self) -> int:
@@ -115,9 +126,42 @@ class LearnerService:
         self.health = health_responder(self.session, keys, "learner", "learner", incarnation())
         self.token = self.session.liveliness().declare_token(keys.alive("learner", "learner"))
         self.tele = Telemetry(keys.run_id, "learner", "learner", self.args.rerun, self.run_dir)
+        if self.follows_spectral:
+            self.spectral_sub = self.session.declare_subscriber(
+                keys.weights("spectral"), lambda s: self.spectral_in.put(s.payload.to_bytes()))
+            for reply in self.session.get(keys.weights_now("spectral"), timeout=2.0):
+                try:
+                    self.spectral_in.put(reply.ok.payload.to_bytes())
+                except AttributeError:  # an error reply: nothing served yet
+                    pass
 
     def close(self) -> None:
-        close_service(self, declared=("traj_sub", "alive_sub", "weights_pub", "token"))
+        close_service(self, declared=("traj_sub", "alive_sub", "weights_pub", "token", "spectral_sub"))
+
+    # eigenfunctions -------------------------------------------------------------------------
+    @property
+    def follows_spectral(self) -> bool:
+        """Learned eigenoptions without a weights file: φ comes live from the spectral worker."""
+        return self.cfg.eigenoptions == "learned" and self.cfg.spectral_weights is None
+
+    def take_spectral(self) -> None:
+        """Use the newest spectral weights, if any arrived and the worker scores them at least --eigen-score.
+        Called between batches only, so that one batch's intrinsic rewards come from one φ version."""
+        frame = self.spectral_in.take() if self.follows_spectral else None
+        if frame is None:
+            return
+        try:
+            w = decode(frame, expect=Weights)
+            score = float(w.model.params.get("score", float("nan")))
+            if not score >= self.svc.eigen_score:  # nan: a worker that has not evaluated yet
+                self.log("eigenoptions_closed", phi_version=w.version, score=score, needs=self.svc.eigen_score)
+                return
+            version = self.learner.set_phi(frame)
+        except (ProtocolError, ValueError) as exc:
+            self.counts["spectral_rejected"] += 1
+            self.log("bad_spectral_weights", error=str(exc))
+            return
+        self.log("eigenoptions_open", phi_version=version, score=score)
 
     # weights and checkpoints ------------------------------------------------------------
     def broadcast(self) -> None:
@@ -226,6 +270,8 @@ class LearnerService:
         else:
             from actors.rollout import Rollout
 
+            if not self.pending:
+                self.take_spectral()
             # advantages now, while the other actors are still acting: the values cannot change before the update
             self.pending.append((chunk, self.learner.prepare(Rollout.from_chunk(chunk))))
             self.pending_steps += chunk.num_steps
@@ -269,7 +315,8 @@ class LearnerService:
                        missing_seq=self.counts["missing_seq"])
         self.tele.scalars(figures, update=self.version)
         self.log("update", version=self.version, chunks=len(chunks), steps=sum(c.num_steps for c in chunks),
-                 versions_used=versions, env_steps=self.learner.env_steps, **self.progress(),
+                 versions_used=versions, env_steps=self.learner.env_steps, phi_version=self.learner.phi_version,
+                 **self.progress(),
                  **{k: round(v, 5) for k, v in figures.items() if isinstance(v, float) and np.isfinite(v)})
         if self.learner.checkpoint_due() or self.done:
             self.save()

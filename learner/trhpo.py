@@ -126,7 +126,7 @@ def gate_step(model, batch: Batch, opt_taken: torch.Tensor, gate_old: torch.Tens
         taken = opt_taken if cfg.mi_over == "state_action" else torch.zeros_like(opt_taken)
         out = (ratio * adv).mean() + cfg.mi_weight * mutual_information(g, taken).mi
         if cfg.usage_weight > 0:  # an option the gate stops picking gets no experience and never recovers
-            out = out - cfg.usage_weight * usage_shortfall(g[dec])
+            out = out - cfg.usage_weight * usage_shortfall(g[dec][:, model.open_options])  # closed: not missed
         return out
 
     def kl():
@@ -257,7 +257,8 @@ def diagnostics(model, batch: Batch, gate_old, opt_old) -> dict:
     usage = torch.bincount(batch.options, minlength=model.k).double() / batch.options.numel()
     ent = lambda lp: -(lp.exp() * lp).sum(-1).mean().item()
     out = {"mi": info.mi.item(), "h_o": info.h_o.item(), "h_o_given_x": info.h_o_given_x.item(),
-           "usage_shortfall": usage_shortfall(gate_new[batch.decisions]).item() if batch.decisions.any() else 0.0,
+           "usage_shortfall": (usage_shortfall(gate_new[batch.decisions][:, model.open_options]).item()
+                               if batch.decisions.any() else 0.0),
            "kl_hier": lhs.mean().item(), "kl_hier_bound": rhs.mean().item(),
            "usage_entropy": float(-(usage[usage > 0] * usage[usage > 0].log()).sum()) + 0.0,  # + 0.0: no "-0.0" for k=1
            "entropy_option": ent(opt_new.gather(1, batch.options.view(-1, 1, 1).expand(-1, 1, opt_new.shape[2]))

@@ -134,6 +134,9 @@ class EnsembleNet(nn.Module):
         return out
 
 
+CLOSED_LOGIT = 1e4  # subtracted from a closed option's gate logit: exp underflows to exactly 0 in float32
+
+
 class HierarchicalPolicy(nn.Module):
     """Gate, k options and values over one kind of observation (see module doc)."""
 
@@ -154,6 +157,21 @@ class HierarchicalPolicy(nn.Module):
         self.gate = EnsembleNet(p, 1, self.k, out_gain=0.01)
         self.options = EnsembleNet(p, self.k, int(p["actions"]), out_gain=0.01)
         self.values = EnsembleNet(p, 1, self.k + 1, out_gain=1.0)
+        self.eigenoptions = int(p.get("eigenoptions", 0))  # the last of the k options (learner/eigenoptions.py)
+        if self.eigenoptions:
+            # 1 where the gate may not choose: eigenoptions stay closed until the learner has their φ. A
+            # buffer, so the actors' copies of the gate close and open with the learner's.
+            self.register_buffer("closed", torch.zeros(self.k))
+
+    def close_eigenoptions(self, closed: bool = True) -> None:
+        self.closed[self.k - self.eigenoptions:] = float(closed)
+
+    @property
+    def open_options(self) -> torch.Tensor:
+        """(k,) bool: the options the gate may choose."""
+        if not self.eigenoptions:
+            return torch.ones(self.k, dtype=torch.bool)
+        return self.closed == 0
 
     def preprocess(self, obs) -> torch.Tensor:
         """Raw observations (B, *obs_shape) as the float input of the networks."""
@@ -172,8 +190,11 @@ class HierarchicalPolicy(nn.Module):
             net.calibrate(x)
 
     def gate_logp(self, x: torch.Tensor) -> torch.Tensor:
-        """(B, k) log π_g(o | s)."""
-        return torch.log_softmax(self.gate(x)[:, 0], dim=-1)
+        """(B, k) log π_g(o | s); a closed option's probability is 0 (its log about -1e4, so p log p stays 0)."""
+        logits = self.gate(x)[:, 0]
+        if self.eigenoptions:
+            logits = logits - CLOSED_LOGIT * self.closed
+        return torch.log_softmax(logits, dim=-1)
 
     def option_logp(self, x: torch.Tensor, option: int | None = None) -> torch.Tensor:
         """(B, k, A) log π(a | s, o) for all options, or (B, A) for one."""

@@ -45,7 +45,7 @@ def legacy_encoder(obs: str) -> str:
 
 
 def policy_spec(obs: str, obs_shape, size: int, options: int = 4, hidden=(64, 64), channels: int = 16,
-                encoder: str | None = None, option_duration: int | None = None) -> ModelSpec:
+                encoder: str | None = None, option_duration: int | None = None, eigenoptions: int = 0) -> ModelSpec:
     """``encoder``: mlp (coords, onehot), cnn or keypoints (rgb, onehot); default by ``obs``
     (``default_encoder``). ``option_duration``: the gate's τ, which the actors act with; it travels
     in the spec so that they cannot act with another than the learner's."""
@@ -54,6 +54,8 @@ def policy_spec(obs: str, obs_shape, size: int, options: int = 4, hidden=(64, 64
               "encoder": encoder or default_encoder(obs)}
     if option_duration is not None:
         params["option_duration"] = int(option_duration)
+    if eigenoptions:  # the last of the options; the gate keeps them closed until they have their φ
+        params["eigenoptions"] = int(eigenoptions)
     return ModelSpec(arch="hierarchical", params=params)
 
 

@@ -248,12 +248,22 @@ class SpectralService:
 
         return nn.ModuleDict({"net": self.trainer.net, "chol": self.trainer.chol})
 
+    def published_spec(self):
+        """The spec, with the last exact evaluation's mean_score as ``score`` (a learner opens its learned
+        eigenoptions on it)."""
+        from protocol import ModelSpec
+
+        last = self.evals[-1].get("mean_score") if self.evals else None
+        if last is None or not np.isfinite(last):
+            return self.spec
+        return ModelSpec(arch=self.spec.arch, params={**self.spec.params, "score": float(last)})
+
     def publish(self) -> None:
         from plumbing import checkpoint
         from protocol.models import to_weights
 
         try:
-            frame = encode(to_weights(self.published_modules(), self.spec, self.iterations))
+            frame = encode(to_weights(self.published_modules(), self.published_spec(), self.iterations))
         except ProtocolError as exc:  # e.g. a diverged network: non-finite weights never go on the wire
             self.counts["publish_refused"] += 1
             self.log("bad_weights", version=self.iterations, error=str(exc))

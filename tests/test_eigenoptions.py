@@ -15,6 +15,22 @@ from learner.trainer import Trainer
 ROOM = make_layout("thesis", 8)
 
 
+def test_closed_eigenoptions_are_never_chosen_and_open_ones_are():
+    from nets.policy import build_model
+    from protocol.models import policy_spec
+
+    model = build_model(policy_spec("coords", (4,), 8, 6, option_duration=8, eigenoptions=4))
+    x = model.preprocess(np.array([[1, 1, 6, 6], [3, 2, 1, 5]]))
+    model.close_eigenoptions()
+    p = model.gate_logp(x).exp()
+    assert (p[:, 2:] == 0).all() and torch.allclose(p.sum(1), torch.ones(2))
+    assert model.open_options.tolist() == [True, True, False, False, False, False]
+    lp = model.gate_logp(x)
+    assert torch.isfinite((lp.exp() * lp).sum())  # entropies and KLs stay finite
+    model.close_eigenoptions(False)
+    assert (model.gate_logp(x).exp()[:, 2:] > 0.1).all() and "closed" in model.state_dict()
+
+
 def test_the_exact_table_holds_scaled_laplacian_eigenvectors_with_a_fixed_sign():
     table = eo.exact_table(ROOM, 3)
     phi = table[ROOM.free_flat].astype(np.float64)
@@ -181,6 +197,9 @@ def test_learned_eigenfunctions_come_from_a_spectral_worker_s_weights_file(tmp_p
     t = Trainer(run)
     assert t.model.k == 6 and t.train_update()["phi_version"] == 150
     with pytest.raises(ValueError, match="spectral_weights"):
-        TrainConfig(eigenoptions="learned")
+        TrainConfig(spectral_weights=str(path))  # read by learned eigenoptions only
+    from learner.local import train
+    with pytest.raises(ValueError, match="--spectral-weights"):  # one process has no live spectral worker
+        train(TrainConfig(eigenoptions="learned"), tmp_path / "run")
     with pytest.raises(ValueError, match="no weights file"):
         Trainer(TrainConfig(**{**run.to_dict(), "hidden": (64, 64), "spectral_weights": str(tmp_path / "none")}))

@@ -1,5 +1,7 @@
 """The actor's and learner's handling of what arrives, without a network."""
 
+import json
+
 import numpy as np
 import pytest
 from scipy.sparse import coo_matrix
@@ -200,3 +202,43 @@ def test_actor_edges_join_the_episodes_of_every_goal_into_one_room(tmp_path):
     assert worker.counts["accepted"] == 4 and worker.counts["dropped_wrong_shape"] == 1
     assert worker.store.num_states == len(ids)
     assert any('"bad_edges"' in line and "(2, 16, 16)" in line for line in worker.log._stream.lines)
+
+
+def _spectral_frame(version, score):
+    from torch import nn
+
+    from nets.spectral import build_spectral
+    from protocol import ModelSpec
+    from protocol.models import spectral_spec
+
+    spec = spectral_spec("coords", (2,), 8, 3, (16, 16))
+    modules = build_spectral(spec)
+    scored = ModelSpec(arch=spec.arch, params={**spec.params, "score": score})
+    return encode(to_weights(nn.ModuleDict(dict(modules)), scored, version))
+
+
+def test_learner_opens_learned_eigenoptions_once_the_spectral_worker_scores_them_high_enough(tmp_path):
+    args = learner_parser().parse_args(SMALL + ["--batch-steps", "64", "--options", "2", "--eigenoptions", "learned",
+                                                "--eigenfunctions", "1", "--eigen-score", "0.9",
+                                                "--run-dir", str(tmp_path)])
+    svc = LearnerService(args, EventLog("learner", Lines()), StopSignal())
+    svc.tele = type("NoTelemetry", (), {"scalars": lambda *a, **k: None})()
+    svc.weights_pub = type("NoPub", (), {"put": lambda *a: None})()
+    assert svc.follows_spectral and svc.learner.model.open_options.tolist() == [True, True, False, False]
+    svc.spectral_in.put(_spectral_frame(50, 0.5))  # not good enough yet
+    svc.receive(_chunk(0, seq=0))
+    events = [json.loads(line) for line in svc.log._stream.lines]
+    assert events[-1]["event"] == "eigenoptions_closed" and svc.learner.phi is None
+    svc.train()
+    assert json.loads(svc.log._stream.lines[-1])["phi_version"] is None
+    svc.spectral_in.put(b"garbage")
+    svc.receive(_chunk(1, seq=1))
+    assert svc.counts["spectral_rejected"] == 1 and svc.learner.phi is None  # counted, and it keeps serving
+    svc.train()
+    svc.spectral_in.put(_spectral_frame(100, 0.95))
+    svc.receive(_chunk(2, seq=2))
+    assert svc.learner.phi_version == 100 and all(svc.learner.model.open_options)
+    assert any(json.loads(line)["event"] == "eigenoptions_open" for line in svc.log._stream.lines)
+    svc.train()
+    update = [json.loads(line) for line in svc.log._stream.lines if '"update"' in line][-1]
+    assert update["phi_version"] == 100

@@ -346,3 +346,18 @@ def _drain(q):
             out.append(q.get_nowait())
         except queue.Empty:
             return out
+
+
+def test_published_weights_carry_the_last_score_and_are_written_for_a_learner_outside_the_run(tmp_path):
+    svc = service(tmp_path, "--eval-every", "5")
+    for m, _ in zip(walk(), range(8)):
+        svc.receive(encode(m))
+    svc.publish()
+    first = decode(svc.latest.peek(), expect=Weights)
+    assert "score" not in first.model.params  # nothing evaluated yet
+    svc.evaluate()
+    svc.publish()
+    frame = svc.latest.peek()
+    w = decode(frame, expect=Weights)
+    assert w.model.params["score"] == pytest.approx(svc.evals[-1]["mean_score"])
+    assert (tmp_path / "spectral" / "weights.bin").read_bytes() == frame
