@@ -41,7 +41,8 @@ STOP = {"success": 0.95, "ratio": 1.2}  # the deploy file's stop rule
 
 
 def run_service(seed: int, run_id: str, timeout: float) -> dict:
-    env = {**os.environ, "EIGENHRL_RUN_ID": run_id, "EIGENHRL_SEED": str(seed)}
+    env = {**os.environ, "EIGENHRL_RUN_ID": run_id,
+           **{f"EIGENHRL_{process}_SEED": str(seed) for process in ("LEARNER", "ACTOR", "SPECTRAL")}}
     log = RESULTS / "service_to_target" / f"{run_id}.deploy.log"
     log.parent.mkdir(parents=True, exist_ok=True)
     t0 = time.time()
