@@ -124,6 +124,10 @@ class TrainConfig:
         return self.batch_steps // self.num_envs
 
     @property
+    def world(self) -> WorldConfig:
+        return WorldConfig(size=self.size, mode=self.mode, obs=self.obs, layout=self.layout, max_steps=self.max_steps)
+
+    @property
     def num_eigenoptions(self) -> int:
         """2m with eigenoptions, else 0; they follow the task options in the gate's choice."""
         return 0 if self.eigenoptions == "none" else 2 * self.eigenfunctions

@@ -80,8 +80,7 @@ class Learner:
 
     @property
     def env_options(self) -> dict:
-        c = self.cfg
-        return {"size": c.size, "mode": c.mode, "obs": c.obs, "layout": c.layout, "max_steps": c.max_steps}
+        return self.cfg.world.env_options
 
     def set_phi(self, frame: bytes) -> int:
         """Eigenfunctions from a spectral worker's weights frame (learner/eigenoptions.py); opens the

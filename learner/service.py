@@ -64,7 +64,8 @@ class ServiceConfig:
 
     def __post_init__(self) -> None:
         checks = {"host_busy": self.host_busy >= 0, "max_lag": self.max_lag >= 0, "queue_size": self.queue_size >= 1,
-                  "total_updates": self.total_updates is None or self.total_updates >= 1}
+                  "total_updates": self.total_updates is None or self.total_updates >= 1,
+                  "eigen_score": 0 <= self.eigen_score <= 1}
         require(self, checks, "service")
 
 

@@ -89,11 +89,6 @@ def _with_eigenoptions(model, rollout, cfg, phi, v, vb, adv_o, ret_o):
     return np.where(eigen, adv_e, adv_o), np.where(eigen, ret_e, ret_o)
 
 
-def make_batch(model, rollouts, cfg: TrainConfig) -> Batch:
-    """One Batch from one rollout or a list of them (each with its own bootstrap)."""
-    return join_parts([advantage_part(model, r, cfg) for r in (rollouts if isinstance(rollouts, list) else [rollouts])])
-
-
 def join_parts(parts: list[dict]) -> Batch:
     cat = {k: (torch.cat([p[k] for p in parts]) if k == "x" else np.concatenate([p[k] for p in parts]))
            for k in parts[0]}
@@ -212,18 +207,6 @@ def fit_values(model, optimiser, batch: Batch, cfg: TrainConfig, generator: torc
             optimiser.step()
             losses.append(loss.item())
     return float(np.mean(losses))
-
-
-def update(model, value_optimiser, rollouts, cfg: TrainConfig, generator: torch.Generator) -> dict:
-    """One full update from a rollout or a list of rollouts; returns the logged figures."""
-    return update_batch(model, value_optimiser, make_batch(model, rollouts, cfg), cfg, generator)
-
-
-def update_batch(model, value_optimiser, batch: Batch, cfg: TrainConfig, generator: torch.Generator) -> dict:
-    """The trust-region steps and the value fit on a prepared batch."""
-    stats = policy_update(model, batch, cfg)
-    stats["value_loss"] = fit_values(model, value_optimiser, batch, cfg, generator)
-    return stats
 
 
 def policy_update(model, batch: Batch, cfg: TrainConfig) -> dict:
