@@ -178,8 +178,7 @@ def eigenpurpose_q(phi_e: np.ndarray, room: Layout, gamma: float, iters: int = 2
     """(C, 4) optimal action values of one eigenpurpose, reward φ_e(s') − φ_e(s), in the deterministic room
     (value iteration; phi_e (n*n,) is the signed eigenfunction)."""
     nxt = _moves(room)
-    row = np.full(room.size ** 2, -1)
-    row[room.free_flat] = np.arange(room.free_flat.size)
+    row = room.cell_id  # flat cell -> index among the free cells
     reward = phi_e[nxt] - phi_e[room.free_flat][:, None]
     v = np.zeros(room.free_flat.size)
     for _ in range(iters):
@@ -214,8 +213,7 @@ def greedy_walk(greedy: np.ndarray, room: Layout, steps: int) -> np.ndarray:
     """(steps + 1, C) the flat cells visited from each free cell by ``steps`` greedy steps; greedy (C,) the
     action at each free cell."""
     nxt = _moves(room)
-    row = np.full(room.size ** 2, -1)
-    row[room.free_flat] = np.arange(room.free_flat.size)
+    row = room.cell_id  # flat cell -> index among the free cells
     at = np.arange(room.free_flat.size)
     path = [at]
     for _ in range(steps):

@@ -41,8 +41,7 @@ class PolicyTable:
         self.goal_set_of_env = self.goal_set_of_env.reshape(-1)
         cells = room.free_flat
         self.cells = cells.size
-        self.row_of_cell = np.full(room.size ** 2, -1, dtype=np.int64)
-        self.row_of_cell[cells] = np.arange(cells.size)
+        self.row_of_cell = room.cell_id
         agent = np.tile(cells, len(goal_sets))
         goals = np.repeat(goal_sets, cells.size, axis=0)
         mode = _argmax_logp if greedy else (lambda logp: logp)
