@@ -30,7 +30,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from plumbing.flags import add_config_arguments, config_of, require, setting
-from plumbing.responder import Latest, health_responder
+from plumbing.responder import Latest, ask_latest, health_responder
 from plumbing.runtime import EventLog, StopSignal, add_process_arguments, incarnation, run_service
 from plumbing.telemetry import Telemetry
 from protocol import ProtocolError, StateEdges, Weights, decode, encode
@@ -124,11 +124,7 @@ class ActorService:
 
     # weights ------------------------------------------------------------------
     def _ask_for_weights(self) -> None:
-        for reply in self.session.get(self.keys.weights_now(), timeout=2.0):
-            try:
-                self.inbox.put(reply.ok.payload.to_bytes())
-            except AttributeError:
-                pass
+        ask_latest(self.session, self.keys.weights_now(), self.inbox)
 
     def apply_new_weights(self) -> bool:
         """Load the newest weights if any arrived; True if the policy changed."""

@@ -35,7 +35,7 @@ from pathlib import Path
 import numpy as np
 
 from plumbing.flags import add_config_arguments, config_of, require, setting
-from plumbing.responder import Latest, Responder, close_service, enqueue_payloads, health_responder
+from plumbing.responder import Latest, Responder, ask_latest, close_service, enqueue_payloads, health_responder
 from plumbing.runtime import EventLog, StopSignal, add_process_arguments, fit_threads, incarnation, run_service
 from plumbing.telemetry import Telemetry
 from protocol import ProtocolError, TrajectoryChunk, Weights, decode, encode
@@ -130,11 +130,7 @@ class LearnerService:
         if self.follows_spectral:
             self.spectral_sub = self.session.declare_subscriber(
                 keys.weights("spectral"), lambda s: self.spectral_in.put(s.payload.to_bytes()))
-            for reply in self.session.get(keys.weights_now("spectral"), timeout=2.0):
-                try:
-                    self.spectral_in.put(reply.ok.payload.to_bytes())
-                except AttributeError:  # an error reply: nothing served yet
-                    pass
+            ask_latest(self.session, keys.weights_now("spectral"), self.spectral_in)
 
     def close(self) -> None:
         close_service(self, declared=("traj_sub", "alive_sub", "weights_pub", "token", "spectral_sub"))

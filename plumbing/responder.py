@@ -101,6 +101,15 @@ class Latest:
             return value, (time.monotonic() - self.arrived_at if value is not None else 0.0)
 
 
+def ask_latest(session, key: str, latest: Latest, timeout: float = 2.0) -> None:
+    """Put every ok reply of a query on ``key`` into ``latest`` (an error reply means nothing is served yet)."""
+    for reply in session.get(key, timeout=timeout):
+        try:
+            latest.put(reply.ok.payload.to_bytes())
+        except AttributeError:
+            pass
+
+
 def enqueue_payloads(inbox: queue.Queue, counts) -> Callable:
     """A subscriber callback that only enqueues the payload; a full inbox is counted as a drop."""
     def callback(sample) -> None:
