@@ -83,14 +83,18 @@ class AxisSoftArgmax(nn.Module):
             self.mean.mul_(1 - a).add_(a * f.mean(0))
             self.scale.mul_(1 - a).add_(a * f.std(0).clamp_min(1e-6))
 
-    def _axis(self, profile: torch.Tensor, grid: torch.Tensor) -> torch.Tensor:
-        logits = self.detect(profile) * self.log_scale.exp()  # (B, L, C)
-        return (torch.softmax(logits, dim=1) * grid[None, :, None]).sum(1)  # (B, C)
-
     def _positions(self, profile: torch.Tensor) -> torch.Tensor:
-        profile = profile - self.centre
-        cols, rows = profile[:, :self.width], profile[:, self.width:]
-        return torch.cat([self._axis(cols, self.xs), self._axis(rows, self.ys)], dim=1)
+        b, w = profile.shape[0], self.width
+        # the softmax runs over the last, contiguous axis: over the middle one it took most of an update
+        scaled = self.detect.weight.T * self.log_scale.exp()  # (P, C)
+        logits = ((profile - self.centre) @ scaled).transpose(1, 2)  # (B, C, W + H)
+        if self.xs.shape[0] == self.ys.shape[0]:  # square: both axes in one softmax
+            p = torch.softmax(logits.reshape(b, -1, 2, w), dim=-1)  # (B, C, 2, W)
+            pos = (p * torch.stack([self.xs, self.ys])).sum(-1)  # (B, C, 2)
+            return pos.transpose(1, 2).reshape(b, -1)  # every detector's x, then every y
+        xs = torch.softmax(logits[..., :w], dim=-1) @ self.xs
+        ys = torch.softmax(logits[..., w:], dim=-1) @ self.ys
+        return torch.cat([xs, ys], dim=1)
 
     def forward(self, profile: torch.Tensor) -> torch.Tensor:
         f = self._positions(profile)

@@ -88,6 +88,17 @@ def test_axis_soft_argmax_reports_where_a_colour_is():
     assert torch.allclose(layer(profiles(torch.full((1, 5, 7, 3), 0.5))), torch.zeros(1, 2), atol=1e-6)
 
 
+def test_axis_soft_argmax_on_a_square_frame_gives_every_x_then_every_y():
+    layer = AxisSoftArgmax(2, 6, 6)  # square frames take the one-softmax path
+    with torch.no_grad():
+        layer.detect.weight.copy_(torch.tensor([[1.0, -1.0, 0.0], [-1.0, 1.0, 0.0]]))  # red, green
+        layer.log_scale.fill_(4.0)
+    frames = torch.full((1, 6, 6, 3), 0.5)
+    frames[0, 5, 0] = torch.tensor([1.0, 0.0, 0.0])  # red at x = -1, y = +1
+    frames[0, 0, 5] = torch.tensor([0.0, 1.0, 0.0])  # green at x = +1, y = -1
+    assert torch.allclose(layer(profiles(frames)), torch.tensor([[-1.0, 1.0, 1.0, -1.0]]), atol=1e-3)
+
+
 def test_keypoints_encoder_tells_neighbouring_agent_cells_apart():
     net = SpectralNetwork("rgb", (8, 8, 3), 8, k=3, hidden=(16,), encoder="keypoints")
     frames = np.full((2, 8, 8, 3), 255, np.uint8)
