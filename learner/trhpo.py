@@ -128,14 +128,10 @@ def gate_step(model, batch: Batch, opt_taken: torch.Tensor, gate_old: torch.Tens
         return categorical_kl(old_d, model.gate_logp(xd)).mean()
 
     every = cfg.fisher_subsample
-
-    def fisher_kl():
-        return categorical_kl(old_d[::every], model.gate_logp(xd[::every])).mean()
-
     result = trust_region_step(slices_of(model.gate.member_parameters(0)), surrogate, kl,
                                TrustRegionConfig(cfg.delta_gate, cfg.damping, cfg.cg_iters, 0.5, cfg.max_backtracks,
                                                  cfg.damped_step),
-                               fisher_kl)
+                               fisher_logp_fn=lambda: (model.gate_logp(xd[::every]), None))
     return _step_stats("gate", result, int(dec.sum()))
 
 
@@ -171,18 +167,24 @@ def option_step(model, o: int, batch: Batch, gate_now: torch.Tensor, opt_old: to
             out = out - cfg.entropy_weight * (full_mine.exp() * full_mine).sum(-1).mean()
         return out
 
-    every = cfg.fisher_subsample
+    every = slice(None, None, cfg.fisher_subsample)
     if cfg.kl_bound == "adaptive":
         weight = gate_now[:, o].exp()
 
-        def kl(s=slice(None)):
-            return (weight[s] * categorical_kl(opt_old[s, o], model.option_logp(batch.x[s], o))).mean()
+        def kl():
+            return (weight * categorical_kl(opt_old[:, o], model.option_logp(batch.x, o))).mean()
+
+        def fisher_logp():
+            return model.option_logp(batch.x[every], o), weight[every]
     else:
-        def kl(s=slice(None)):
-            return categorical_kl(old_mine[s], model.option_logp(x_mine[s], o)).mean()
+        def kl():
+            return categorical_kl(old_mine, model.option_logp(x_mine, o)).mean()
+
+        def fisher_logp():
+            return model.option_logp(x_mine[every], o), None
 
     result = trust_region_step(slices_of(model.options.member_parameters(o)), surrogate, kl, tr,
-                               lambda: kl(slice(None, None, every)))
+                               fisher_logp_fn=fisher_logp)
     if result.accepted and use_mi:
         with torch.no_grad():
             taken[:, o] = model.option_logp(batch.x, o).gather(1, acts[:, None]).squeeze(1)

@@ -82,6 +82,29 @@ def fisher_vector_product(kl_fn: Callable[[], torch.Tensor], slices: Sequence[Pa
     return fvp
 
 
+def categorical_fvp(logp_fn: Callable[[], tuple[torch.Tensor, torch.Tensor | None]], slices: Sequence[ParamSlice],
+                    damping: float) -> Callable[[torch.Tensor], torch.Tensor]:
+    """v ↦ (F + damping I) v for the mean KL(old ‖ new) of categorical distributions, at new = old.
+
+    ``logp_fn`` gives the log-probabilities (N, A) at the current parameters,
+    with their graph, and optional per-sample weights (N,) of the mean. There
+    the KL's Hessian is the Fisher matrix F = mean_i w_i J_iᵀ diag(p_i) J_i,
+    J_i the Jacobian of sample i's log-probabilities, so a product needs one
+    Jacobian-vector and one vector-Jacobian product over a graph built once,
+    where :func:`fisher_vector_product` runs the network again on every call.
+    """
+    logp, weight = logp_fn()
+    p = logp.detach().exp()
+    scale = (weight if weight is not None else torch.ones(len(p))).to(p.dtype)[:, None] / len(p)
+    u = torch.zeros_like(logp, requires_grad=True)
+    jt_u = flat_grad(logp, slices, grad_outputs=u, create_graph=True)  # Jᵀu, linear in u
+
+    def fvp(v: torch.Tensor) -> torch.Tensor:
+        jv, = torch.autograd.grad(jt_u.dot(v), u, retain_graph=True)  # J v, (N, A)
+        return flat_grad(logp, slices, grad_outputs=scale * p * jv, retain_graph=True) + damping * v
+    return fvp
+
+
 @dataclass
 class StepResult:
     accepted: bool
@@ -108,13 +131,17 @@ class TrustRegionConfig:
 
 def trust_region_step(slices: Sequence[ParamSlice], surrogate_fn: Callable[[], torch.Tensor],
                       kl_fn: Callable[[], torch.Tensor], cfg: TrustRegionConfig,
-                      fisher_kl_fn: Callable[[], torch.Tensor] | None = None) -> StepResult:
+                      fisher_kl_fn: Callable[[], torch.Tensor] | None = None,
+                      fisher_logp_fn: Callable[[], tuple[torch.Tensor, torch.Tensor | None]] | None = None
+                      ) -> StepResult:
     """Maximise ``surrogate_fn`` over ``slices`` within ``kl_fn() <= cfg.max_kl``.
 
     ``kl_fn`` must be the mean KL(old ‖ new), zero with zero gradient at the
     current parameters, which are taken as the old ones. ``fisher_kl_fn``, if
     given, is the same KL on a subsample, used only for the Fisher-vector
     products (the line search always checks ``kl_fn`` on all the data).
+    ``fisher_logp_fn``, if given instead, gives the categorical log-probabilities
+    (and weights) of that KL, for the cheaper products of :func:`categorical_fvp`.
     """
     old = flat(slices).detach().clone()
     surrogate = surrogate_fn()
@@ -122,7 +149,8 @@ def trust_region_step(slices: Sequence[ParamSlice], surrogate_fn: Callable[[], t
     base = surrogate.item()
     if not torch.isfinite(g).all() or g.abs().max() == 0:
         return StepResult(False, 0.0, 0.0, 0.0, 0, 0.0)
-    fvp = fisher_vector_product(fisher_kl_fn or kl_fn, slices, cfg.damping)
+    fvp = (categorical_fvp(fisher_logp_fn, slices, cfg.damping) if fisher_logp_fn is not None
+           else fisher_vector_product(fisher_kl_fn or kl_fn, slices, cfg.damping))
     direction = conjugate_gradient(fvp, g, iters=cfg.cg_iters)
     shs = direction.dot(fvp(direction)).item()
     if not cfg.damped_step:

@@ -4,7 +4,7 @@ from torch import nn
 
 from learner.information import categorical_kl
 from learner.trust_region import (
-    ParamSlice, TrustRegionConfig, assign, fisher_vector_product, flat, slices_of, trust_region_step,
+    ParamSlice, TrustRegionConfig, assign, categorical_fvp, fisher_vector_product, flat, slices_of, trust_region_step,
 )
 from nets.linalg import conjugate_gradient
 
@@ -62,6 +62,30 @@ def test_fisher_vector_product_equals_the_explicit_hessian_of_the_kl():
     assert torch.allclose(fvp(v), hessian @ v, atol=1e-10)
     damped = fisher_vector_product(lambda: categorical_kl(old, torch.log_softmax(net(x), -1)).mean(), slices, 0.1)
     assert torch.allclose(damped(v), hessian @ v + 0.1 * v, atol=1e-10)
+
+
+def test_categorical_fvp_equals_the_explicit_hessian_of_the_weighted_kl():
+    net, x = _tiny_policy(3)
+    slices = slices_of(net.parameters())
+    with torch.no_grad():
+        old = torch.log_softmax(net(x), -1)
+    weight = torch.rand(len(x), generator=torch.Generator().manual_seed(3), dtype=torch.float64)
+    theta0 = flat(slices).detach().clone()
+
+    def kl_at(theta, w):
+        i, params = 0, {}
+        for name, p in net.named_parameters():
+            params[name] = theta[i:i + p.numel()].view_as(p)
+            i += p.numel()
+        out = torch.func.functional_call(net, params, (x,))
+        return (w * categorical_kl(old, torch.log_softmax(out, -1))).mean()
+
+    v = torch.randn(theta0.numel(), dtype=torch.float64)
+    for w, damping in ((None, 0.0), (weight, 0.1)):
+        hessian = torch.autograd.functional.hessian(lambda t, w=w: kl_at(t, 1.0 if w is None else w), theta0)
+        fvp = categorical_fvp(lambda w=w: (torch.log_softmax(net(x), -1), w), slices, damping)
+        assert torch.allclose(fvp(v), hessian @ v + damping * v, atol=1e-10)
+        assert torch.allclose(fvp(2 * v), 2 * fvp(v), atol=1e-10)  # the graph is reused, and stays linear
 
 
 def _problem(seed):
