@@ -15,12 +15,13 @@ KL_BOUNDS = ("plain", "adaptive")
 
 # Settings that plain TRPO never reads (its one option has no gate and no Î term), so two TRPO
 # configs that differ only in these train the same policy.
-UNUSED_BY_TRPO = ("mi_weight", "mi_over", "gate_max_kl", "usage_weight")
+UNUSED_BY_TRPO = ("mi_weight", "mi_over", "gate_max_kl", "usage_weight", "usage_over")
 
 # Settings added after configs were first saved (checkpoints, run folders), with the value those older
 # runs trained with: a saved config that lacks one means this.
 PREDATING = {"usage_weight": 0.0,  # the gate had no usage term
-             "eigenoptions": "none", "eigenfunctions": 2, "spectral_weights": None}  # nor eigenoptions
+             "eigenoptions": "none", "eigenfunctions": 2, "spectral_weights": None,  # nor eigenoptions
+             "usage_over": "all"}
 
 
 @dataclass
@@ -42,6 +43,9 @@ class TrainConfig:
     mi_weight: float = setting(0.1, "lambda, weight of the mutual information I(O; X) in the objectives")
     usage_weight: float = setting(1.0, "eta, weight of KL(uniform || gate's mean option choice) subtracted from "
                                        "the gate's objective (it revives dying options)")
+    usage_over: str = setting("all", "options the usage term keeps near uniform: all open ones, or the task "
+                                     "options alone (their shares renormalised; the eigenoptions' share is free)",
+                              choices=("all", "task"))
     eigenoptions: str = setting("none", "source of the eigenfunctions whose eigenoptions join the task options "
                                         "(learner/eigenoptions.py): none, exact (the room's Laplacian) or learned "
                                         "(a spectral worker's network, --spectral-weights)",

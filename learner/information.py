@@ -35,16 +35,21 @@ def mutual_information(gate_logp: torch.Tensor, action_logp: torch.Tensor) -> In
     return Information(h_o - h_o_x, h_o, h_o_x)
 
 
-def usage_shortfall(gate_logp: torch.Tensor) -> torch.Tensor:
+def usage_shortfall(gate_logp: torch.Tensor, renormalise: bool = False) -> torch.Tensor:
     """KL(u ‖ p̄) of the uniform u over k options from the gate's mean p̄(o) = mean_s π_g(o | s).
 
     0 when every option is picked equally often, and unbounded as any one
     option's share goes to 0: its gradient on p̄(o) is 1 / (k p̄(o)), so it
     pulls hardest on the option that is dying and barely on the others, unlike
-    Ĥ(O), whose pull −log p̄(o) grows only logarithmically.
+    Ĥ(O), whose pull −log p̄(o) grows only logarithmically. With
+    ``renormalise`` the columns are some of the options (the task options
+    beside the eigenoptions), and p̄ their shares among themselves: the
+    others' total share is left free.
     """
     n, k = gate_logp.shape
     log_mean = torch.logsumexp(gate_logp, dim=0) - math.log(n)
+    if renormalise:  # the columns are some of the options: their shares among themselves
+        log_mean = log_mean - torch.logsumexp(log_mean, dim=0)
     return -(log_mean.mean() + math.log(k))
 
 

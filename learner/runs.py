@@ -11,7 +11,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from .cli import config_from
+from .cli import config_from, target_from
 from .config import PREDATING, UNUSED_BY_TRPO
 from .local import build_parser
 
@@ -40,9 +40,10 @@ def _trained_alike(a: dict, b: dict) -> bool:
 def previous_run(out: Path, flags: list[str]) -> str | None:
     """"finished" or "resumable" when ``out`` holds a run of exactly these flags, else None.
 
-    A run is finished when its budget is spent, or when it stopped at ``--target-success``."""
+    A run is finished when its budget is spent, or when it stopped at its target (``--target-success``,
+    ``--target-ratio``, held over ``--target-hold`` evaluations, as the run itself decides)."""
     args = parsed(flags)
-    want, stop_at = _config_of(args), args.target_success
+    want, target = _config_of(args), target_from(args)
     try:
         same = _trained_alike(json.loads((out / "config.json").read_text()), want)
         rows = json.loads((out / "curve.json").read_text()) if (out / "curve.json").exists() else []
@@ -51,7 +52,7 @@ def previous_run(out: Path, flags: list[str]) -> str | None:
     if not same:
         return None
     if rows and (rows[-1]["env_steps"] + want["batch_steps"] > want["total_steps"]
-                 or (stop_at is not None and rows[-1]["success_rate"] >= stop_at)):
+                 or target.reached(rows)):
         return "finished"
     return "resumable" if (out / "checkpoint.pt").exists() else None
 

@@ -109,6 +109,14 @@ def _step_stats(prefix: str, r: StepResult, n: int) -> dict:
             f"{prefix}.backtracks": r.backtracks, f"{prefix}.samples": n}
 
 
+def _usage_columns(model, cfg) -> torch.Tensor:
+    """(k,) bool: the options whose usage the gate's usage term evens out. Closed ones are never missed."""
+    columns = model.open_options.clone()
+    if cfg.usage_over == "task":
+        columns[cfg.options:] = False
+    return columns
+
+
 def gate_step(model, batch: Batch, opt_taken: torch.Tensor, gate_old: torch.Tensor, cfg) -> dict:
     dec = batch.decisions
     xd, od = batch.x[dec], batch.options[dec]
@@ -121,7 +129,8 @@ def gate_step(model, batch: Batch, opt_taken: torch.Tensor, gate_old: torch.Tens
         taken = opt_taken if cfg.mi_over == "state_action" else torch.zeros_like(opt_taken)
         out = (ratio * adv).mean() + cfg.mi_weight * mutual_information(g, taken).mi
         if cfg.usage_weight > 0:  # an option the gate stops picking gets no experience and never recovers
-            out = out - cfg.usage_weight * usage_shortfall(g[dec][:, model.open_options])  # closed: not missed
+            out = out - cfg.usage_weight * usage_shortfall(g[dec][:, _usage_columns(model, cfg)],
+                                                             cfg.usage_over == "task")
         return out
 
     def kl():
@@ -230,19 +239,20 @@ def policy_update(model, batch: Batch, cfg: TrainConfig) -> dict:
         gate_now = model.gate_logp(batch.x)
     for o in range(model.k):
         stats.update(option_step(model, o, batch, gate_now, opt_old, taken, cfg, tr))
-    stats.update(diagnostics(model, batch, gate_old, opt_old))
+    stats.update(diagnostics(model, batch, gate_old, opt_old, cfg))
     return stats
 
 
 @torch.no_grad()
-def diagnostics(model, batch: Batch, gate_old, opt_old) -> dict:
+def diagnostics(model, batch: Batch, gate_old, opt_old, cfg) -> dict:
     gate_new, opt_new = model.gate_logp(batch.x), model.option_logp(batch.x)
     info = mutual_information(gate_new, _taken(opt_new, batch.actions))
     lhs, rhs = hierarchical_kl(gate_old, gate_new, opt_old, opt_new)
     usage = torch.bincount(batch.options, minlength=model.k).double() / batch.options.numel()
     ent = lambda lp: -(lp.exp() * lp).sum(-1).mean().item()
     out = {"mi": info.mi.item(), "h_o": info.h_o.item(), "h_o_given_x": info.h_o_given_x.item(),
-           "usage_shortfall": (usage_shortfall(gate_new[batch.decisions][:, model.open_options]).item()
+           "usage_shortfall": (usage_shortfall(gate_new[batch.decisions][:, _usage_columns(model, cfg)],
+                                                cfg.usage_over == "task").item()
                                if batch.decisions.any() else 0.0),
            "kl_hier": lhs.mean().item(), "kl_hier_bound": rhs.mean().item(),
            "usage_entropy": float(-(usage[usage > 0] * usage[usage > 0].log()).sum()) + 0.0,  # + 0.0: no "-0.0" for k=1

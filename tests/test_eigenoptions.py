@@ -203,3 +203,15 @@ def test_learned_eigenfunctions_come_from_a_spectral_worker_s_weights_file(tmp_p
         train(TrainConfig(eigenoptions="learned"), tmp_path / "run")
     with pytest.raises(ValueError, match="no weights file"):
         Trainer(TrainConfig(**{**run.to_dict(), "hidden": (64, 64), "spectral_weights": str(tmp_path / "none")}))
+
+
+def test_usage_over_the_task_options_leaves_the_eigenoptions_share_free():
+    from learner.trhpo import _usage_columns
+
+    cfg = TrainConfig(size=8, mode="stochastic", obs="coords", num_envs=8, batch_steps=256, options=2,
+                      eigenoptions="exact", eigenfunctions=1, usage_over="task", seed=0)
+    trainer = Trainer(cfg)
+    assert _usage_columns(trainer.model, cfg).tolist() == [True, True, False, False]
+    assert _usage_columns(trainer.model, TrainConfig(**{**cfg.to_dict(), "usage_over": "all"})).all()
+    stats = trainer.train_update()
+    assert np.isfinite(stats["usage_shortfall"]) and stats["gate.accepted"] in (0.0, 1.0)

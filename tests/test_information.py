@@ -107,3 +107,15 @@ def test_usage_shortfall_pulls_hardest_towards_the_rarest_option():
     p = torch.softmax(logits2, dim=1).mean(0)
     (-(p * p.log()).sum()).backward()
     assert ascent[0] > 3 * logits2.grad[0, 0]
+
+
+def test_usage_shortfall_over_some_options_ignores_the_others_share():
+    from learner.information import usage_shortfall
+
+    # two task options picked evenly and rarely beside a popular eigenoption: even among themselves
+    gate = torch.log(torch.tensor([[0.1, 0.1, 0.8], [0.2, 0.2, 0.6]]))
+    assert abs(usage_shortfall(gate[:, :2], renormalise=True).item()) < 1e-6
+    assert usage_shortfall(gate[:, :2]).item() > 1.0  # unnormalised, it would pull them up
+    uneven = torch.log(torch.tensor([[0.3, 0.1, 0.6]]))
+    expected = -(0.5 * math.log(0.75) + 0.5 * math.log(0.25) + math.log(2))
+    assert usage_shortfall(uneven[:, :2], renormalise=True).item() == pytest.approx(expected, abs=1e-6)

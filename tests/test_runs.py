@@ -7,10 +7,12 @@ from learner.runs import expected_config, option_usage, previous_run
 FLAGS = ["--size", "8", "--mode", "stochastic", "--batch-steps", "256", "--num-envs", "8", "--total-steps", "1024"]
 
 
-def _run(folder, flags, last_steps, checkpoint=False, success=0.5):
+def _run(folder, flags, last_steps, checkpoint=False, success=0.5, ratios=(9.0, 9.0)):
     folder.mkdir()
     (folder / "config.json").write_text(json.dumps(expected_config(flags)))
-    rows = [{"env_steps": 512, "success_rate": 0.1}, {"env_steps": last_steps, "success_rate": success}]
+    rows = [{"update": 0, "env_steps": 0, "success_rate": 0.1, "ratio_to_optimal": 50.0},
+            {"update": 1, "env_steps": 512, "success_rate": success, "ratio_to_optimal": ratios[0]},
+            {"update": 2, "env_steps": last_steps, "success_rate": success, "ratio_to_optimal": ratios[1]}]
     (folder / "curve.json").write_text(json.dumps(rows))
     if checkpoint:
         (folder / "checkpoint.pt").write_bytes(b"")
@@ -34,6 +36,15 @@ def test_a_run_that_stopped_at_its_target_success_is_finished(tmp_path):
     _run(tmp_path / "short", stopping, 768, checkpoint=True, success=0.6)
     assert previous_run(tmp_path / "short", stopping) == "resumable"
     assert previous_run(tmp_path / "reached", FLAGS) == "resumable"  # without a target it goes on
+    assert previous_run(tmp_path / "reached", stopping + ["--target-hold", "3"]) == "resumable"  # 2 of 3 held
+
+
+def test_a_run_whose_ratio_is_not_yet_held_is_resumed(tmp_path):
+    stopping = FLAGS + ["--target-success", "0.8", "--target-ratio", "1.5"]
+    _run(tmp_path / "close", stopping, 768, checkpoint=True, success=0.9, ratios=(1.9, 1.4))
+    assert previous_run(tmp_path / "close", stopping) == "resumable"
+    _run(tmp_path / "held", stopping, 768, checkpoint=True, success=0.9, ratios=(1.4, 1.3))
+    assert previous_run(tmp_path / "held", stopping) == "finished"
 
 
 def test_trpo_runs_that_differ_only_in_settings_trpo_never_reads_are_the_same_run(tmp_path):

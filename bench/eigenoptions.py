@@ -1,0 +1,204 @@
+"""TRHPO with eigenoptions on n=36, against TRPO and plain TRHPO.
+
+Each run is ``python -m learner.local`` in its own process (``--workers`` at a
+time, one torch thread each), on n=36 stochastic onehot with the n=36 batch
+of bench/learning.py (N36_FLAGS: 1,024 envs, 64k-step batches, β=0.01),
+evaluating 256 episodes every 5 updates. Methods:
+
+    trpo       the flat baseline
+    trhpo      k=4 task options
+    exact      k=4 task options + 2m eigenoptions of the room's exact eigenvectors (--eigenfunctions m)
+    learned    the same with φ from a spectral worker's published weights file (--spectral-weights;
+               the learner service follows the live worker, tests/test_services.py; one process reads a file)
+
+Runs are ``<method>-s<seed>``, up to ``--steps`` env steps (30M), stopping
+once success ≥ 0.95 at ≤ 1.5× the optimal steps has held over 5
+evaluations. The sparse task, ``sparse-<method>-s<seed>``: n=36
+deterministic, from the top-left corner cell to the bottom-right one, the
+env's step limit, stopping at 95% evaluation success; it reports the env
+steps until a training episode first reaches the goal (the end of the update
+whose batch held the first success) and until that 95%.
+
+Every run's untrained evaluation (update 0) is in its curve and in the table.
+Wall time is the run's compute time, acting plus updating, summed from
+``updates.jsonl`` (evaluations excluded, so runs that shared the machine
+differently compare).
+
+    python -m bench.eigenoptions [--seeds 3] [--methods trhpo,exact] [--steps 30000000] [--workers 2]
+    python -m bench.eigenoptions --reuse ...   # read back finished runs, resume unfinished ones
+    python -m bench.eigenoptions --methods exact --tag task --extra=--usage-over --extra=task   # a variant
+
+The whole comparison is many hours here: ``--reuse`` continues where it
+stopped, from each run's checkpoint.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+from bench.learning import N36_FLAGS, run_one
+from bench.report import RESULTS, target, write
+from learner.curves import plot_curves
+
+METHODS = ("trpo", "trhpo", "exact", "learned")
+SUCCESS, RATIO, HOLD = 0.95, 1.5, 5  # the issue's target, held over its last 5 evaluations
+SPARSE_SUCCESS = 0.95
+
+
+def method_flags(method: str, args) -> list[str]:
+    if method == "trpo":
+        return ["--algo", "trpo"]
+    flags = ["--algo", "trhpo"]
+    if method in ("exact", "learned"):
+        flags += ["--eigenoptions", method, "--eigenfunctions", str(args.eigenfunctions)]
+    if method == "learned":
+        flags += ["--spectral-weights", str(args.spectral_weights)]
+    return flags
+
+
+def plan(args) -> dict[str, list[str]]:
+    common = ["--threads", "1", "--size", "36", "--obs", "onehot", "--eval-every", "5", "--eval-episodes", "256",
+              *N36_FLAGS, "--total-steps", str(args.steps)]
+    dense = ["--mode", "stochastic", *common, "--target-success", str(SUCCESS), "--target-ratio", str(RATIO),
+             "--target-hold", str(HOLD)]
+    sparse = ["--mode", "deterministic", *common, "--target-success", str(SPARSE_SUCCESS), "--target-hold", "1"]
+    extra, tag = args.extra or [], f"-{args.tag}" if args.tag else ""
+    out = {}
+    for s in range(args.seeds):
+        for m in args.methods:
+            out[f"{m}{tag}-s{s}"] = dense + method_flags(m, args) + extra + ["--seed", str(s)]
+        if args.sparse:
+            for m in args.methods:
+                out[f"sparse-{m}{tag}-s{s}"] = sparse + method_flags(m, args) + extra + ["--seed", str(s)]
+    return out
+
+
+def updates_of(folder: Path) -> list[dict]:
+    path = folder / "updates.jsonl"
+    return [json.loads(line) for line in path.read_text().splitlines()] if path.exists() else []
+
+
+def compute_seconds(updates: list[dict]) -> list[float]:
+    """Acting plus updating seconds after each update, cumulative."""
+    out, total = [], 0.0
+    for u in updates:
+        total += u.get("update_s", 0.0) + u.get("acting_s", 0.0)
+        out.append(total)
+    return out
+
+
+def first_held(curve: list[dict], success: float, ratio: float | None, hold: int) -> float:
+    """Env steps at the first evaluation that ends a run of ``hold`` evaluations meeting both bounds."""
+    run = 0
+    for row in curve:
+        ok = (row["update"] > 0 and row["success_rate"] >= success
+              and (ratio is None or row["ratio_to_optimal"] <= ratio))
+        run = run + 1 if ok else 0
+        if run >= hold:
+            return float(row["env_steps"])
+    return math.inf
+
+
+def steps_to_ratio(curve: list[dict], ratio: float) -> float:
+    for row in curve:
+        if row["update"] > 0 and row["ratio_to_optimal"] <= ratio:
+            return float(row["env_steps"])
+    return math.inf
+
+
+def first_goal(updates: list[dict], batch_steps: int) -> float:
+    for i, u in enumerate(updates):
+        if u.get("train_success", 0.0) > 0:
+            return float((i + 1) * batch_steps)
+    return math.inf
+
+
+def summarise(name: str, curve: list[dict], updates: list[dict], batch_steps: int) -> dict:
+    seconds = compute_seconds(updates)
+    last, first = curve[-1], curve[0]
+    out = {"untrained_success": first["success_rate"], "untrained_ratio": first["ratio_to_optimal"],
+           "final_success": last["success_rate"], "final_ratio": last["ratio_to_optimal"],
+           "best_ratio": min(r["ratio_to_optimal"] for r in curve[1:]) if len(curve) > 1 else math.inf,
+           "env_steps": float(last["env_steps"]), "compute_s": seconds[-1] if seconds else 0.0}
+    if name.startswith("sparse-"):
+        out["steps_to_first_goal"] = first_goal(updates, batch_steps)
+        out["steps_to_95"] = first_held(curve, SPARSE_SUCCESS, None, 1)
+    else:
+        out["steps_to_target"] = first_held(curve, SUCCESS, RATIO, HOLD)
+        out["held_last_5"] = float(len(curve) > HOLD and all(
+            r["success_rate"] >= SUCCESS and r["ratio_to_optimal"] <= RATIO for r in curve[-HOLD:]))
+    return out
+
+
+def targets_for(figures: dict, curves: dict, args) -> list[dict]:
+    out = []
+    for s in range(args.seeds):
+        learned, trhpo = f"learned-s{s}", f"trhpo-s{s}"
+        if learned in curves:
+            out.append(target(f"{learned}.held_last_5", ">=", 1.0))
+        if learned in curves and trhpo in curves:
+            best = figures[f"{trhpo}.best_ratio"]
+            mine, theirs = steps_to_ratio(curves[learned], best), steps_to_ratio(curves[trhpo], best)
+            figures[f"s{s}.learned_over_trhpo_steps_to_trhpo_best"] = mine / theirs
+            out.append(target(f"s{s}.learned_over_trhpo_steps_to_trhpo_best", "<=", 0.5))
+        sl, st = f"sparse-learned-s{s}", f"sparse-trhpo-s{s}"
+        if sl in curves and st in curves:
+            figures[f"s{s}.sparse_first_goal_learned_minus_trhpo"] = (
+                figures[f"{sl}.steps_to_first_goal"] - figures[f"{st}.steps_to_first_goal"])
+            out.append(target(f"s{s}.sparse_first_goal_learned_minus_trhpo", "<", 0))
+    return out
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(prog="python -m bench.eigenoptions", description=__doc__.split("\n\n")[0],
+                                formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    p.add_argument("--seeds", type=int, default=3)
+    p.add_argument("--methods", default=",".join(METHODS), help=f"comma-separated, of {', '.join(METHODS)}")
+    p.add_argument("--steps", type=int, default=30_000_000, help="env steps per run at most")
+    p.add_argument("--eigenfunctions", type=int, default=2, help="m: eigenfunctions, two eigenoptions each")
+    p.add_argument("--spectral-weights", type=Path, default=None,
+                   help="the learned method's φ: a spectral worker's weights.bin for the n=36 goal-free room")
+    p.add_argument("--no-sparse", dest="sparse", action="store_false", help="leave out the corner-to-corner task")
+    p.add_argument("--workers", type=int, default=2)
+    p.add_argument("--extra", action="append", default=None, metavar="ARG",
+                   help="one more learner.local argument for every run, repeatable: --extra=--usage-over --extra=task")
+    p.add_argument("--tag", default="", help="a suffix of the run names, for runs with --extra (<method>-<tag>-s<S>)")
+    p.add_argument("--reuse", action="store_true", help="read back finished runs, resume unfinished ones")
+    args = p.parse_args()
+    args.methods = [m for m in args.methods.split(",") if m]
+    unknown = set(args.methods) - set(METHODS)
+    if unknown:
+        p.error(f"unknown method(s) {', '.join(sorted(unknown))}; known: {', '.join(METHODS)}")
+    if "learned" in args.methods and (args.spectral_weights is None or not args.spectral_weights.is_file()):
+        p.error("the learned method needs --spectral-weights FILE: a spectral worker's weights.bin "
+                "(runs/<run-id>/spectral/weights.bin of a service run on the n=36 room)")
+    runs = plan(args)
+    folder = RESULTS / "eigenoptions"
+    folder.mkdir(parents=True, exist_ok=True)
+    with ThreadPoolExecutor(args.workers) as pool:
+        curves = dict(zip(runs, pool.map(lambda kv: run_one(kv[0], kv[1], folder, args.reuse), runs.items())))
+    batch = int(N36_FLAGS[N36_FLAGS.index("--batch-steps") + 1])
+    figures, rows = {}, []
+    for name, curve in curves.items():
+        summary = summarise(name, curve, updates_of(folder / name), batch)
+        figures.update({f"{name}.{k}": v for k, v in summary.items()})
+        rows.append([name, summary["untrained_success"], summary["untrained_ratio"], summary["env_steps"],
+                     summary["compute_s"], summary["final_success"], summary["final_ratio"], summary["best_ratio"],
+                     summary.get("steps_to_target", math.nan), summary.get("steps_to_first_goal", math.nan),
+                     summary.get("steps_to_95", math.nan)])
+    targets = targets_for(figures, curves, args)
+    dense = {k: v for k, v in curves.items() if not k.startswith("sparse-")}
+    if dense:
+        plot_curves(folder / "eigenoptions.png", dense, "four rooms n=36, stochastic: eigenoptions")
+        print(f"plot: {folder / 'eigenoptions.png'}")
+    write("eigenoptions", figures, targets, rows,
+          ["run", "untrained success", "untrained steps/opt", "env steps", "compute s", "success", "steps/opt",
+           "best steps/opt", "steps to target", "sparse: first goal", "sparse: 95%"])
+
+
+if __name__ == "__main__":
+    main()
