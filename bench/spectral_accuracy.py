@@ -6,13 +6,18 @@ SpectralNet, ALLO) and seed, a network is trained from uniform state and
 edge batches of the deterministic room's exact graph, every method with the
 same batches and iteration count (the same sample budget), then scored
 (spectral_worker.spectrum.score): the block-aware mean |cos| over the first
-d vectors, the subspace similarity, orthonormality error and eigenvalue
-error. ``whitened`` scores the same outputs after an exact Gram-Schmidt over
-all states, which separates the representation from the Cholesky layer's lag.
+d vectors, the strict score (only equal eigenvalues grouped: what an
+eigenoption, which follows one vector, needs), the subspace similarity,
+orthonormality error and eigenvalue error. Method ``limit`` is the thesis
+update trained full batch on the exact graph; with it and ``thesis`` in the
+same run, the thesis method's strict score is reported over the limit's.
+``whitened`` scores the same outputs after an exact Gram-Schmidt over all
+states, which separates the representation from the Cholesky layer's lag.
 
     python -m bench.spectral_accuracy                       # the full matrix (long: hours on 2 cores)
     python -m bench.spectral_accuracy --rooms n16 --obs coords --seeds 1
     python -m bench.spectral_accuracy --rooms n36 --obs rgb --workers 2   # seeds and methods in 2 processes
+    python -m bench.spectral_accuracy --rooms n16 --obs coords --methods thesis,limit --seeds 1
 """
 
 from __future__ import annotations
@@ -48,6 +53,10 @@ ROOM_THESIS = {"classic": {"decay": 0.97, "decay_test": "reference", "damping": 
 # onehot planes give every state its own direction.
 OBS_OVERRIDE = {"classic": "onehot"}
 METHODS = ("thesis", "spectralnet", "allo")
+# The thesis method trained full batch on the exact graph (every state and edge once per iteration): the
+# limit that sampled batches are measured against, as their strict score over its strict score.
+LIMIT = "limit"
+STRICT_OF_LIMIT = 0.95
 
 
 def thesis_settings(room_name: str, args) -> dict:
@@ -62,9 +71,11 @@ def run_one(room_name: str, obs: str, method: str, seed: int, args) -> dict:
     batch = args.batch or batch
     room = make_layout(layout, size)
     spectrum = exact_spectrum(room)
-    sampler = ExactSampler(room, obs, shuffled=args.sampling == "shuffled")
-    cfg = SpectralConfig(method=method, k=d, seed=seed, hidden=tuple(args.hidden), lr=args.lr,
-                         state_batch=batch, edge_batch=batch, encoder=args.encoder, gn_subsample=args.gn_subsample,
+    full = method == LIMIT  # every state and every edge once per iteration, in shuffled passes
+    sampler = ExactSampler(room, obs, shuffled=full or args.sampling == "shuffled")
+    states, edges = (len(sampler.obs), sampler.src.size) if full else (batch, batch)
+    cfg = SpectralConfig(method="thesis" if full else method, k=d, seed=seed, hidden=tuple(args.hidden), lr=args.lr,
+                         state_batch=states, edge_batch=edges, encoder=args.encoder, gn_subsample=args.gn_subsample,
                          patience=args.patience, max_change=args.max_change, **thesis_settings(room_name, args))
     trainer = SpectralTrainer(obs, sampler.obs.shape[1:], room.size, cfg)
     iterations = args.iterations or iterations
@@ -80,7 +91,8 @@ def run_one(room_name: str, obs: str, method: str, seed: int, args) -> dict:
     f = trainer.evaluate_on(sampler.obs)
     lap = laplacian(room).toarray()
     s, w = score(f, spectrum, lap), score(whiten(f), spectrum)
-    return {"mean_score": s["mean_score"], "whitened": w["mean_score"], "subspace": s["subspace_similarity"],
+    return {"mean_score": s["mean_score"], "strict_score": s["strict_score"], "whitened": w["mean_score"],
+            "subspace": s["subspace_similarity"],
             "orthonormality_error": s["orthonormality_error"], "eigenvalue_error": s["eigenvalue_error"],
             "wall_s": wall, "samples": trainer.samples, "iterations": iterations, "curve": curve}
 
@@ -116,7 +128,8 @@ def main() -> None:
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--rooms", default="n16,n36,classic", help="comma list of " + ", ".join(ROOMS))
     p.add_argument("--obs", default="coords,rgb", help="comma list of coords, rgb")
-    p.add_argument("--methods", default=",".join(METHODS))
+    p.add_argument("--methods", default=",".join(METHODS),
+                   help=f"comma list of {', '.join(METHODS)}, and {LIMIT} (the thesis method full batch)")
     p.add_argument("--seeds", type=int, default=3)
     p.add_argument("--first-seed", type=int, default=0, help="seeds first-seed .. first-seed + seeds - 1")
     p.add_argument("--iterations", type=int, default=None, help="override every room's iteration budget")
@@ -157,23 +170,30 @@ def main() -> None:
                 runs = [results[(room_name, obs, method, seed)] for seed in seeds(args)]
                 key = f"{room_name}.{obs}.{method}"
                 mean = {m: statistics.fmean(r[m] for r in runs) for m in
-                        ("mean_score", "whitened", "subspace", "orthonormality_error", "eigenvalue_error", "wall_s")}
+                        ("mean_score", "strict_score", "whitened", "subspace", "orthonormality_error",
+                         "eigenvalue_error", "wall_s")}
                 for m, v in mean.items():
                     figures[f"{key}.{m}"] = v
                 figures[f"{key}.samples"] = runs[0]["samples"]
                 figures[f"{key}.min_seed_score"] = min(r["mean_score"] for r in runs)
                 rows.append([room_name, obs, method, len(runs), runs[0]["iterations"], runs[0]["samples"],
-                             mean["mean_score"], figures[f"{key}.min_seed_score"], mean["whitened"],
+                             mean["mean_score"], mean["strict_score"], figures[f"{key}.min_seed_score"],
+                             mean["whitened"],
                              mean["subspace"], mean["orthonormality_error"], mean["eigenvalue_error"], mean["wall_s"]])
                 if method == "thesis":
                     targets.append(target(f"{key}.mean_score", ">=", ROOMS[room_name][-1]))
+            if {"thesis", LIMIT} <= set(args.methods.split(",")):
+                key = f"{room_name}.{obs}.thesis_strict_over_limit"
+                figures[key] = (figures[f"{room_name}.{obs}.thesis.strict_score"]
+                                / figures[f"{room_name}.{obs}.{LIMIT}.strict_score"])
+                targets.append(target(key, ">=", STRICT_OF_LIMIT))
             if "thesis" in args.methods.split(","):
-                for base in (m for m in args.methods.split(",") if m != "thesis"):
+                for base in (m for m in args.methods.split(",") if m not in ("thesis", LIMIT)):
                     t = figures[f"{room_name}.{obs}.thesis.mean_score"]
                     b = figures[f"{room_name}.{obs}.{base}.mean_score"]
                     figures[f"{room_name}.{obs}.thesis_over_{base}"] = t / b if b else float("nan")
     write(args.name, figures, targets, rows,
-          ["room", "obs", "method", "seeds", "iters", "samples", "score", "min", "whitened", "subspace",
+          ["room", "obs", "method", "seeds", "iters", "samples", "score", "strict", "min", "whitened", "subspace",
            "orth_err", "eig_err", "wall_s"])
 
 

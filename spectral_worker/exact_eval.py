@@ -25,7 +25,7 @@ from actors.fourrooms import RoomConfig, laplacian
 from .spectrum import exact_spectrum, score, whiten
 from .train import ExactSampler
 
-FIGURES = ("mean_score", "subspace_similarity", "orthonormality_error", "eigenvalue_error")
+FIGURES = ("mean_score", "strict_score", "subspace_similarity", "orthonormality_error", "eigenvalue_error")
 
 
 class ExactEvaluation:
@@ -49,4 +49,5 @@ class ExactEvaluation:
         except np.linalg.LinAlgError:  # rank-deficient outputs: nothing to whiten
             out["whitened_mean_score"] = float("nan")
         out["per_vector"] = [round(float(v), 4) for v in s["per_vector"]]
+        out["strict_per_vector"] = [round(float(v), 4) for v in s["strict_per_vector"]]
         return out

@@ -7,6 +7,13 @@ So consecutive eigenvalues are grouped when their gap is below ``rel_tol``
 (default 5%) of the larger, and a learned vector is scored by the norm of its
 projection onto the exact eigenspace of the group it falls in: |cos| for a
 distinct eigenvalue, and 1 for any unit vector of the right degenerate space.
+
+An eigenoption follows one eigenfunction, so a vector that mixes λ2 and λ3
+(or λ5..λ8) is another option even though the grouped score counts it as
+right. ``strict_score`` therefore groups only eigenvalues that are equal to
+round-off (``STRICT_TOL``, relative: none of the thesis rooms' first nine,
+whose closest pairs differ by 0.25%), and reports the same mean beside the
+grouped one.
 """
 
 from __future__ import annotations
@@ -18,6 +25,7 @@ import numpy as np
 from actors.fourrooms import Layout, laplacian
 
 REL_TOL = 0.05
+STRICT_TOL = 1e-6
 
 
 @dataclass(frozen=True)
@@ -68,18 +76,26 @@ def whiten(f: np.ndarray) -> np.ndarray:
     return np.linalg.solve(c, f.T).T
 
 
+def _projections(u: np.ndarray, vectors: np.ndarray, groups: list[range]) -> np.ndarray:
+    """Each unit column's norm of projection onto the exact eigenspace of its index's group."""
+    group_of = {j: g for g in groups for j in g}
+    return np.array([np.linalg.norm(vectors[:, list(group_of[j])].T @ u[:, j]) for j in range(u.shape[1])])
+
+
 def score(f: np.ndarray, spectrum: Spectrum, lap: np.ndarray | None = None) -> dict:
     """Scores of learned vectors ``f`` (N × d, columns in order) against the exact spectrum."""
     n, d = f.shape
     u = _unit_columns(f)
-    per_vector = np.array([np.linalg.norm(spectrum.vectors[:, list(spectrum.group_of(j))].T @ u[:, j])
-                           for j in range(d)])
+    per_vector = _projections(u, spectrum.vectors, spectrum.groups)
+    strict = _projections(u, spectrum.vectors, group_eigenvalues(spectrum.values, STRICT_TOL))
     boundaries = [g.stop for g in spectrum.groups if g.stop <= d]
     nested = {b: subspace_similarity(f[:, :b], spectrum.vectors[:, :b]) for b in boundaries}
     cov = f.T @ f / n
     out = {
         "per_vector": per_vector,
         "mean_score": float(per_vector.mean()),
+        "strict_per_vector": strict,
+        "strict_score": float(strict.mean()),
         "subspace_similarity": subspace_similarity(f, spectrum.vectors[:, :d]),
         "nested": nested,
         "orthonormality_error": float(np.linalg.norm(cov - np.eye(d))),

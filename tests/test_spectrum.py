@@ -48,3 +48,18 @@ def test_scores_fall_for_wrong_or_disordered_vectors():
     assert s["nested"][3] < 0.9  # the ordering is caught at the group boundary
     noise = np.random.default_rng(0).standard_normal(good.shape)
     assert score(noise, spec)["mean_score"] < 0.3
+
+
+def test_the_strict_score_counts_a_rotation_inside_a_near_degenerate_block_as_wrong():
+    room = make_layout("thesis", 16)
+    spec = exact_spectrum(room)
+    exact = spec.vectors[:, :8] * np.sqrt(spec.vectors.shape[0])
+    s = score(exact, spec)
+    assert s["strict_score"] == pytest.approx(1.0, abs=1e-9) and s["mean_score"] == pytest.approx(1.0, abs=1e-9)
+    mixed = exact.copy()
+    c = np.cos(np.pi / 4)
+    mixed[:, 1], mixed[:, 2] = c * (exact[:, 1] + exact[:, 2]), c * (exact[:, 1] - exact[:, 2])  # λ2, λ3 mixed
+    s = score(mixed, spec)
+    assert s["mean_score"] == pytest.approx(1.0, abs=1e-9)  # the grouped score allows it
+    assert s["strict_per_vector"][1:3] == pytest.approx([c, c], abs=1e-9)
+    assert s["strict_score"] == pytest.approx((6 + 2 * c) / 8, abs=1e-9)
