@@ -54,8 +54,15 @@ def _leftovers(run_id: str) -> list[int]:
     return found
 
 
-@pytest.mark.parametrize("mode", ["deterministic", "stochastic"])
-def test_full_topology_trains_and_shuts_down_cleanly(tmp_path, mode):
+# learned: stochastic, with the eigenoptions of the live spectral worker's first non-constant function,
+# opened once its own evaluation scores 0.3 (reached within the worker's first evaluations here)
+LEARNED_ENV = {"EIGENHRL_LEARNER_EIGENOPTIONS": "learned", "EIGENHRL_LEARNER_EIGENFUNCTIONS": "1",
+               "EIGENHRL_LEARNER_EIGEN_SCORE": "0.3"}
+
+
+@pytest.mark.parametrize("case", ["deterministic", "stochastic", "learned"])
+def test_full_topology_trains_and_shuts_down_cleanly(tmp_path, case):
+    mode = "deterministic" if case == "deterministic" else "stochastic"
     deploy = yaml.safe_load((ROOT / "deploy" / "process-compose.yaml").read_text())
     learner_env = deploy["processes"]["learner"]["environment"]
     deploy["processes"]["learner"]["environment"] = [e for e in learner_env
@@ -63,14 +70,15 @@ def test_full_topology_trains_and_shuts_down_cleanly(tmp_path, mode):
     deploy["processes"]["spectral"]["environment"] = SPECTRAL_ENV
     compose = tmp_path / "process-compose.yaml"
     compose.write_text(yaml.safe_dump(deploy))
-    run_id, port = "itest", free_port()
+    run_id, port = f"itest-{case}-{os.getpid()}", free_port()  # unique: another run may share the host
     env = {**os.environ, "EIGENHRL_RUN_ID": run_id,
            "EIGENHRL_ZENOH_CONNECT": f"tcp/127.0.0.1:{port}", "EIGENHRL_ZENOH_LISTEN": f"tcp/127.0.0.1:{port}",
            "EIGENHRL_SIZE": "8", "EIGENHRL_MODE": mode, "EIGENHRL_OBS": "coords",
            "EIGENHRL_MAX_STEPS": "60", "EIGENHRL_LEARNER_BATCH_STEPS": "1024",
            "EIGENHRL_LEARNER_TOTAL_UPDATES": str(UPDATES), "EIGENHRL_LEARNER_EVAL_EVERY": "4",
            "EIGENHRL_LEARNER_EVAL_EPISODES": "64", "EIGENHRL_ACTOR_NUM_ENVS": "8", "EIGENHRL_ACTOR_CHUNK_STEPS": "64",
-           "EIGENHRL_LEARNER_MAX_KL": "0.05", "EIGENHRL_ACTOR_METRICS_EVERY": "0.5"}
+           "EIGENHRL_LEARNER_MAX_KL": "0.05", "EIGENHRL_ACTOR_METRICS_EVERY": "0.5",
+           **(LEARNED_ENV if case == "learned" else {})}
     runner = subprocess.Popen([sys.executable, "-m", "deploy", "up", "-f", str(compose)], cwd=tmp_path, env=env,
                               stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True)
     logs = tmp_path / "runs" / run_id / "logs"
@@ -152,6 +160,13 @@ def test_full_topology_trains_and_shuts_down_cleanly(tmp_path, mode):
     versions = [e["version"] for e in spectral if e["event"] == "weights"]
     assert versions == list(range(10, SPECTRAL_ITERATIONS + 1, 10))
     assert len(read_scalars(run_dir / "spectral.rrd")["spectral/mean_score"]) == len(evals)
+
+    if case == "learned":  # the learner opened the eigenoptions on a published φ, and trained with it after
+        opened = [e for e in learner if e["event"] == "eigenoptions_open"]
+        assert opened and opened[0]["phi_version"] in versions and opened[0]["score"] >= 0.3, opened
+        with_phi = [u["phi_version"] for u in updates if u["phi_version"] is not None]
+        assert with_phi and with_phi == sorted(with_phi) and set(with_phi) <= set(versions), with_phi
+        assert updates[-1]["phi_version"] is not None
 
     # nothing is left running
     assert _leftovers(run_id) == []
