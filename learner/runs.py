@@ -13,6 +13,7 @@ from pathlib import Path
 
 from .cli import config_from, target_from
 from .config import PREDATING, UNUSED_BY_TRPO
+from .core import RESUMABLE
 from .local import build_parser
 
 
@@ -31,7 +32,8 @@ def _config_of(args) -> dict:
 
 
 def _trained_alike(a: dict, b: dict) -> bool:
-    a, b = ({**PREDATING, **c} for c in (a, b))
+    """The same run, but for the settings a resumed run may change (a longer budget, say)."""
+    a, b = ({k: v for k, v in {**PREDATING, **c}.items() if k not in RESUMABLE} for c in (a, b))
     if a.get("algo") == b.get("algo") == "trpo":
         a, b = ({k: v for k, v in c.items() if k not in UNUSED_BY_TRPO} for c in (a, b))
     return a == b

@@ -27,6 +27,9 @@ def test_finished_unfinished_and_different_runs_are_told_apart(tmp_path):
     _run(tmp_path / "lost", FLAGS, 768)  # no checkpoint to go on from
     assert previous_run(tmp_path / "lost", FLAGS) is None
     assert previous_run(tmp_path / "absent", FLAGS) is None
+    longer = [a if a != "1024" else "2048" for a in FLAGS]  # a larger budget continues the finished run
+    _run(tmp_path / "extend", FLAGS, 1024, checkpoint=True)
+    assert previous_run(tmp_path / "extend", longer) == "resumable"
 
 
 def test_a_run_that_stopped_at_its_target_success_is_finished(tmp_path):
