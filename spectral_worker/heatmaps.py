@@ -43,6 +43,7 @@ from actors.fourrooms import Layout
 
 WALL_RGB = (0.5, 0.5, 0.5)
 CMAP = "RdBu_r"
+VALUE_CMAP = "viridis"  # values (spectral_worker/pvf.py) are not signed: a sequential map
 THESIS_VECTORS = (3, 5)  # 1-based: the eigenvectors the thesis shows
 
 
@@ -97,10 +98,15 @@ def align(learned: np.ndarray, exact: np.ndarray, groups) -> np.ndarray:
 
 # --------------------------------------------------------------------------- rendering
 
-def _cmap():
+def _cmap(name: str = CMAP):
     import matplotlib
 
-    return matplotlib.colormaps[CMAP].with_extremes(bad=WALL_RGB)
+    return matplotlib.colormaps[name].with_extremes(bad=WALL_RGB)
+
+
+def value_cmap():
+    """The colour map of value heatmaps, walls grey."""
+    return _cmap(VALUE_CMAP)
 
 
 def _scale(v: np.ndarray) -> float:
@@ -108,10 +114,13 @@ def _scale(v: np.ndarray) -> float:
     return m if m > 0 else 1.0
 
 
-def render_rgb(grid: np.ndarray, vmax: float | None = None) -> np.ndarray:
-    """(n, n) grid (NaN = wall) → (n, n, 3) uint8 through the heatmaps' colour map, symmetric around 0."""
+def render_rgb(grid: np.ndarray, vmax: float | None = None, cmap=None, vmin: float | None = None) -> np.ndarray:
+    """(n, n) grid (NaN = wall) → (n, n, 3) uint8 through the heatmaps' colour map, symmetric around 0;
+    or through ``cmap`` on [vmin, vmax] when ``vmin`` is given (values outside are clipped)."""
     vmax = _scale(grid) if vmax is None else vmax
-    rgba = _cmap()(np.ma.masked_invalid((grid / vmax + 1) / 2))
+    lo = -vmax if vmin is None else vmin
+    scaled = np.clip((grid - lo) / max(vmax - lo, 1e-12), 0.0, 1.0)
+    rgba = (cmap or _cmap())(np.ma.masked_invalid(scaled))
     return (np.asarray(rgba)[..., :3] * 255).round().astype(np.uint8)
 
 
