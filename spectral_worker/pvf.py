@@ -50,7 +50,8 @@ last iterate is reported) or after ``max_iterations``.
 - ``ggk``: geodesic Gaussian kernels (Sugiyama et al., 2008), K(s, c) = exp(−d(s, c)² / 2σ²) over
   the BFS distance d. Centres by farthest-point sampling on d, from the graph's centre (the cell
   of smallest eccentricity), so the first k of them are spread over the room whatever k is and
-  no centre is placed by the task. σ defaults to n/4 cells (4 at n=16), half a room's side.
+  no centre is placed by the task. σ defaults to n/4 cells (4 at n=16), about half a room's side,
+  the best of 2, 4 and 8 on the n=16 table (docs/results.md, "Proto-value functions").
 
 **Figures.** For each basis and size: the relative error ‖V̂ − V*‖ / ‖V*‖ over the non-goal
 cells, with V̂(s) = Q̂(s, π(s)) for the greedy π; the share of non-goal cells from which π
@@ -570,31 +571,32 @@ def write_figures(task: GoalTask, rows: list[Row], runs: dict, out: Path, teleme
 # --------------------------------------------------------------------------- CLI
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="python -m spectral_worker.pvf", description=__doc__.split("\n\n")[0],
-                                formatter_class=argparse.ArgumentDefaultsHelpFormatter)
-    p.add_argument("--size", type=int, default=16, help="grid side n of the thesis room (177 free cells at 16)")
-    p.add_argument("--layout", default="thesis", choices=("thesis", "classic"))
+    p = argparse.ArgumentParser(prog="python -m spectral_worker.pvf", description=__doc__.split("\n\n")[0])
+    d = " (default %(default)s)"
+    p.add_argument("--size", type=int, default=16, help="grid side n of the thesis room (177 free cells at 16)" + d)
+    p.add_argument("--layout", default="thesis", choices=("thesis", "classic"), help="the room" + d)
     p.add_argument("--start", default=None, help="start cell ROW,COL (default: the first free cell, top-left)")
     p.add_argument("--goal", default=None, help="absorbing goal cell ROW,COL (default: the last free cell)")
-    p.add_argument("--gamma", type=float, default=GAMMA, help="discount")
-    p.add_argument("--sizes", default="5,10,20,50,full", help="basis sizes; full = every non-goal cell (176 at n=16)")
-    p.add_argument("--bases", default=",".join(BASES), help=f"comma-separated, from {', '.join(BASES)}")
-    p.add_argument("--kernel-width", type=float, default=None, help="ggk: sigma in cells (default n/4)")
+    p.add_argument("--gamma", type=float, default=GAMMA, help="discount" + d)
+    p.add_argument("--sizes", default="5,10,20,50,full",
+                   help="basis sizes; full = every non-goal cell (176 at n=16)" + d)
+    p.add_argument("--bases", default=",".join(BASES), help="comma-separated basis names" + d)
+    p.add_argument("--kernel-width", type=float, default=None, help="ggk: sigma in cells (default: n/4)")
     p.add_argument("--samples", type=int, default=50_000,
-                   help="random-walk transitions for the sampled LSTD rows (0: model rows only)")
-    p.add_argument("--walkers", type=int, default=16, help="batched envs of the random walk")
-    p.add_argument("--max-iterations", type=int, default=200, help="policy-iteration steps at most")
+                   help="random-walk transitions for the sampled LSTD rows (0: model rows only)" + d)
+    p.add_argument("--walkers", type=int, default=16, help="batched envs of the random walk" + d)
+    p.add_argument("--max-iterations", type=int, default=200, help="policy-iteration steps at most" + d)
     p.add_argument("--learned", default=None,
                    help="a spectral worker's weights.bin or checkpoint.pt (default: train a network here)")
-    p.add_argument("--learn-k", type=int, default=10, help="without --learned: outputs of the network trained here")
-    p.add_argument("--learn-iterations", type=int, default=600, help="without --learned: its training iterations")
-    p.add_argument("--learn-batch", type=int, default=512, help="without --learned: its state and edge batch")
+    p.add_argument("--learn-k", type=int, default=10, help="without --learned: outputs of the network trained here" + d)
+    p.add_argument("--learn-iterations", type=int, default=600, help="without --learned: its training iterations" + d)
+    p.add_argument("--learn-batch", type=int, default=512, help="without --learned: its state and edge batch" + d)
     p.add_argument("--learn-obs", default="coords", choices=("coords", "onehot", "rgb"),
-                   help="without --learned: the observations it reads")
-    p.add_argument("--seed", type=int, default=0, help="seeds the random walk and the network trained here")
-    p.add_argument("--rerun", default="save", help="save (<out>/pvf.rrd) or off")
-    p.add_argument("--threads", type=int, default=1, help="torch and BLAS threads")
-    p.add_argument("--out", default="runs/pvf", help="folder for table.json, the PNGs and pvf.rrd")
+                   help="without --learned: the observations it reads" + d)
+    p.add_argument("--seed", type=int, default=0, help="seeds the random walk and the network trained here" + d)
+    p.add_argument("--rerun", default="save", help="save (<out>/pvf.rrd), off or connect=<url>" + d)
+    p.add_argument("--threads", type=int, default=1, help="torch and BLAS threads" + d)
+    p.add_argument("--out", default="runs/pvf", help="folder for table.json, the PNGs and pvf.rrd" + d)
     return p
 
 

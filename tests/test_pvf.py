@@ -160,6 +160,22 @@ def test_learned_basis_reads_a_weights_file(tmp_path):
         pvf.learned_basis(tmp_path / "missing.bin", room)
 
 
+def test_learned_basis_reads_a_worker_checkpoint(tmp_path):
+    from plumbing import checkpoint
+    from protocol.models import spectral_spec
+    from spectral_worker.train import ExactSampler, SpectralConfig, SpectralTrainer
+
+    room = make_layout("thesis", 8)
+    sampler = ExactSampler(room, "coords", agent_only=True)
+    trainer = SpectralTrainer("coords", (2,), 8, SpectralConfig(k=3, hidden=(16,), state_batch=32, edge_batch=32))
+    trainer.step(sampler)
+    path = tmp_path / "checkpoint.pt"  # what the worker saves (spectral_worker/service.py)
+    checkpoint.save(path, {"spec": spectral_spec("coords", (2,), 8, 3, (16,)).params, "trainer": trainer})
+    y, info = pvf.learned_basis(path, room)
+    np.testing.assert_allclose(y, trainer.evaluate_on(sampler.obs), atol=1e-6)
+    assert info["version"] == 1 and info["k"] == 3
+
+
 def test_parse_sizes():
     assert pvf.parse_sizes("50,5,full,5", 176) == [5, 50, 176]
     for bad in ("0", "177", "five", ""):
