@@ -5,14 +5,16 @@ Runs ``python -m spectral_worker.pvf`` with the same flags (and writes the same 
 
 - the full exact bases (L_sym and L) recover V* to a relative error ≤ 1e-6 and succeed from
   every cell, with the model's LSTD and with the random walk's samples;
-- the learned basis, at each size it has, is within 1.1× the value error of the exact basis it
-  learns (the combinatorial L's eigenvectors) with the same success share (model LSTD);
+- each learned basis, at each size it has, is within 1.1× the value error of the exact basis it
+  learns (``learned``: the combinatorial L's eigenvectors; ``learned_lsym``: L_sym's) with the same
+  success share (model LSTD). Errors below ``EXACT`` (the full-basis tolerance) count as equal:
+  both bases then recover V*, and their ratio is one of round-off;
 
 and reports, as figures without targets, the smallest size that succeeds from every cell for each
 basis, and the geodesic kernels' error over L_sym's at the small sizes.
 
-    python -m bench.pvf                                   # trains the learned basis here (minutes)
-    python -m bench.pvf --learned runs/pvf/learned_weights.bin
+    python -m bench.pvf                         # trains the networks here (an hour), or reads them from --out
+    python -m bench.pvf --out runs/pvf          # the networks that python -m spectral_worker.pvf saved there
 """
 
 from __future__ import annotations
@@ -21,6 +23,7 @@ from bench.report import target, write
 from spectral_worker import pvf
 
 SMALL = (5, 10, 20)
+EXACT = 1e-6  # the full-basis target: errors below it are V* recovered, whatever their round-off
 
 
 def figures_of(result: dict) -> tuple[dict, list[dict]]:
@@ -35,21 +38,18 @@ def figures_of(result: dict) -> tuple[dict, list[dict]]:
             figures[f"{basis}_{source}_full_rel_error"] = r["rel_error"]
             figures[f"{basis}_{source}_full_success"] = r["success"]
             if basis != "ggk":
-                targets += [target(f"{basis}_{source}_full_rel_error", "<=", 1e-6),
+                targets += [target(f"{basis}_{source}_full_rel_error", "<=", EXACT),
                             target(f"{basis}_{source}_full_success", ">=", 1.0)]
-    ratios, gaps = [], []
-    for (basis, source, size), r in sorted(rows.items()):
-        exact = rows.get(("comb", source, size))
-        if basis == "learned" and source == "model" and exact is not None:
-            ratios.append(r["rel_error"] / exact["rel_error"])
-            gaps.append(abs(r["success"] - exact["success"]))
-            figures[f"learned_over_comb_rel_error_{size}"] = ratios[-1]
-            figures[f"learned_minus_comb_success_{size}"] = r["success"] - exact["success"]
-    if ratios:
-        figures["learned_over_comb_rel_error_max"] = max(ratios)
-        figures["learned_comb_success_gap_max"] = max(gaps)
-        targets += [target("learned_over_comb_rel_error_max", "<=", 1.1),
-                    target("learned_comb_success_gap_max", "<=", 0.0)]
+    for learned, exact_name in pvf.LEARNS.items():
+        for (basis, source, size), r in sorted(rows.items()):
+            exact = rows.get((exact_name, source, size))
+            if basis != learned or source != "model" or exact is None:
+                continue
+            key = f"{learned}_{size}"
+            figures[f"{key}_rel_error_ratio"] = max(r["rel_error"], EXACT) / max(exact["rel_error"], EXACT)
+            figures[f"{key}_success_gap"] = abs(r["success"] - exact["success"])
+            figures[f"{key}_exact_success"] = exact["success"]
+            targets += [target(f"{key}_rel_error_ratio", "<=", 1.1), target(f"{key}_success_gap", "<=", 0.0)]
     for size in SMALL:
         ggk, lsym = rows.get(("ggk", "model", size)), rows.get(("lsym", "model", size))
         if ggk and lsym:
@@ -62,7 +62,7 @@ def figures_of(result: dict) -> tuple[dict, list[dict]]:
 def main(argv=None) -> int:
     parser = pvf.build_parser()
     parser.prog = "python -m bench.pvf"
-    parser.set_defaults(out="runs/pvf/bench")
+    parser.set_defaults(out="runs/pvf")
     args = parser.parse_args(argv)
     import torch
     from threadpoolctl import threadpool_limits

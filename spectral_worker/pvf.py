@@ -42,11 +42,16 @@ last iterate is reported) or after ``max_iterations``.
 
 - ``lsym``: eigenvectors of L_sym = I − D^-1/2 W D^-1/2, smoothest first (the thesis' basis);
 - ``comb``: eigenvectors of the combinatorial L = D − W, the ones the spectral network learns;
-- ``learned``: the spectral network's outputs at every cell, in order (its first is the
-  constant): from a spectral worker's ``weights.bin`` frame or ``checkpoint.pt`` (``--learned``),
-  or, without one, a network trained here on the room's exact graph (``learn_network``: k=10
-  outputs, 600 thesis-method iterations of 512 states and 512 edges, coords, seed 0), whose
-  weights are saved as ``<out>/learned_weights.bin`` for ``--learned`` next time;
+- ``learned``: the outputs of a spectral network that learns L (uniform states, as the spectral
+  worker), in order (its first is the constant); ``learned_lsym``: one that learns L_sym (states
+  drawn by degree; its outputs times √d, ``learned_basis.py``). From a spectral worker's
+  ``weights.bin`` frame or ``checkpoint.pt`` (``--learned``, for the basis of its Laplacian), or
+  networks trained here on the room's exact graph, one per ``--learn-k`` (default 50 and every
+  non-goal cell), a size using the first outputs of the narrowest network that has them. Trained
+  here: the thesis method, full batch (every state and edge once an iteration), onehot agent
+  planes read flat, the thesis-step settings that worked at d=50 (docs/results.md, "Spectral
+  defaults"), seeded; each network is saved under ``--out`` and read back, not retrained, by a
+  later run with the same settings;
 - ``ggk``: geodesic Gaussian kernels (Sugiyama et al., 2008), K(s, c) = exp(−d(s, c)² / 2σ²) over
   the BFS distance d. Centres by farthest-point sampling on d, from the graph's centre (the cell
   of smallest eccentricity), so the first k of them are spread over the room whatever k is and
@@ -71,6 +76,7 @@ from __future__ import annotations
 import argparse
 import json
 import time
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -78,12 +84,18 @@ import numpy as np
 
 from actors.fourrooms import ACTION_DELTAS, FourRoomsVectorEnv, Layout, RoomConfig, distances
 
-from .spectrum import exact_spectrum
+from nets.spectral import RGB_ENCODERS
+from protocol.keys import Keys
+from protocol.session import add_session_arguments, run_id_from, settings_from
+
+from . import learned_basis
+from .spectrum import exact_spectrum, subspace_similarity
 
 NUM_ACTIONS = len(ACTION_DELTAS)
-BASES = ("lsym", "comb", "learned", "ggk")
-BASIS_NAMES = {"lsym": "L_sym eigenvectors", "comb": "L eigenvectors", "learned": "spectral network",
-               "ggk": "geodesic Gaussian kernels"}
+BASES = ("lsym", "comb", "learned", "learned_lsym", "ggk")
+BASIS_NAMES = {"lsym": "L_sym eigenvectors", "comb": "L eigenvectors", "learned": "spectral network of L",
+               "learned_lsym": "spectral network of L_sym", "ggk": "geodesic Gaussian kernels"}
+LEARNS = {"learned": "comb", "learned_lsym": "lsym"}  # the exact basis each learned one approximates
 SOURCES = ("model", "samples")
 TIE = 1e-9  # how much better an action's Q̂ must be to replace the current one
 RANK_TOL = 1e-10
@@ -332,85 +344,6 @@ def geodesic_kernels(room: Layout, width: float | None = None) -> np.ndarray:
     return np.exp(-d ** 2 / (2 * sigma ** 2))
 
 
-def network_outputs(modules, obs) -> np.ndarray:
-    """(N, k) float64 outputs of a spectral ``net`` and its Cholesky layer at the observations."""
-    import torch
-
-    net = modules["net"]
-    with torch.no_grad():
-        y = modules["chol"](net(net.preprocess(obs))).double().numpy()
-    if not np.isfinite(y).all():
-        raise ValueError("the spectral network gives non-finite outputs")
-    return y
-
-
-def learned_basis(path: Path, room: Layout) -> tuple[np.ndarray, dict]:
-    """The outputs of the spectral network in ``path`` at every cell's goal-free view: a weights frame
-    (the worker's ``weights.bin``) or the worker's ``checkpoint.pt``; and what was read."""
-    from actors.fourrooms.observe import Observer
-
-    path = Path(path)
-    if not path.is_file():
-        raise ValueError(f"--learned {path}: no such file (a spectral worker's weights.bin or checkpoint.pt)")
-    data = path.read_bytes()
-    if data[:4] == b"EHRL":
-        from nets.spectral import build_spectral
-        from protocol import Weights, decode
-        from protocol.models import load_weights
-
-        weights = decode(data, expect=Weights)
-        params, version = weights.model.params, weights.version
-        modules = build_spectral(weights.model)
-        load_weights(modules, weights)
-    else:
-        from torch import nn
-
-        from plumbing import checkpoint
-
-        try:
-            state = checkpoint.load(path)
-            trainer, params = state["trainer"], state["spec"]
-        except Exception as exc:
-            raise ValueError(f"--learned {path}: neither a weights frame nor a spectral checkpoint "
-                             f"({type(exc).__name__}: {exc})") from exc
-        modules, version = nn.ModuleDict({"net": trainer.net, "chol": trainer.chol}), trainer.iterations
-    if int(params["size"]) != room.size:
-        raise ValueError(f"--learned {path}: the network is for n={params['size']}, the room is n={room.size}")
-    y = network_outputs(modules, Observer(params["obs"], room).agent(room.free_flat))
-    return y, {"source": str(path), "version": int(version), "k": int(params["k"]), "obs": params["obs"]}
-
-
-def learn_network(room: Layout, k: int = 10, iterations: int = 600, batch: int = 512, obs: str = "coords",
-                  seed: int = 0, save: Path | None = None) -> tuple[np.ndarray, dict]:
-    """Train a spectral network (the thesis' method) on the room's exact graph, goal-free views; its outputs at
-    every cell and what was trained. ``save``: write its weights frame there, for ``--learned``."""
-    from torch import nn
-
-    from plumbing import checkpoint
-    from protocol import encode
-    from protocol.models import spectral_spec, to_weights
-
-    from .spectrum import score
-    from .train import ExactSampler, SpectralConfig, SpectralTrainer
-
-    sampler = ExactSampler(room, obs, agent_only=True)
-    cfg = SpectralConfig(k=k, state_batch=batch, edge_batch=batch, seed=seed)
-    trainer = SpectralTrainer(obs, sampler.obs.shape[1:], room.size, cfg)
-    t0 = time.perf_counter()
-    for _ in range(iterations):
-        trainer.step(sampler)
-    y = network_outputs({"net": trainer.net, "chol": trainer.chol}, sampler.obs)
-    info = {"source": "trained here", "k": k, "iterations": iterations, "batch": batch, "obs": obs, "seed": seed,
-            "seconds": round(time.perf_counter() - t0, 1),
-            "mean_score": float(score(y, exact_spectrum(room))["mean_score"])}
-    if save is not None:
-        spec = spectral_spec(obs, sampler.obs.shape[1:], room.size, k, cfg.hidden, encoder=cfg.encoder)
-        frame = encode(to_weights(nn.ModuleDict({"net": trainer.net, "chol": trainer.chol}), spec, iterations))
-        checkpoint.write_bytes(Path(save), frame)
-        info["saved"] = str(save)
-    return y, info
-
-
 # --------------------------------------------------------------------------- the sweep
 
 @dataclass
@@ -440,17 +373,28 @@ def parse_sizes(text: str, full: int) -> list[int]:
     return sorted(set(sizes))
 
 
-def sweep(task: GoalTask, bases: dict[str, np.ndarray], sizes, sources: dict[str, Transitions],
+def first_columns(basis, size: int) -> np.ndarray | None:
+    """The first ``size`` columns of ``basis``, or of the narrowest of a list of bases (networks of several
+    k) that has that many; None if none has."""
+    for b in sorted(basis if isinstance(basis, list) else [basis], key=lambda b: b.shape[1]):
+        if b.shape[1] >= size:
+            return b[:, :size]
+    return None
+
+
+def sweep(task: GoalTask, bases: dict, sizes, sources: dict[str, Transitions],
           max_iterations: int = 200) -> tuple[list[Row], dict]:
-    """LSPI for every basis, size and transition source; the rows and each run's (Q̂, policy)."""
+    """LSPI for every basis (an (N, k) array or a list of them), size and transition source; the rows and
+    each run's (Q̂, policy)."""
     q_star = value_iteration(task)
     v_star = q_star.max(axis=1)
     rows, runs = [], {}
     for name, basis in bases.items():
         for size in sizes:
-            if size > basis.shape[1]:
+            columns = first_columns(basis, size)
+            if columns is None:
                 continue  # e.g. a network with fewer outputs
-            f = orthonormal_features(task, basis[:, :size])
+            f = orthonormal_features(task, columns)
             for source, data in sources.items():
                 res = lspi(task, f, data, max_iterations)
                 rows.append(Row(name, source, size, f.shape[1], res.iterations, res.outcome,
@@ -587,16 +531,38 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--walkers", type=int, default=16, help="batched envs of the random walk" + d)
     p.add_argument("--max-iterations", type=int, default=200, help="policy-iteration steps at most" + d)
     p.add_argument("--learned", default=None,
-                   help="a spectral worker's weights.bin or checkpoint.pt (default: train a network here)")
-    p.add_argument("--learn-k", type=int, default=10, help="without --learned: outputs of the network trained here" + d)
-    p.add_argument("--learn-iterations", type=int, default=600, help="without --learned: its training iterations" + d)
-    p.add_argument("--learn-batch", type=int, default=512, help="without --learned: its state and edge batch" + d)
-    p.add_argument("--learn-obs", default="coords", choices=("coords", "onehot", "rgb"),
-                   help="without --learned: the observations it reads" + d)
+                   help="a spectral worker's weights.bin or checkpoint.pt: the network of the learned basis of its "
+                        "Laplacian (a worker's learns L: learned), instead of networks trained here")
+    p.add_argument("--live", action="store_true",
+                   help="ask the running spectral worker once (weights/spectral/now of --run-id, through the Zenoh "
+                        "session below) and use its network as the learned basis of its Laplacian (L)")
+    p.add_argument("--live-timeout", type=float, default=5.0, help="--live: seconds to wait for the reply" + d)
+    p.add_argument("--learn-k", default="50,full",
+                   help="outputs of the networks trained here, one network each (full: every non-goal cell); size s "
+                        "uses the first s outputs of the narrowest network with k >= s" + d)
+    p.add_argument("--learn-iterations", default="3000,300",
+                   help="their training iterations: one for all, or one per --learn-k" + d)
+    p.add_argument("--learn-batch", default="full",
+                   help="states and edges per training iteration; full: every state (learned_lsym: every edge end, "
+                        "so each state as often as its degree) and every edge once" + d)
+    p.add_argument("--learn-obs", default="onehot", choices=("coords", "onehot", "rgb"),
+                   help="the observations the networks read (the agent alone)" + d)
+    p.add_argument("--learn-encoder", default="flatten", choices=RGB_ENCODERS,
+                   help="onehot and rgb: flatten the raw input, or keypoints (positions)" + d)
+    p.add_argument("--learn-hidden", default=None,
+                   help="MLP widths, comma-separated (default: three layers of max(128, k), so k outputs can be "
+                        "independent)")
+    p.add_argument("--learn-curve", type=int, default=0,
+                   help="while training: every N iterations, the mean score and LSPI (model LSTD) on the network's "
+                        "basis at the table's sizes, into table.json (0: none)" + d)
     p.add_argument("--seed", type=int, default=0, help="seeds the random walk and the network trained here" + d)
     p.add_argument("--rerun", default="save", help="save (<out>/pvf.rrd), off or connect=<url>" + d)
     p.add_argument("--threads", type=int, default=1, help="torch and BLAS threads" + d)
-    p.add_argument("--out", default="runs/pvf", help="folder for table.json, the PNGs and pvf.rrd" + d)
+    p.add_argument("--out", default="runs/pvf",
+                   help="folder for table.json, the PNGs, pvf.rrd and the networks trained here (learned_*.bin, "
+                        "weights frames, and learned_*.json): a network whose settings and seed match a saved "
+                        "one is read from it, not trained again" + d)
+    add_session_arguments(p)
     return p
 
 
@@ -610,22 +576,94 @@ def parse_cell(text: str | None, flag: str):
     return row, col
 
 
+def parse_counts(text: str, flag: str, full: int | None = None, low: int = 0) -> list[int]:
+    """``50,full`` → [50, full]: positive counts (``full`` allowed where ``full`` is given)."""
+    out = []
+    for item in (t.strip() for t in text.split(",")):
+        value = full if item == "full" and full is not None else int(item) if item.isdigit() else -1
+        if value < low:
+            raise ValueError(f"{flag}: {item!r} is not a count >= {low}" + (" or 'full'" if full else ""))
+        out.append(value)
+    return out
+
+
+@dataclass(frozen=True)
+class LearnPlan:
+    """The networks each learned basis trains here (one per k) and their shared settings."""
+
+    ks: list[int]
+    iterations: list[int]
+    batch: int | None
+    hidden: tuple[int, ...] | None
+
+    @classmethod
+    def of(cls, args, full: int) -> LearnPlan:
+        ks = parse_counts(args.learn_k, "--learn-k", full, low=2)
+        iterations = parse_counts(args.learn_iterations, "--learn-iterations")
+        if len(iterations) not in (1, len(ks)):
+            raise ValueError(f"--learn-iterations: give one count or one per --learn-k ({len(ks)}), "
+                             f"got {len(iterations)}")
+        batch = None if args.learn_batch == "full" else parse_counts(args.learn_batch, "--learn-batch", low=2)[0]
+        hidden = tuple(parse_counts(args.learn_hidden, "--learn-hidden", low=1)) if args.learn_hidden else None
+        return cls(ks, iterations * len(ks) if len(iterations) == 1 else iterations, batch, hidden)
+
+
 def check_args(args) -> list[str]:
     bases = [b.strip() for b in args.bases.split(",") if b.strip()]
     unknown = [b for b in bases if b not in BASES]
     if unknown or not bases:
         raise ValueError(f"--bases: unknown {', '.join(unknown) or '(none given)'}; choose from {', '.join(BASES)}")
     for name, ok in {"--samples": args.samples >= 0, "--walkers": args.walkers >= 1,
-                     "--max-iterations": args.max_iterations >= 1, "--learn-k": args.learn_k >= 2,
-                     "--learn-iterations": args.learn_iterations >= 0, "--learn-batch": args.learn_batch >= 2,
+                     "--max-iterations": args.max_iterations >= 1, "--learn-curve": args.learn_curve >= 0,
+                     "--live-timeout": args.live_timeout > 0,
                      "--threads": args.threads >= 1}.items():
         if not ok:
             raise ValueError(f"{name}: {getattr(args, name[2:].replace('-', '_'))!r} is out of range")
+    if args.live and args.learned:
+        raise ValueError("--live and --learned both name the learned network; give one")
     return bases
 
 
-def build_bases(task: GoalTask, names, args, out: Path) -> tuple[dict[str, np.ndarray], dict]:
+def curve_probe(task: GoalTask, laplacian: str, sizes) -> Callable:
+    """What ``--learn-curve`` measures of a network's basis while it trains: per table size, the subspace
+    similarity to the exact eigenvectors it learns, and LSPI's figures from the model."""
+    data = model_transitions(task)
+    v_star = value_iteration(task).max(axis=1)
+    exact = laplacian_basis(task.room, normalized=laplacian == "lsym")
+
+    def probe(iteration: int, y: np.ndarray) -> dict:
+        out = {}
+        for size in (s for s in sizes if s <= y.shape[1]):
+            res = lspi(task, orthonormal_features(task, y[:, :size]), data)
+            out[str(size)] = {"subspace": subspace_similarity(y[:, :size], exact[:, :size]),
+                              **assess(task, res.q, res.policy, v_star), "pi": f"{res.iterations} {res.outcome}"}
+        return {"sizes": out}
+    return probe
+
+
+def learned_networks(task: GoalTask, name: str, args, out: Path, sizes) -> tuple[list[np.ndarray], dict]:
+    """The bases of the networks ``name`` trains here (or reads from ``out``), narrowest first."""
+    plan = LearnPlan.of(args, task.states.size)
+    laplacian = LEARNS[name]
+    probe = curve_probe(task, laplacian, sizes) if args.learn_curve else None
+    nets, infos = [], []
+    for k, iterations in sorted(zip(plan.ks, plan.iterations)):
+        t = learned_basis.Training(laplacian, k, iterations, plan.batch, args.learn_obs, args.learn_encoder,
+                                   plan.hidden, seed=args.seed)
+        y, info = learned_basis.cached(task.room, t, out, probe, args.learn_curve)
+        nets.append(y)
+        infos.append({"k": k, **info})
+    return nets, {"learns": laplacian, "networks": infos}
+
+
+def build_bases(task: GoalTask, names, args, out: Path, sizes) -> tuple[dict, dict]:
     bases, info = {}, {}
+    given = None
+    if args.learned:
+        given = learned_basis.read_file(Path(args.learned), task.room)
+    elif args.live and any(n in LEARNS for n in names):
+        given = learned_basis.ask_live(settings_from(args), Keys(run_id_from(args)).weights_now("spectral"),
+                                       task.room, args.live_timeout)
     for name in names:
         if name == "lsym":
             bases[name] = laplacian_basis(task.room, normalized=True)
@@ -635,12 +673,10 @@ def build_bases(task: GoalTask, names, args, out: Path) -> tuple[dict[str, np.nd
             bases[name] = geodesic_kernels(task.room, args.kernel_width)
             info["ggk"] = {"width": task.room.size / 4 if args.kernel_width is None else args.kernel_width,
                            "centres": "farthest-point from the cell of smallest eccentricity"}
-        elif args.learned:
-            bases[name], info["learned"] = learned_basis(Path(args.learned), task.room)
+        elif given is not None and given[1]["laplacian"] == LEARNS[name]:
+            bases[name], info[name] = [given[0]], {"learns": LEARNS[name], "networks": [given[1]]}
         else:
-            bases[name], info["learned"] = learn_network(task.room, args.learn_k, args.learn_iterations,
-                                                         args.learn_batch, args.learn_obs, args.seed,
-                                                         save=out / "learned_weights.bin")
+            bases[name], info[name] = learned_networks(task, name, args, out, sizes)
     return bases, info
 
 
@@ -653,7 +689,7 @@ def run(args) -> dict:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
-    bases, info = build_bases(task, names, args, out)
+    bases, info = build_bases(task, names, args, out, sizes)
     sources = {"model": model_transitions(task)}
     if args.samples:
         sources["samples"] = random_walk_transitions(task, args.samples, args.walkers, args.seed)
@@ -680,11 +716,22 @@ def run(args) -> dict:
     return result
 
 
+NETWORK_SHOWN = ("k", "iterations", "mean_score", "seconds", "version", "obs", "cached", "source")
+
+
 def report(result: dict) -> str:
     lines = [f"{result['room']} ({result['cells']} cells), start {result['start']}, absorbing goal {result['goal']}, "
              f"gamma {result['gamma']}"]
     for name, info in result["bases"].items():
-        lines.append(f"{name}: " + ", ".join(f"{k} {v}" for k, v in info.items()))
+        if "networks" not in info:
+            lines.append(f"{name}: " + ", ".join(f"{k} {v}" for k, v in info.items()))
+            continue
+        lines.append(f"{name} (learns {info['learns']}):")
+        for net in info["networks"]:
+            lines.append("  " + ", ".join(f"{k} {net[k]}" for k in NETWORK_SHOWN if k in net))
+            lines += [f"    iteration {c['iteration']} ({c['seconds']} s): score {c['mean_score']:.4f}; " + "; ".join(
+                f"{size}: subspace {v['subspace']:.6f} error {v['rel_error']:.3g} success {v['success']:.3f}"
+                for size, v in c["sizes"].items()) for c in net.get("curve", [])]
     lines.append(format_table([Row(**r) for r in result["rows"]]))
     lines.append("smallest size succeeding from every cell: " + ", ".join(
         f"{k} {v if v is not None else '-'}" for k, v in result["smallest_succeeding"].items()))

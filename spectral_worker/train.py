@@ -105,10 +105,17 @@ class ExactSampler:
     than many of the eigenvalue gaps that the columns must be rotated by; yet
     on the classic room at d=50 it scored no better (docs/results.md,
     "Spectral defaults"), so the benchmark keeps independent draws.
+
+    ``states="degree"``: state batches drawn in proportion to each state's degree (a random end of
+    a uniform edge) instead of uniformly. The covariance is then FᵀDF, so the network learns the
+    generalised eigenvectors L f = λ D f, which are D^-1/2 times L_sym's: scaled by √d they span
+    L_sym's eigenvectors (what the proto-value functions of ``pvf.py`` use).
     """
 
     def __init__(self, room: Layout, obs: str = "coords", goal_flat: int | None = None, shuffled: bool = False,
-                 agent_only: bool = False):
+                 agent_only: bool = False, states: str = "uniform"):
+        if states not in ("uniform", "degree"):
+            raise ValueError(f"states must be uniform or degree, got {states!r}")
         self.room = room
         cells = room.free_flat
         if agent_only:
@@ -122,11 +129,18 @@ class ExactSampler:
         keep = w.row < w.col
         self.src, self.dst = w.row[keep], w.col[keep]
         self.edges_per_state = self.src.size / cells.size
-        self._passes = (_Shuffled(len(self.obs)), _Shuffled(self.src.size)) if shuffled else None
+        # the states a batch draws from, uniformly: each cell once, or once per edge end (its degree)
+        self._state_pool = np.arange(cells.size) if states == "uniform" else np.concatenate([self.src, self.dst])
+        self._passes = (_Shuffled(self._state_pool.size), _Shuffled(self.src.size)) if shuffled else None
+
+    @property
+    def state_pool_size(self) -> int:
+        """States in one shuffled pass: the cells, or with ``states="degree"`` twice the edges."""
+        return self._state_pool.size
 
     def sample_states(self, n, rng):
-        i = self._passes[0].take(n, rng) if self._passes else rng.integers(len(self.obs), size=n)
-        return self.obs[i]
+        i = self._passes[0].take(n, rng) if self._passes else rng.integers(self._state_pool.size, size=n)
+        return self.obs[self._state_pool[i]]
 
     def sample_edges(self, n, rng):
         e = self._passes[1].take(n, rng) if self._passes else rng.integers(self.src.size, size=n)

@@ -6,8 +6,8 @@ import json
 import numpy as np
 import pytest
 
-from actors.fourrooms import Layout, distances, make_layout
-from spectral_worker import pvf
+from actors.fourrooms import Layout, adjacency, distances, make_layout
+from spectral_worker import learned_basis, pvf
 from tests.conftest import run_python
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
@@ -146,18 +146,26 @@ def test_learned_basis_reads_a_weights_file(tmp_path):
     modules = nn.ModuleDict({"net": SpectralNetwork("coords", (2,), 8, 4, (16,)), "chol": CholeskyLayer(4)})
     path = tmp_path / "weights.bin"
     checkpoint.write_bytes(path, encode(to_weights(modules, spectral_spec("coords", (2,), 8, 4, (16,)), 7)))
-    y, info = pvf.learned_basis(path, room)
-    np.testing.assert_allclose(y, pvf.network_outputs(modules, Observer("coords", room).agent(room.free_flat)),
-                               atol=1e-6)
-    assert y.shape == (room.num_free, 4) and info["version"] == 7 and info["k"] == 4
+    y, info = learned_basis.read_file(path, room)
+    outputs = learned_basis.network_outputs(modules, Observer("coords", room).agent(room.free_flat))
+    np.testing.assert_allclose(y, outputs, atol=1e-6)
+    assert y.shape == (room.num_free, 4) and info["version"] == 7 and info["k"] == 4 and info["laplacian"] == "comb"
     np.testing.assert_allclose(y[:, 0], y[0, 0])  # the constant first output
+    # a network whose states were drawn by degree learns L_sym's basis divided by √d
+    spec = spectral_spec("coords", (2,), 8, 4, (16,))
+    spec.params["states"] = "degree"
+    checkpoint.write_bytes(tmp_path / "sym.bin", encode(to_weights(modules, spec, 7)))
+    y, info = learned_basis.read_file(tmp_path / "sym.bin", room)
+    degree = np.asarray(adjacency(room).sum(axis=1)).ravel()
+    np.testing.assert_allclose(y, np.sqrt(degree)[:, None] * outputs, atol=1e-6)
+    assert info["laplacian"] == "lsym"
     with pytest.raises(ValueError, match="n=8"):
-        pvf.learned_basis(path, make_layout("thesis", 10))
+        learned_basis.read_file(path, make_layout("thesis", 10))
     (tmp_path / "junk.bin").write_bytes(b"not a checkpoint")
     with pytest.raises(ValueError, match="neither"):
-        pvf.learned_basis(tmp_path / "junk.bin", room)
+        learned_basis.read_file(tmp_path / "junk.bin", room)
     with pytest.raises(ValueError, match="no such file"):
-        pvf.learned_basis(tmp_path / "missing.bin", room)
+        learned_basis.read_file(tmp_path / "missing.bin", room)
 
 
 def test_learned_basis_reads_a_worker_checkpoint(tmp_path):
@@ -171,9 +179,65 @@ def test_learned_basis_reads_a_worker_checkpoint(tmp_path):
     trainer.step(sampler)
     path = tmp_path / "checkpoint.pt"  # what the worker saves (spectral_worker/service.py)
     checkpoint.save(path, {"spec": spectral_spec("coords", (2,), 8, 3, (16,)).params, "trainer": trainer})
-    y, info = pvf.learned_basis(path, room)
+    y, info = learned_basis.read_file(path, room)
     np.testing.assert_allclose(y, trainer.evaluate_on(sampler.obs), atol=1e-6)
     assert info["version"] == 1 and info["k"] == 3
+
+
+def test_degree_drawn_states_repeat_each_cell_by_its_degree():
+    from spectral_worker.train import ExactSampler
+
+    room = make_layout("thesis", 8)
+    sampler = ExactSampler(room, "coords", agent_only=True, shuffled=True, states="degree")
+    degree = np.asarray(adjacency(room).sum(axis=1)).ravel()
+    assert sampler.state_pool_size == degree.sum()
+    drawn = sampler.sample_states(sampler.state_pool_size, np.random.default_rng(0))  # one shuffled pass
+    cells = room.cell_id[drawn[:, 0] * room.size + drawn[:, 1]]
+    np.testing.assert_array_equal(np.bincount(cells, minlength=room.num_free), degree)
+    with pytest.raises(ValueError, match="states"):
+        ExactSampler(room, "coords", agent_only=True, states="visits")
+
+
+@pytest.mark.parametrize("laplacian", ["comb", "lsym"])
+def test_each_state_draw_is_minimised_by_its_laplacians_eigenvectors(laplacian):
+    # the thesis objective over one full pass: the exact basis of the Laplacian a draw is for beats the other's
+    import torch
+
+    from nets.spectral import sequential_quotient
+    from spectral_worker.train import ExactSampler
+
+    room, k = make_layout("thesis", 8), 6
+    sampler = ExactSampler(room, "coords", agent_only=True, shuffled=True,
+                           states=learned_basis.STATE_DRAWS[laplacian])
+    scale = learned_basis.degree_scale(room)[:, None]
+    candidates = {"comb": pvf.laplacian_basis(room, False)[:, :k],
+                  "lsym": pvf.laplacian_basis(room, True)[:, :k] / scale}  # its network's outputs, before √d
+    drawn = sampler.sample_states(sampler.state_pool_size, np.random.default_rng(0))  # one pass: each state by degree
+    pool = room.cell_id[drawn[:, 0] * room.size + drawn[:, 1]]
+
+    def objective(f):
+        f = torch.as_tensor(f)
+        return float(sequential_quotient(f[pool], f[sampler.src], f[sampler.dst], sampler.edges_per_state)[0])
+
+    other = "lsym" if laplacian == "comb" else "comb"
+    assert objective(candidates[laplacian]) < objective(candidates[other])
+
+
+def test_training_is_seeded_and_cached(tmp_path):
+    room = make_layout("thesis", 8)
+    t = learned_basis.Training("lsym", k=3, iterations=2, batch=32, obs="coords", hidden=(16,))
+    first, info = learned_basis.cached(room, t, tmp_path / "a")
+    again, _ = learned_basis.cached(room, t, tmp_path / "b")
+    np.testing.assert_array_equal(first, again)  # same seed, same weights
+    assert not info["cached"] and info["training"]["laplacian"] == "lsym"
+    frame = tmp_path / "a" / (t.cache_name() + ".bin")
+    stamp = frame.stat().st_mtime_ns
+    read, info = learned_basis.cached(room, t, tmp_path / "a")
+    assert info["cached"] and frame.stat().st_mtime_ns == stamp  # read back, not trained again
+    np.testing.assert_allclose(read, first, atol=1e-6)
+    other = learned_basis.Training("lsym", k=3, iterations=2, batch=32, obs="coords", hidden=(16,), seed=1)
+    assert other.cache_name() != t.cache_name()
+    assert not np.allclose(learned_basis.cached(room, other, tmp_path / "a")[0], first)
 
 
 def test_parse_sizes():
@@ -192,16 +256,18 @@ def test_cli_help():
 
 def test_cli_tiny_run(tmp_path, capsys):
     out = tmp_path / "pvf"
-    assert pvf.main(["--size", "8", "--sizes", "3,full", "--samples", "2000", "--walkers", "4",
-                     "--learn-k", "4", "--learn-iterations", "2", "--learn-batch", "64", "--out", str(out)]) == 0
+    flags = ["--size", "8", "--sizes", "3,full", "--samples", "2000", "--walkers", "4", "--learn-obs", "coords",
+             "--learn-k", "4", "--learn-iterations", "2", "--learn-batch", "64", "--learn-hidden", "16",
+             "--learn-curve", "1", "--out", str(out)]
+    assert pvf.main(flags) == 0
     printed = capsys.readouterr().out
     assert "false absorbing" in printed and "smallest size succeeding" in printed
     result = json.loads((out / "table.json").read_text())
     rows = result["rows"]
-    # learned has k=4 outputs: size 3 only; the others 3 and 32, each from the model and from samples
+    # the networks have k=4 outputs: size 3 only; the others 3 and 32, each from the model and from samples
     assert {(r["basis"], r["source"], r["size"]) for r in rows} == {
         *((b, s, n) for b in ("lsym", "comb", "ggk") for s in ("model", "samples") for n in (3, 32)),
-        ("learned", "model", 3), ("learned", "samples", 3)}
+        *((b, s, 3) for b in ("learned", "learned_lsym") for s in ("model", "samples"))}
     for r in rows:
         if r["size"] == 32:
             assert r["rel_error"] <= 1e-6 and r["success"] == 1.0 and r["false_absorbing"] == 0
@@ -212,9 +278,18 @@ def test_cli_tiny_run(tmp_path, capsys):
 
     entities = {str(c.entity_path).lstrip("/") for c in chunk.RrdReader(str(out / "pvf.rrd")).stream()}
     assert {"pvf/values/v_star", "pvf/values/lsym/model/32", "pvf/values/learned/samples/3"} <= entities
-    # the trained network's weights read back as the same basis
-    y, info = pvf.learned_basis(out / "learned_weights.bin", make_layout("thesis", 8))
-    assert y.shape == (33, 4) and info["version"] == 2
+    for name, laplacian in pvf.LEARNS.items():
+        (net,) = result["bases"][name]["networks"]
+        assert not net["cached"] and [c["iteration"] for c in net["curve"]] == [1, 2]
+        assert set(net["curve"][-1]["sizes"]) == {"3"}
+        # the trained network's weights read back as the same basis
+        y, info = learned_basis.read_file(net["source"], make_layout("thesis", 8))
+        assert y.shape == (33, 4) and info["version"] == 2 and info["laplacian"] == laplacian
+    # a second run reads the saved networks back and gives the same table
+    assert pvf.main([*flags, "--samples", "0", "--rerun", "off", "--bases", ",".join(pvf.LEARNS)]) == 0
+    again = json.loads((out / "table.json").read_text())
+    assert all(again["bases"][name]["networks"][0]["cached"] for name in pvf.LEARNS)
+    assert again["rows"] == [r for r in rows if r["source"] == "model" and r["basis"] in pvf.LEARNS]
 
 
 def test_cli_refuses_bad_flags(tmp_path):
@@ -224,3 +299,42 @@ def test_cli_refuses_bad_flags(tmp_path):
         pvf.main(["--size", "8", "--goal", "3", "--out", str(tmp_path)])
     with pytest.raises(SystemExit, match="wall"):
         pvf.main(["--size", "8", "--goal", "0,0", "--out", str(tmp_path)])
+    with pytest.raises(SystemExit, match="--learn-iterations"):
+        pvf.main(["--size", "8", "--sizes", "3", "--learn-k", "4,8,full", "--learn-iterations", "1,2",
+                  "--out", str(tmp_path)])
+    with pytest.raises(SystemExit, match="--learn-k"):
+        pvf.main(["--size", "8", "--sizes", "3", "--learn-k", "1", "--out", str(tmp_path)])
+
+
+@pytest.mark.timeout(60)
+def test_live_asks_the_workers_now_once(tmp_path, port):
+    # a fake spectral worker in this process: a peer session listening on a free port, serving a frame
+    from torch import nn
+
+    from nets.spectral import CholeskyLayer, SpectralNetwork
+    from plumbing.responder import Responder
+    from protocol import encode
+    from protocol.keys import Keys
+    from protocol.models import spectral_spec, to_weights
+    from protocol.session import ZenohSettings
+
+    endpoint = f"tcp/127.0.0.1:{port}"
+    modules = nn.ModuleDict({"net": SpectralNetwork("coords", (2,), 8, 4, (16,)), "chol": CholeskyLayer(4)})
+    frame = encode(to_weights(modules, spectral_spec("coords", (2,), 8, 4, (16,)), 41))
+    worker = ZenohSettings(mode="peer", connect=(), listen=(endpoint,)).open()
+    now = Responder(worker, Keys("pvf-test").weights_now("spectral"), lambda: frame)
+    try:
+        out = tmp_path / "pvf"
+        flags = ["--size", "8", "--sizes", "3", "--samples", "0", "--bases", "learned", "--rerun", "off",
+                 "--out", str(out), "--run-id", "pvf-test", "--connect", endpoint]
+        assert pvf.main([*flags, "--live"]) == 0
+        assert now.served == 1
+        result = json.loads((out / "table.json").read_text())
+        (live,) = result["bases"]["learned"]["networks"]
+        assert live["source"] == "eigenhrl/pvf-test/weights/spectral/now" and live["version"] == 41
+        assert live["laplacian"] == "comb" and not list(out.glob("learned_*.bin"))  # nothing trained here
+        with pytest.raises(SystemExit, match="no reply on eigenhrl/other/weights/spectral/now"):
+            pvf.main([*flags, "--live", "--run-id", "other", "--live-timeout", "0.5"])
+    finally:
+        now.close()
+        worker.close()
