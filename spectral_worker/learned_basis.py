@@ -17,6 +17,7 @@ thread).
 from __future__ import annotations
 
 import json
+import sys
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
@@ -166,6 +167,8 @@ def train(room: Layout, t: Training, probe: Callable | None = None, probe_every:
             y = basis_of(modules, spec.params, room)
             curve.append({"iteration": i, "seconds": round(seconds, 1),
                           "mean_score": float(score(y, spectrum)["mean_score"]), **probe(i, y)})
+            print(f"network of {t.laplacian}, k={t.k}: iteration {i}/{t.iterations} ({seconds:.0f} s), mean score "
+                  f"{curve[-1]['mean_score']:.4f}", file=sys.stderr, flush=True)
     y = basis_of(modules, spec.params, room)
     info = {"iterations": t.iterations, "seconds": round(seconds, 1),
             "mean_score": float(score(y, spectrum)["mean_score"]), "curve": curve}
