@@ -46,7 +46,7 @@ last iterate is reported) or after ``max_iterations``.
   worker), in order (its first is the constant); ``learned_lsym``: one that learns L_sym (states
   drawn by degree; its outputs times √d, ``learned_basis.py``). From a spectral worker's
   ``weights.bin`` frame or ``checkpoint.pt`` (``--learned``, for the basis of its Laplacian), or
-  networks trained here on the room's exact graph, one per ``--learn-k`` (default 50 and every
+  networks trained here on the room's exact graph, one per ``--learn-k`` (default 20, 50 and every
   non-goal cell), a size using the first outputs of the narrowest network that has them. Trained
   here: the thesis method, full batch (every state and edge once an iteration), onehot agent
   planes read flat, the thesis-step settings that worked at d=50 (docs/results.md, "Spectral
@@ -537,10 +537,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="ask the running spectral worker once (weights/spectral/now of --run-id, through the Zenoh "
                         "session below) and use its network as the learned basis of its Laplacian (L)")
     p.add_argument("--live-timeout", type=float, default=5.0, help="--live: seconds to wait for the reply" + d)
-    p.add_argument("--learn-k", default="50,full",
+    p.add_argument("--learn-k", default="20,50,full",
                    help="outputs of the networks trained here, one network each (full: every non-goal cell); size s "
                         "uses the first s outputs of the narrowest network with k >= s" + d)
-    p.add_argument("--learn-iterations", default="3000,300",
+    p.add_argument("--learn-iterations", default="3000,3000,300",
                    help="their training iterations: one for all, or one per --learn-k" + d)
     p.add_argument("--learn-batch", default="full",
                    help="states and edges per training iteration; full: every state (learned_lsym: every edge end, "
