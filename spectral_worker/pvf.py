@@ -45,13 +45,14 @@ last iterate is reported) or after ``max_iterations``.
 - ``learned``: the outputs of a spectral network that learns L (uniform states, as the spectral
   worker), in order (its first is the constant); ``learned_lsym``: one that learns L_sym (states
   drawn by degree; its outputs times √d, ``learned_basis.py``). From a spectral worker's
-  ``weights.bin`` frame or ``checkpoint.pt`` (``--learned``, for the basis of its Laplacian), or
-  networks trained here on the room's exact graph, one per ``--learn-k`` (default 20, 50 and every
-  non-goal cell), a size using the first outputs of the narrowest network that has them. Trained
+  ``weights.bin`` frame or ``checkpoint.pt`` (``--learned``, for the basis of its Laplacian), the
+  running worker's ``weights/spectral/now`` asked once (``--live``), or networks trained here on
+  the room's exact graph, one per ``--learn-k`` (default 20, 50 and every non-goal cell), a size
+  using the first outputs of the narrowest network that has them. Trained
   here: the thesis method, full batch (every state and edge once an iteration), onehot agent
   planes read flat, the thesis-step settings that worked at d=50 (docs/results.md, "Spectral
-  defaults"), seeded; each network is saved under ``--out`` and read back, not retrained, by a
-  later run with the same settings;
+  defaults"), seeded; each network is saved under ``--out`` (or ``--learn-dir``) and read back,
+  not retrained, by a later run with the same settings;
 - ``ggk``: geodesic Gaussian kernels (Sugiyama et al., 2008), K(s, c) = exp(−d(s, c)² / 2σ²) over
   the BFS distance d. Centres by farthest-point sampling on d, from the graph's centre (the cell
   of smallest eccentricity), so the first k of them are spread over the room whatever k is and
@@ -552,6 +553,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--learn-hidden", default=None,
                    help="MLP widths, comma-separated (default: three layers of max(128, k), so k outputs can be "
                         "independent)")
+    p.add_argument("--learn-dir", default=None,
+                   help="folder of the saved networks (default: --out), e.g. another run's, to share them")
     p.add_argument("--learn-curve", type=int, default=0,
                    help="while training: every N iterations, the mean score and LSPI (model LSTD) on the network's "
                         "basis at the table's sizes, into table.json (0: none)" + d)
@@ -559,9 +562,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--rerun", default="save", help="save (<out>/pvf.rrd), off or connect=<url>" + d)
     p.add_argument("--threads", type=int, default=1, help="torch and BLAS threads" + d)
     p.add_argument("--out", default="runs/pvf",
-                   help="folder for table.json, the PNGs, pvf.rrd and the networks trained here (learned_*.bin, "
-                        "weights frames, and learned_*.json): a network whose settings and seed match a saved "
-                        "one is read from it, not trained again" + d)
+                   help="folder for table.json, the PNGs, pvf.rrd and, unless --learn-dir, the networks trained "
+                        "here (learned_<settings>.bin, weights frames, and .json): a network whose settings and "
+                        "seed match a saved one is read from it, not trained again" + d)
     add_session_arguments(p)
     return p
 
@@ -650,7 +653,7 @@ def learned_networks(task: GoalTask, name: str, args, out: Path, sizes) -> tuple
     for k, iterations in sorted(zip(plan.ks, plan.iterations)):
         t = learned_basis.Training(laplacian, k, iterations, plan.batch, args.learn_obs, args.learn_encoder,
                                    plan.hidden, seed=args.seed)
-        y, info = learned_basis.cached(task.room, t, out, probe, args.learn_curve)
+        y, info = learned_basis.cached(task.room, t, Path(args.learn_dir or out), probe, args.learn_curve)
         nets.append(y)
         infos.append({"k": k, **info})
     return nets, {"learns": laplacian, "networks": infos}

@@ -285,9 +285,12 @@ def test_cli_tiny_run(tmp_path, capsys):
         # the trained network's weights read back as the same basis
         y, info = learned_basis.read_file(net["source"], make_layout("thesis", 8))
         assert y.shape == (33, 4) and info["version"] == 2 and info["laplacian"] == laplacian
-    # a second run reads the saved networks back and gives the same table
-    assert pvf.main([*flags, "--samples", "0", "--rerun", "off", "--bases", ",".join(pvf.LEARNS)]) == 0
-    again = json.loads((out / "table.json").read_text())
+    # a second run, elsewhere, reads the saved networks back (--learn-dir) and gives the same table
+    other = tmp_path / "other"
+    assert pvf.main([*flags, "--samples", "0", "--rerun", "off", "--bases", ",".join(pvf.LEARNS),
+                     "--out", str(other), "--learn-dir", str(out)]) == 0
+    assert not list(other.glob("learned_*"))
+    again = json.loads((other / "table.json").read_text())
     assert all(again["bases"][name]["networks"][0]["cached"] for name in pvf.LEARNS)
     assert again["rows"] == [r for r in rows if r["source"] == "model" and r["basis"] in pvf.LEARNS]
 
