@@ -164,6 +164,7 @@ def main() -> None:
                    help="the learned method's φ: a spectral worker's weights.bin for the n=36 goal-free room")
     p.add_argument("--no-sparse", dest="sparse", action="store_false", help="leave out the corner-to-corner task")
     p.add_argument("--workers", type=int, default=2)
+    p.add_argument("--only", default=None, help="comma-separated run names (e.g. sparse-exact-s0,trhpo-s1)")
     p.add_argument("--extra", action="append", default=None, metavar="ARG",
                    help="one more learner.local argument for every run, repeatable: --extra=--usage-over --extra=task")
     p.add_argument("--tag", default="", help="a suffix of the run names, for runs with --extra (<method>-<tag>-s<S>)")
@@ -177,6 +178,11 @@ def main() -> None:
         p.error("the learned method needs --spectral-weights FILE: a spectral worker's weights.bin "
                 "(runs/<run-id>/spectral/weights.bin of a service run on the n=36 room)")
     runs = plan(args)
+    if args.only:
+        unknown = set(args.only.split(",")) - runs.keys()
+        if unknown:
+            p.error(f"unknown run(s) {', '.join(sorted(unknown))}; known: {', '.join(runs)}")
+        runs = {k: v for k, v in runs.items() if k in args.only.split(",")}
     folder = RESULTS / "eigenoptions"
     folder.mkdir(parents=True, exist_ok=True)
     with ThreadPoolExecutor(args.workers) as pool:
