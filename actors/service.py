@@ -15,6 +15,16 @@ At start it asks the learner for the current weights (``weights/policy/now``)
 and then follows the broadcast on ``weights/policy``. New weights are applied
 between two env steps, never during one; the chunk in progress is then closed
 and sent with the version that produced it, so a chunk never mixes versions.
+Only a valid weights frame newer than the one waiting to be applied takes
+the mailbox (plumbing/intake.py: garbage is counted by reason,
+``weights_malformed.<error>``, and cannot push the newest out), and only a
+version above the one it acts with is applied: versions never go back,
+whatever restarts (plumbing/versions.py). It asks ``weights/policy/now``
+again whenever a learner (re)appears (its liveliness token: a restarted
+learner, or everyone reconnecting to a restarted router) and whenever
+``--version-wait`` passes without a new version, so a broadcast lost in a
+fault costs at most that wait; then, with no newer version, it sends another
+``--chunks-per-version`` chunks of the current one.
 It announces itself with a liveliness token, answers ``health/<actor>``, logs
 to Rerun under ``actors/<actor>`` and stops cleanly on SIGTERM/SIGINT.
 """
@@ -23,17 +33,20 @@ from __future__ import annotations
 
 import argparse
 import os
+import threading
 import time
 import zlib
+from collections import Counter
 from dataclasses import dataclass
 
 import numpy as np
 
 from plumbing.flags import add_config_arguments, config_of, require, setting
-from plumbing.responder import Latest, ask_latest, health_responder
+from plumbing.intake import Newest, Tally
+from plumbing.responder import ask_latest, health_responder
 from plumbing.runtime import EventLog, StopSignal, add_process_arguments, incarnation, run_service
 from plumbing.telemetry import Telemetry
-from protocol import ProtocolError, StateEdges, Weights, decode, encode
+from protocol import StateEdges, Weights, encode
 from protocol.keys import Keys
 from protocol.session import run_id_from, settings_from
 
@@ -51,8 +64,8 @@ class ActorConfig:
     chunks_per_version: int = setting(1, "chunks to send per policy version before waiting for the next one "
                                          "(0: never wait); on-policy learning drops chunks of superseded versions, "
                                          "so producing more only burns CPU")
-    version_wait: float = setting(5.0, "seconds to wait for a new version before sending more chunks of the "
-                                       "current one")
+    version_wait: float = setting(5.0, "seconds to wait for a new version before asking the learner for its "
+                                       "current one and, if it is not newer, sending more chunks of it")
     edges: bool = setting(True, "publish the state-graph edges (--no-edges: do not)")
     metrics_every: float = setting(2.0, "seconds between metrics")
 
@@ -93,8 +106,10 @@ class ActorService:
         self.actor = None
         self.version = -1
         self.policy_lag_ms = 0.0
-        self.counts = {"chunks_sent": 0, "steps_sent": 0, "edges_sent": 0, "weights_applied": 0,
-                       "weights_rejected": 0}
+        self.counts = Counter({"chunks_sent": 0, "steps_sent": 0, "edges_sent": 0, "weights_applied": 0,
+                               "weights_rejected": 0})
+        self.inbox = Newest(Weights, Tally("weights_"))
+        self.learner_seen = threading.Event()  # a learner's liveliness token appeared: ask for its weights
         self.timers = {"acting_s": 0.0, "publish_s": 0.0, "waiting_s": 0.0}
 
     def open(self) -> None:
@@ -105,15 +120,17 @@ class ActorService:
         qos = {"congestion_control": zenoh.CongestionControl.BLOCK, "reliability": zenoh.Reliability.RELIABLE}
         self.traj_pub = self.session.declare_publisher(keys.traj(self.actor_id), **qos)
         self.edge_pub = self.session.declare_publisher(keys.edges(self.actor_id), **qos)
-        self.inbox = Latest()
         self.weights_sub = self.session.declare_subscriber(keys.weights(),
                                                            lambda s: self.inbox.put(s.payload.to_bytes()))
+        self.learner_sub = self.session.liveliness().declare_subscriber(
+            keys.alive_all("learner"), lambda s: self.learner_seen.set() if str(s.kind).upper().endswith("PUT")
+            else None)
         self.token = self.session.liveliness().declare_token(keys.alive("actor", self.actor_id))
         self.health = health_responder(self.session, keys, self.actor_id, "actor", self.incarnation)
         self.tele = Telemetry(keys.run_id, self.actor_id, f"actors/{self.actor_id}", a.rerun, a.run_dir)
 
     def close(self) -> None:
-        for thing in ("health", "weights_sub", "traj_pub", "edge_pub", "token"):
+        for thing in ("health", "weights_sub", "learner_sub", "traj_pub", "edge_pub", "token"):
             obj = getattr(self, thing, None)
             if obj is not None:
                 (obj.close if thing == "health" else obj.undeclare)()
@@ -128,15 +145,11 @@ class ActorService:
 
     def apply_new_weights(self) -> bool:
         """Load the newest weights if any arrived; True if the policy changed."""
-        frame, waited = self.inbox.take_timed()
-        if frame is None:
+        held, waited = self.inbox.take_timed()
+        self.inbox.tally.drain(self.counts, self.log, "bad_weights")
+        if held is None:
             return False
-        try:
-            w = decode(frame, expect=Weights)
-        except ProtocolError as exc:
-            self.counts["weights_rejected"] += 1
-            self.log("bad_weights", error=str(exc))
-            return False
+        w, _ = held
         if w.version <= self.version:
             return False
         try:
@@ -181,6 +194,10 @@ class ActorService:
         last_metrics, steps_since = time.monotonic(), 0
         sent_this_version = 0
         while not self.stop.is_set():
+            if self.learner_seen.is_set():  # a new learner, or a new router: a broadcast may have been missed
+                self.learner_seen.clear()
+                self._ask_for_weights()
+                sent_this_version = 0
             if self.apply_new_weights():
                 sent_this_version = 0
                 if records:
@@ -191,6 +208,7 @@ class ActorService:
                 # enough for this version: wait for the next one (or go on after version_wait)
                 t0 = time.perf_counter()
                 if not self._wait_for_weights(self.cfg.version_wait):
+                    self._ask_for_weights()  # the broadcast may have been lost; else more of this version
                     sent_this_version = 0
                 self.timers["waiting_s"] += time.perf_counter() - t0
                 continue
@@ -219,7 +237,7 @@ class ActorService:
         """Block until new weights arrive (True), ``seconds`` pass or we are stopped (False)."""
         end = time.monotonic() + seconds
         while not self.stop.is_set() and (left := end - time.monotonic()) > 0:
-            if self.inbox.event.wait(min(left, 0.25)):
+            if self.inbox.event.wait(min(left, 0.25)) or self.learner_seen.is_set():
                 return True
         return False
 

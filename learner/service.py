@@ -18,9 +18,23 @@ reaches ``--eigen-score``. Until then the gate keeps the eigenoptions
 closed (``eigenoptions_closed`` events say so), and every update logs the φ
 version behind its intrinsic rewards (``phi_version``).
 
-Checkpoints are atomic (model, values, optimiser, version, RNG, counters)
-under ``<run-dir>/learner/``; on restart it resumes from the newest one and
-the version counter continues.
+What arrives on ``traj/*`` is decoded before it takes queue space
+(plumbing/intake.py): a malformed frame, or a chunk whose actor id is not
+its key's, is counted by reason (``dropped_malformed`` with
+``malformed.<error>``, ``dropped_wrong_source``) and never queued, and the
+queue (``--queue-size``) is shared fairly between the actors, so a flood
+from one key only pushes out its own chunks (``dropped_queue_full``).
+
+Checkpoints are atomic (model, values, optimiser, version, RNG, counters,
+the sequence numbers seen) under ``<run-dir>/learner/``, every
+``--checkpoint-every`` updates; on restart it resumes from the newest one,
+so a crash loses at most that many updates. Each version it publishes is
+recorded first (``<run-dir>/learner/version``, plumbing/versions.py), and a
+restarted learner publishes its resumed weights under a version above every
+one published before: the actors' versions only rise, they apply the new
+learner's weights at once, and the chunks they acted on lost versions are
+dropped as stale. The chunks the lost incarnation received after its last
+checkpoint, and those sent while no learner ran, count as ``missing_seq``.
 """
 
 from __future__ import annotations
@@ -35,10 +49,12 @@ from pathlib import Path
 import numpy as np
 
 from plumbing.flags import add_config_arguments, config_of, require, setting
-from plumbing.responder import Latest, Responder, ask_latest, close_service, enqueue_payloads, health_responder
+from plumbing.intake import Intake, Newest, Tally
+from plumbing.responder import Latest, Responder, ask_latest, close_service, health_responder
 from plumbing.runtime import EventLog, StopSignal, add_process_arguments, fit_threads, incarnation, run_service
 from plumbing.telemetry import Telemetry
-from protocol import ProtocolError, TrajectoryChunk, Weights, decode, encode
+from plumbing.versions import VersionMark
+from protocol import ProtocolError, TrajectoryChunk, Weights, encode
 from protocol.keys import Keys
 from protocol.session import run_id_from, settings_from
 
@@ -58,7 +74,7 @@ class ServiceConfig:
     max_lag: int = setting(0, "accept chunks this many versions behind")
     total_updates: int | None = setting(None, "stop after this many updates (default: --total-steps / --batch-steps)")
     exit_when_done: bool = setting(False, "exit when done (else keep serving, counting late chunks, until SIGTERM)")
-    queue_size: int = setting(256, "bounded input queue, in chunks")
+    queue_size: int = setting(256, "bounded input queue, in chunks, shared fairly by the actors")
     eigen_score: float = setting(0.9, "eigenoptions=learned, live: the spectral worker's own score (mean_score of "
                                       "its last exact evaluation) from which its eigenfunctions are used")
 
@@ -102,22 +118,25 @@ class LearnerService:
         self.done = False
         self.latest = Latest()  # the weights frame the now-queryable serves
         self.ckpt = self.run_dir / "learner" / "checkpoint.pt"
-        self.timers = {"decode_s": 0.0, "waiting_s": 0.0, "updating_s": 0.0, "evaluating_s": 0.0}
-        self.spectral_in = Latest()  # spectral weights, newest wins (follows_spectral)
+        self.mark = VersionMark(self.run_dir / "learner" / "version")
+        self.version_offset = 0  # version - updates: above 0 once a restart skipped the versions a crash lost
+        self.timers = {"accept_s": 0.0, "waiting_s": 0.0, "updating_s": 0.0, "evaluating_s": 0.0}
+        self.intake = Intake(TrajectoryChunk, self.svc.queue_size)
+        self.spectral_in = Newest(Weights, Tally("spectral_"))  # spectral weights, newest wins (follows_spectral)
 
     @property
     def version(self) -> int:
-        return self.learner.updates
+        """The version of the current weights: the update count, plus what restarts skipped (module doc)."""
+        return self.learner.updates + self.version_offset
 
     # lifecycle ------------------------------------------------------------------
     def open(self) -> None:
         import zenoh
 
-        self.inbox: queue.Queue = queue.Queue(maxsize=self.svc.queue_size)
         self.presence: queue.Queue = queue.Queue()
         self.session = settings_from(self.args).open()
         keys = self.keys
-        self.traj_sub = self.session.declare_subscriber(keys.all("traj"), enqueue_payloads(self.inbox, self.counts))
+        self.traj_sub = self.session.declare_subscriber(keys.all("traj"), self.intake.callback)
         self.alive_sub = self.session.liveliness().declare_subscriber(
             keys.alive_all("actor"), lambda s: self.presence.put((str(s.kind), Keys.last_chunk(s.key_expr))),
             history=True)
@@ -144,11 +163,12 @@ class LearnerService:
     def take_spectral(self) -> None:
         """Use the newest spectral weights, if any arrived and the worker scores them at least --eigen-score.
         Called between batches only, so that one batch's intrinsic rewards come from one φ version."""
-        frame = self.spectral_in.take() if self.follows_spectral else None
-        if frame is None:
+        held = self.spectral_in.take() if self.follows_spectral else None
+        self.spectral_in.tally.drain(self.counts, self.log, "bad_spectral_weights")
+        if held is None:
             return
+        w, frame = held
         try:
-            w = decode(frame, expect=Weights)
             score = float(w.model.params.get("score", float("nan")))
             if not score >= self.svc.eigen_score:  # nan: a worker that has not evaluated yet
                 self.log("eigenoptions_closed", phi_version=w.version, score=score, needs=self.svc.eigen_score)
@@ -165,6 +185,7 @@ class LearnerService:
         from protocol.models import to_weights
 
         frame = encode(to_weights(self.learner.model, self.learner.model.spec, self.version))
+        self.mark.claim(self.version)  # before it leaves: a restart never reuses it (module doc)
         self.latest.put(frame)
         self.weights_pub.put(frame)
         self.log("weights", version=self.version, bytes=len(frame))
@@ -176,12 +197,19 @@ class LearnerService:
             state = checkpoint.load(self.ckpt)
             self.learner.load_state_dict(state["trainer"])
             self.counts.update(state["counts"])
-            self.log("resumed", path=str(self.ckpt), version=self.version)
+            self.seq_seen.update({(a, i): s for a, i, s in state.get("seq_seen", ())})
+            saved = state.get("version", self.learner.updates)
+            self.version_offset = self.mark.resume(saved) - self.learner.updates
+            self.log("resumed", path=str(self.ckpt), version=self.version, saved_version=saved,
+                     updates=self.learner.updates, published_before=self.mark.high,
+                     missing_seq=self.counts["missing_seq"])
 
     def save(self) -> None:
         from plumbing import checkpoint
 
-        checkpoint.save(self.ckpt, {"trainer": self.learner.state_dict(), "counts": dict(self.counts)})
+        checkpoint.save(self.ckpt, {"trainer": self.learner.state_dict(), "counts": dict(self.counts),
+                                    "version": self.version,
+                                    "seq_seen": [(a, i, s) for (a, i), s in self.seq_seen.items()]})
 
     # the loop -----------------------------------------------------------------------------
     def run(self) -> None:
@@ -196,28 +224,36 @@ class LearnerService:
         while not self.stop.is_set():
             self._presence()
             t0 = time.perf_counter()
-            try:
-                frame = self.inbox.get(timeout=0.5)
-            except queue.Empty:
+            chunk = self.intake.get(timeout=0.5)
+            self._tally()
+            if chunk is None:
                 self.timers["waiting_s"] += time.perf_counter() - t0
                 if time.monotonic() - idle_since > 5:
-                    self.log("waiting", actors=sorted(self.actors), pending_steps=self.pending_steps)
+                    self.log("waiting", actors=sorted(self.actors), pending_steps=self.pending_steps,
+                             version=self.version)
                     idle_since = time.monotonic()
                 continue
             idle_since = time.monotonic()
             t1 = time.perf_counter()
             self.timers["waiting_s"] += t1 - t0
-            self.receive(frame)
-            self.timers["decode_s"] += time.perf_counter() - t1
+            self.accept(chunk)
+            self.timers["accept_s"] += time.perf_counter() - t1
             if not self.done and self.pending_steps >= self.cfg.batch_steps:
                 self.train()
                 if self.done and self.svc.exit_when_done:
                     break
         self._drain()
         self.counts["dropped_pending_at_exit"] += len(self.pending)
+        self.counts["dropped_queued_at_exit"] += len(self.intake)
+        self._tally()
         self.save()
         self.log("stopped", signal=self.stop.received, version=self.version, env_steps=self.learner.env_steps,
-                 **self.counts, **{k: round(v, 3) for k, v in self.timers.items()})
+                 **self.counts, decode_s=round(self.intake.decode_s, 3),
+                 **{k: round(v, 3) for k, v in self.timers.items()})
+
+    def _tally(self) -> None:
+        """The intake's counts into this process' own, with a log line per reason of refusal (rate-limited)."""
+        self.intake.tally.drain(self.counts, self.log, "bad_chunk")
 
     def _presence(self) -> None:
         while True:
@@ -236,21 +272,24 @@ class LearnerService:
         """Count what is still arriving, so sent = received + dropped holds at exit."""
         end = time.monotonic() + grace
         while time.monotonic() < end:
-            try:
-                self.receive(self.inbox.get(timeout=0.1))
-            except queue.Empty:
-                if not self.actors:
-                    break
+            chunk = self.intake.get(timeout=0.1)
+            if chunk is not None:
+                self.accept(chunk)
+            elif not self.actors:
+                break
+            else:
                 self._presence()
 
-    def receive(self, frame: bytes) -> None:
-        self.counts["received"] += 1
-        try:
-            chunk = decode(frame, expect=TrajectoryChunk)
-        except ProtocolError as exc:
-            self.counts["dropped_malformed"] += 1
-            self.log("bad_chunk", error=str(exc), error_type=type(exc).__name__)
-            return
+    def receive(self, frame: bytes, source: str | None = None) -> None:
+        """One frame as a sample under ``traj/<source>`` brings it (None: the chunk's own actor id), through the
+        intake; then whatever is queued."""
+        self.intake.offer(source, frame)
+        while (chunk := self.intake.get(timeout=0)) is not None:
+            self.accept(chunk)
+        self._tally()
+
+    def accept(self, chunk: TrajectoryChunk) -> None:
+        """Sort a valid chunk: counted as missing what its sequence number skips, then batched or dropped."""
         key = (chunk.actor_id, chunk.incarnation)
         expected = self.seq_seen.get(key, -1) + 1
         if chunk.seq > expected:
@@ -311,8 +350,10 @@ class LearnerService:
         figures.update(batch_staleness=float(max(stale)), dropped_stale=self.counts["dropped_stale"],
                        missing_seq=self.counts["missing_seq"])
         self.tele.scalars(figures, update=self.version)
-        self.log("update", version=self.version, chunks=len(chunks), steps=sum(c.num_steps for c in chunks),
-                 versions_used=versions, env_steps=self.learner.env_steps, phi_version=self.learner.phi_version,
+        self.log("update", version=self.version, updates=self.learner.updates, chunks=len(chunks),
+                 steps=sum(c.num_steps for c in chunks), versions_used=versions, env_steps=self.learner.env_steps,
+                 phi_version=self.learner.phi_version,
+                 **{k: self.counts[k] for k in ("received", "trained", "dropped_stale", "missing_seq")},
                  **self.progress(),
                  **{k: round(v, 5) for k, v in figures.items() if isinstance(v, float) and np.isfinite(v)})
         if self.learner.checkpoint_due() or self.done:

@@ -110,17 +110,6 @@ def ask_latest(session, key: str, latest: Latest, timeout: float = 2.0) -> None:
             pass
 
 
-def enqueue_payloads(inbox: queue.Queue, counts) -> Callable:
-    """A subscriber callback that only enqueues the payload; a full inbox is counted as a drop."""
-    def callback(sample) -> None:
-        try:
-            inbox.put_nowait(sample.payload.to_bytes())
-        except queue.Full:
-            counts["received"] += 1
-            counts["dropped_queue_full"] += 1
-    return callback
-
-
 def close_service(owner, responders=("now", "health"), declared=()) -> None:
     """Close what a service declared, in reverse order of need, skipping what never got declared."""
     for name in responders:

@@ -65,14 +65,33 @@ class GraphStore:
             raise FieldError(f"obs: shape {msg.obs.shape[1:]} per state does not match this store's {self.obs_shape}")
         if msg.obs.dtype != self.obs_dtype:
             raise FieldError(f"obs: dtype {msg.obs.dtype} does not match this store's {self.obs_dtype}")
+        return self._add_all(msg.hash_s, msg.hash_next, msg.obs, msg.next_obs)
+
+    def _add_all(self, hs, hn, obs, next_obs) -> AddResult:
         total = AddResult(0, 0, 0, 0, 0, 0)
         piece = max(1, min(self.max_states, self.max_edges) // 4)  # a piece always fits after eviction
-        for i in range(0, msg.hash_s.size, piece):
-            part = self._add(msg.hash_s[i:i + piece], msg.hash_next[i:i + piece], msg.obs[i:i + piece],
-                             msg.next_obs[i:i + piece])
+        for i in range(0, hs.size, piece):
+            part = self._add(hs[i:i + piece], hn[i:i + piece], obs[i:i + piece], next_obs[i:i + piece])
             for f in total.__dataclass_fields__:
                 setattr(total, f, getattr(total, f) + getattr(part, f))
         return total
+
+    # checkpoints -------------------------------------------------------------------
+    def snapshot(self) -> dict:
+        """The stored graph, without the free room of the bounds: states (in order of first sight) and edges."""
+        n, m = self.num_states, self.num_edges
+        return {"hashes": self.hashes[:n].copy(), "obs": self.obs[:n].copy(), "src": self.src[:m].copy(),
+                "dst": self.dst[:m].copy()}
+
+    def restore(self, snap: dict) -> None:
+        """Add a snapshot's states, in their order, then its edges (within this store's own bounds)."""
+        h, o = snap["hashes"], snap["obs"]
+        if tuple(o.shape[1:]) != self.obs_shape or o.dtype != self.obs_dtype:
+            raise FieldError(f"snapshot: observations of shape {o.shape[1:]} and dtype {o.dtype}, this store "
+                             f"holds {self.obs_shape} {self.obs_dtype}")
+        self._add_all(h, h, o, o)  # as self-loops: the states alone
+        s, d = snap["src"], snap["dst"]
+        self._add_all(h[s], h[d], o[s], o[d])
 
     def _add(self, hs, hn, obs, next_obs) -> AddResult:
         loops = hs == hn

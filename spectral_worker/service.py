@@ -22,8 +22,21 @@ graph is one disconnected copy of the room per goal, whose lowest
 eigenspace is the per-goal constants: a worker deployed on full-state edges
 learned only the constant (docs/results.md, "The spectral worker").
 
-Checkpoints are atomic, under ``<run-dir>/spectral/``; a restart resumes the
-trainer from there (the graph store refills from the stream). It announces
+What arrives on ``edges/*`` is decoded before it takes queue space
+(plumbing/intake.py): malformed frames, and messages whose actor id is not
+their key's, are counted by reason and never queued, and the queue
+(``--queue-size``) is shared fairly between the actors.
+
+Checkpoints are atomic, under ``<run-dir>/spectral/``, every
+``--checkpoint-every`` iterations: the trainer and the graph store's states
+and edges (a few MB at most: the states are agent cells). A restart resumes
+both from there, publishes the resumed weights at once and trains on at
+once; with the store refilling from the stream alone, the network would
+train on the part of the room the actors still visit, bend towards that
+part's eigenfunctions, and score below its checkpoint. Versions are the iteration count,
+plus what a restart skipped: as the learner's, each is recorded before it is
+published (``<run-dir>/spectral/version``, plumbing/versions.py) and a
+restarted worker never publishes an earlier one again. It announces
 itself with a liveliness token, answers ``health/spectral`` (``python -m
 plumbing.probe spectral``), logs to Rerun under ``spectral`` and stops
 cleanly on SIGTERM/SIGINT with a final ``stopped`` event.
@@ -41,7 +54,6 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import os
-import queue
 import time
 from collections import Counter
 from dataclasses import dataclass
@@ -51,9 +63,11 @@ import numpy as np
 
 from actors.fourrooms import WorldConfig
 from plumbing.flags import add_config_arguments, config_of, setting
-from plumbing.responder import Latest, Responder, close_service, enqueue_payloads, health_responder
+from plumbing.intake import Intake
+from plumbing.responder import Latest, Responder, close_service, health_responder
 from plumbing.runtime import EventLog, StopSignal, add_process_arguments, incarnation, run_service
-from protocol import ProtocolError, StateEdges, decode, encode
+from plumbing.versions import VersionMark
+from protocol import ProtocolError, StateEdges, encode
 from protocol.keys import Keys
 from protocol.session import run_id_from, settings_from
 
@@ -72,7 +86,7 @@ class WorkerConfig:
     checkpoint_every: int = setting(500, "iterations between checkpoints")
     total_iterations: int = setting(0, "stop training after this many (0: never); it keeps ingesting and "
                                        "serving until stopped")
-    queue_size: int = setting(256, "bounded input queue, in edge messages")
+    queue_size: int = setting(256, "bounded input queue, in edge messages, shared fairly by the actors")
     metrics_every: float = setting(2.0, "seconds between telemetry points")
     settle_score: float = setting(0.0, "once an exact evaluation scores at least this (mean_score), train only "
                                        "--settled-duty of the time, until one scores below it again; 0: never settle")
@@ -160,11 +174,18 @@ class SpectralService:
                                   whiten=bool(whitens), encoder=self.cfg.encoder)
         self.latest = Latest()  # the weights frame the now-queryable serves
         self.timers = {"ingest_s": 0.0, "train_s": 0.0, "eval_s": 0.0, "waiting_s": 0.0, "settled_s": 0.0}
+        self.intake = Intake(StateEdges, args.queue_size)
+        self.mark = VersionMark(self.run_dir / NAME / "version")
+        self.version_offset = 0  # version - iterations: above 0 once a restart skipped versions (module doc)
         self.resume()
 
     @property
     def iterations(self) -> int:
         return self.trainer.iterations
+
+    @property
+    def version(self) -> int:
+        return self.iterations + self.version_offset
 
     @property
     def settled(self) -> bool:
@@ -183,9 +204,8 @@ class SpectralService:
         from plumbing.telemetry import Telemetry
 
         keys = self.keys
-        self.inbox: queue.Queue = queue.Queue(maxsize=self.args.queue_size)
         self.session = settings_from(self.args).open()
-        self.edges_sub = self.session.declare_subscriber(keys.all("edges"), enqueue_payloads(self.inbox, self.counts))
+        self.edges_sub = self.session.declare_subscriber(keys.all("edges"), self.intake.callback)
         self.weights_pub = self.session.declare_publisher(
             keys.weights(NAME), congestion_control=zenoh.CongestionControl.BLOCK,
             reliability=zenoh.Reliability.RELIABLE)
@@ -198,14 +218,15 @@ class SpectralService:
         close_service(self, declared=("edges_sub", "weights_pub", "token"))
 
     # input ------------------------------------------------------------------------
-    def receive(self, frame: bytes) -> None:
-        self.counts["received"] += 1
-        try:
-            msg = decode(frame, expect=StateEdges)
-        except ProtocolError as exc:
-            self.counts["dropped_malformed"] += 1
-            self.log("bad_edges", error=str(exc), error_type=type(exc).__name__)
-            return
+    def receive(self, frame: bytes, source: str | None = None) -> None:
+        """One frame as a sample under ``edges/<source>`` brings it (None: the message's own actor id), through
+        the intake; then whatever is queued."""
+        self.intake.offer(source, frame)
+        while (msg := self.intake.get(timeout=0)) is not None:
+            self.accept(msg)
+        self.intake.tally.drain(self.counts, self.log, "bad_edges")
+
+    def accept(self, msg: StateEdges) -> None:
         try:
             added = self.store.add(msg)
         except ProtocolError as exc:  # a well-formed message of another world (obs shape or dtype)
@@ -219,23 +240,17 @@ class SpectralService:
     def ingest(self, timeout: float = 0.0) -> int:
         """Take what is queued (waiting up to ``timeout`` for the first message); returns how many."""
         t0 = time.perf_counter()
-        try:
-            frame = self.inbox.get(timeout=timeout) if timeout > 0 else self.inbox.get_nowait()
-        except queue.Empty:
-            self.timers["waiting_s"] += time.perf_counter() - t0
-            return 0
+        msg = self.intake.get(timeout=timeout if timeout > 0 else 0)
+        self.intake.tally.drain(self.counts, self.log, "bad_edges")
         t1 = time.perf_counter()
         self.timers["waiting_s"] += t1 - t0
         taken = 0
-        while True:
-            self.receive(frame)
+        while msg is not None:
+            self.accept(msg)
             taken += 1
             if taken >= self.args.queue_size:  # bounded, so a flood cannot starve training
                 break
-            try:
-                frame = self.inbox.get_nowait()
-            except queue.Empty:
-                break
+            msg = self.intake.get(timeout=0)
         self.timers["ingest_s"] += time.perf_counter() - t1
         return taken
 
@@ -263,16 +278,17 @@ class SpectralService:
         from protocol.models import to_weights
 
         try:
-            frame = encode(to_weights(self.published_modules(), self.published_spec(), self.iterations))
+            frame = encode(to_weights(self.published_modules(), self.published_spec(), self.version))
         except ProtocolError as exc:  # e.g. a diverged network: non-finite weights never go on the wire
             self.counts["publish_refused"] += 1
-            self.log("bad_weights", version=self.iterations, error=str(exc))
+            self.log("bad_weights", version=self.version, error=str(exc))
             return
+        self.mark.claim(self.version)  # before it leaves: a restart never reuses it (module doc)
         self.latest.put(frame)
         self.weights_pub.put(frame)
         checkpoint.write_bytes(self.weights_file, frame)  # for a learner outside the run (--spectral-weights)
         self.counts["published"] += 1
-        self.log("weights", version=self.iterations, bytes=len(frame))
+        self.log("weights", version=self.version, iteration=self.iterations, bytes=len(frame))
 
     def evaluate(self) -> dict | None:
         if self.evaluation is None:
@@ -292,7 +308,8 @@ class SpectralService:
 
         # the trainer whole: each method keeps its own optimiser state (Adam moments, duals, step sizes)
         checkpoint.save(self.ckpt, {"spec": self.spec.params, "trainer": self.trainer, "counts": dict(self.counts),
-                                    "by_actor": dict(self.by_actor), "evals": self.evals})
+                                    "by_actor": dict(self.by_actor), "evals": self.evals, "version": self.version,
+                                    "store": self.store.snapshot()})
 
     def resume(self) -> None:
         from plumbing import checkpoint
@@ -313,7 +330,13 @@ class SpectralService:
         self.counts.update(state["counts"])
         self.by_actor.update(state.get("by_actor", {}))
         self.evals = state.get("evals", [])
-        self.log("resumed", path=str(self.ckpt), iteration=self.iterations,
+        saved = state.get("version", self.iterations)
+        self.version_offset = self.mark.resume(saved) - self.iterations
+        if "store" in state:
+            self.store.restore(state["store"])
+        self.log("resumed", path=str(self.ckpt), iteration=self.iterations, version=self.version, saved_version=saved,
+                 last_score=self.evals[-1].get("mean_score") if self.evals else None, states=self.store.num_states,
+                 edges=self.store.num_edges,
                  **({"kept_checkpoint_settings": changed} if changed else {}))
 
     # the loop -----------------------------------------------------------------------------

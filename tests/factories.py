@@ -22,10 +22,10 @@ def chunk(rng=None, t=8, b=4, obs_shape=(4,), obs_dtype=np.int64, seq=0) -> Traj
     )
 
 
-def weights(rng=None) -> Weights:
+def weights(rng=None, version=3) -> Weights:
     rng = rng or np.random.default_rng(0)
     return Weights(
-        version=3,
+        version=version,
         model=ModelSpec(arch="hier_mlp", params={"obs": "coords", "obs_shape": [4], "options": 4,
                                                  "hidden": [64, 64], "lr": 0.001, "shared": True}),
         tensors={"gate.0.weight": rng.standard_normal((64, 4)).astype(np.float32),

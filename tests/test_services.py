@@ -15,6 +15,7 @@ from learner.service import LearnerService
 from learner.service import build_parser as learner_parser
 from nets.policy import build_model
 from plumbing.responder import Latest
+from plumbing.versions import VersionMark
 from plumbing.runtime import EventLog, StopSignal
 from protocol import StateEdges, decode, encode
 from protocol.models import policy_spec, to_weights
@@ -49,9 +50,11 @@ def test_learner_sorts_what_arrives(learner):
     learner.receive(_chunk(5, seq=4))  # from the future
     learner.receive(_chunk(0, seq=5, obs_shape=(6,)))
     learner.receive(encode(to_weights(learner.learner.model, learner.learner.model.spec, 0)))
+    learner.receive(_chunk(0, seq=6), source="a1")  # a0's chunk under another actor's key
     c = learner.counts
-    assert c["received"] == 6 and c["dropped_malformed"] == 2 and c["dropped_stale"] == 1
-    assert c["missing_seq"] == 2 and c["dropped_wrong_shape"] == 1
+    assert c["received"] == 7 and c["dropped_malformed"] == 2 and c["dropped_stale"] == 1
+    assert c["malformed.MalformedMessage"] == 1 and c["malformed.UnknownMessageType"] == 1
+    assert c["missing_seq"] == 2 and c["dropped_wrong_shape"] == 1 and c["dropped_wrong_source"] == 1
     assert len(learner.pending) == 2 and learner.pending_steps == 2 * 16 * 4
     assert any('"bad_chunk"' in line for line in learner.log._stream.lines)
 
@@ -77,16 +80,15 @@ def test_learner_drops_stale_chunks_unless_within_the_lag(tmp_path):
 @pytest.fixture
 def actor():
     args = actor_parser().parse_args(SMALL + ["--actor-id", "a0", "--num-envs", "4"])
-    svc = ActorService(args, EventLog("a0", Lines()), StopSignal())
-    svc.inbox = Latest()
-    return svc
+    return ActorService(args, EventLog("a0", Lines()), StopSignal())
 
 
 def test_actor_applies_only_newer_fitting_weights(actor):
     spec = policy_spec("coords", (4,), 8, 4, option_duration=3)
     model = build_model(spec)
     actor.inbox.put(b"garbage")
-    assert not actor.apply_new_weights() and actor.counts["weights_rejected"] == 1
+    assert not actor.apply_new_weights() and actor.counts["weights_dropped_malformed"] == 1
+    assert actor.counts["weights_malformed.MalformedMessage"] == 1 and '"bad_weights"' in actor.log._stream.lines[-1]
     actor.inbox.put(encode(to_weights(model, spec, 2)))
     assert actor.apply_new_weights() and actor.version == 2
     assert actor.actor.tau == 3  # the gate's tau comes with the weights
@@ -94,12 +96,23 @@ def test_actor_applies_only_newer_fitting_weights(actor):
     assert not actor.apply_new_weights() and actor.version == 2
     wrong = policy_spec("onehot", (2, 8, 8), 8, 4)
     actor.inbox.put(encode(to_weights(build_model(wrong), wrong, 3)))
-    assert not actor.apply_new_weights() and actor.counts["weights_rejected"] == 2 and actor.version == 2
+    assert not actor.apply_new_weights() and actor.counts["weights_rejected"] == 1 and actor.version == 2
     untimed = policy_spec("coords", (4,), 8, 4)  # no tau: refused, with the reason
     actor.inbox.put(encode(to_weights(build_model(untimed), untimed, 4)))
-    assert not actor.apply_new_weights() and actor.counts["weights_rejected"] == 3 and actor.version == 2
+    assert not actor.apply_new_weights() and actor.counts["weights_rejected"] == 2 and actor.version == 2
     assert "option_duration" in actor.log._stream.lines[-1]
     assert actor.inbox.take() is None
+
+
+def test_garbage_or_an_older_frame_after_the_newest_weights_cannot_push_them_out(actor):
+    spec = policy_spec("coords", (4,), 8, 4, option_duration=3)
+    model = build_model(spec)
+    actor.inbox.put(encode(to_weights(model, spec, 5)))
+    for junk in (b"garbage", encode(to_weights(model, spec, 5))[:-7], encode(to_weights(model, spec, 4))):
+        actor.inbox.put(junk)
+    assert actor.apply_new_weights() and actor.version == 5
+    c = actor.counts
+    assert c["weights_received"] == 4 and c["weights_dropped_malformed"] == 2 and c["weights_dropped_older"] == 1
 
 
 def test_latest_wins_mailbox():
@@ -139,6 +152,36 @@ def test_learner_resumes_from_its_checkpoint_and_the_version_continues(tmp_path)
     import torch
     for a, b in zip(first.learner.model.parameters(), again.learner.model.parameters()):
         assert torch.equal(a, b)
+
+
+def _stubbed(svc):
+    svc.tele = type("NoTelemetry", (), {"scalars": lambda *a, **k: None})()
+    svc.weights_pub = _Capture()
+    return svc
+
+
+def test_a_restarted_learner_publishes_above_every_version_before_and_drops_chunks_of_lost_ones(tmp_path):
+    args = learner_parser().parse_args(SMALL + ["--batch-steps", "64", "--run-dir", str(tmp_path)])
+    first = _stubbed(LearnerService(args, EventLog("learner", Lines()), StopSignal()))
+    first.broadcast()
+    for seq in range(3):  # one chunk, one update: versions 1, 2, 3 go out, the checkpoint holds version 1
+        first.receive(_chunk(first.version, seq=seq))
+        first.train()
+        if seq == 0:
+            first.save()
+    assert first.version == 3 and VersionMark(tmp_path / "learner" / "version").high == 3
+    again = _stubbed(LearnerService(args, EventLog("learner", Lines()), StopSignal()))  # the first one was killed
+    again.resume()
+    assert again.learner.updates == 1 and again.version == 4  # 2 and 3 named weights that are lost
+    again.broadcast()
+    assert decode(again.weights_pub.frames[-1]).version == 4
+    again.receive(_chunk(3, seq=3))  # acted with a lost version
+    again.receive(_chunk(4, seq=5))
+    c = again.counts
+    assert c["dropped_stale"] == 1 and len(again.pending) == 1
+    assert c["missing_seq"] == 2 + 1  # seq 1 and 2 reached the killed learner after its checkpoint; 4 never came
+    again.train()
+    assert again.version == 5 and VersionMark(tmp_path / "learner" / "version").high == 5
 
 
 class _Capture:
@@ -233,7 +276,7 @@ def test_learner_opens_learned_eigenoptions_once_the_spectral_worker_scores_them
     assert json.loads(svc.log._stream.lines[-1])["phi_version"] is None
     svc.spectral_in.put(b"garbage")
     svc.receive(_chunk(1, seq=1))
-    assert svc.counts["spectral_rejected"] == 1 and svc.learner.phi is None  # counted, and it keeps serving
+    assert svc.counts["spectral_dropped_malformed"] == 1 and svc.learner.phi is None  # counted, and it keeps serving
     svc.train()
     svc.spectral_in.put(_spectral_frame(100, 0.95))
     svc.receive(_chunk(2, seq=2))

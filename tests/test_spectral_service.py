@@ -120,11 +120,19 @@ def test_published_weights_rebuild_the_worker_outputs_and_a_restart_resumes(tmp_
     assert np.allclose(y, svc.trainer.evaluate_on(obs), atol=1e-5)
 
     svc.save()
-    again = service(tmp_path, "--publish-every", "5")
+    saved = [p.detach().clone() for p in svc.trainer.net.parameters()] + [svc.trainer.chol.factor.clone()]
+    for _ in range(5):  # published as version 15, then killed: the checkpoint holds iteration 10
+        svc.step()
+    again = service(tmp_path, "--publish-every", "5", "--min-states", "4")
     assert again.iterations == 10 and again.counts["published"] == 2
-    for a, b in zip(svc.trainer.net.parameters(), again.trainer.net.parameters()):
+    for a, b in zip(saved, [*again.trainer.net.parameters(), again.trainer.chol.factor]):
         assert torch.equal(a, b)
-    assert torch.equal(svc.trainer.chol.factor, again.trainer.chol.factor)
+    assert again.version == 16  # above the 15 that went out, as the learner's (plumbing/versions.py)
+    # the graph comes back with it: it trains on at once, on the whole room it had seen
+    assert (again.store.num_states, again.store.num_edges) == (svc.store.num_states, svc.store.num_edges)
+    assert np.array_equal(again.store.hashes[:ROOM.num_free], svc.store.hashes[:ROOM.num_free])
+    assert again.ready_to_train() and svc.evals[-2]["iteration"] == 10  # its score goes on from there
+    assert round(again.evaluation(again.trainer)["mean_score"], 5) == svc.evals[-2]["mean_score"]
     with pytest.raises(ValueError, match="checkpoint"):
         service(tmp_path, "--k", "3")  # another network: refused, not silently replaced
 
@@ -203,7 +211,6 @@ def test_a_settled_worker_rests_between_steps_and_unsettles_when_the_score_falls
     """Once an evaluation reaches --settle-score, every step is followed by a rest of (1/duty - 1) times
     the step's time, in which the worker keeps ingesting; an evaluation below the score ends the rests."""
     svc = service(tmp_path, "--eval-every", "5", "--settle-score", "0.5", "--settled-duty", "0.25")
-    svc.inbox = queue.Queue()
     feed = walk()
     for m, _ in zip(feed, range(8)):
         svc.receive(encode(m))
@@ -235,9 +242,8 @@ def test_a_settled_worker_rests_between_steps_and_unsettles_when_the_score_falls
 
 def test_a_settled_worker_keeps_ingesting_while_it_rests(tmp_path):
     svc = service(tmp_path, "--eval-every", "5", "--settle-score", "0.5", "--settled-duty", "0.5")
-    svc.inbox = queue.Queue()
     for m, _ in zip(walk(seed=3), range(4)):
-        svc.inbox.put(encode(m))
+        svc.intake.offer("walker-0", encode(m))
     svc.rest(0.3)
     assert svc.counts["accepted"] == 4 and svc.timers["settled_s"] > 0
     with pytest.raises(ValueError, match="--settled-duty"):
