@@ -230,6 +230,7 @@ class ActorService:
                 last_metrics, steps_since = now, 0
         if records:
             self.publish(records, edges, self.version_of_records)
+        self.inbox.tally.drain(self.counts)  # what arrived since the last look
         self.log("stopped", signal=self.stop.received, **self.counts,
                  **{k: round(v, 3) for k, v in self.timers.items()})
 

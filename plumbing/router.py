@@ -6,6 +6,13 @@ clients. It answers the health query ``eigenhrl/<run>/health/router`` with a
 Heartbeat, which is what readiness probes ask, logs the number of connected
 sessions (stdout and Rerun, ``router/sessions_connected``), and stops cleanly
 on SIGTERM or SIGINT.
+
+It also checks what arrives on ``metrics/*`` and ``heartbeat/*``, the topics
+no other process consumes, as the consumers of the others do
+(plumbing/intake.py): every frame is counted (``metrics.received``), and a
+refused one by reason (``metrics.dropped_malformed``,
+``metrics.malformed.<error>``, ``metrics.dropped_wrong_source``); an
+``input`` event gives the counts when they change, and ``stopped`` the last.
 """
 
 from __future__ import annotations
@@ -13,9 +20,13 @@ from __future__ import annotations
 import argparse
 import sys
 
+from collections import Counter
+
 from protocol.keys import Keys
+from protocol.messages import Heartbeat, Metrics
 from protocol.session import ConfigError, run_id_from, settings_from
 
+from .intake import Intake, Tally
 from .responder import health_responder
 from .runtime import EventLog, StopSignal, add_process_arguments, incarnation
 from .telemetry import Telemetry
@@ -37,12 +48,30 @@ def connected_sessions(session) -> int:
     return sum(1 for reply in session.get(key, timeout=1.0) if getattr(reply, "ok", None) is not None)
 
 
-def serve(settings, keys: Keys, stop: StopSignal, log: EventLog, args) -> None:
+WATCHED = {"metrics": Metrics, "heartbeat": Heartbeat}  # topics without another consumer
+
+
+def watch(session, keys: Keys) -> tuple[list, list[Tally]]:
+    """Subscribers that check and count every frame on the WATCHED topics (module doc)."""
+    subs, tallies = [], []
+    for topic, kind in WATCHED.items():
+        intake = Intake(kind, 1, Tally(topic + "."))
+
+        def check(sample, intake=intake) -> None:
+            intake.check(Keys.last_chunk(str(sample.key_expr)), sample.payload.to_bytes())
+        subs.append(session.declare_subscriber(keys.all(topic), check))
+        tallies.append(intake.tally)
+    return subs, tallies
+
+
+def serve(settings, keys: Keys, stop: StopSignal, log: EventLog, args) -> Counter:
+    """Route until stopped; returns the counts of the watched topics."""
     session = settings.open()
     health = health_responder(session, keys, "router", "router", incarnation())
+    subs, tallies = watch(session, keys)
     tele = Telemetry(keys.run_id, "router", "router", args.rerun, args.run_dir)
     log("ready", zid=str(session.zid()), listen=list(settings.listen), run_id=keys.run_id)
-    last = -1
+    last, counts, logged = -1, Counter(), Counter()
     try:
         while not stop.wait(args.metrics_every):
             count = connected_sessions(session)
@@ -50,10 +79,20 @@ def serve(settings, keys: Keys, stop: StopSignal, log: EventLog, args) -> None:
             if count != last:
                 log("sessions", connected=count)
                 last = count
+            for tally in tallies:
+                tally.drain(counts, log, "bad_input")
+            if counts != logged:
+                log("input", **counts)
+                logged = Counter(counts)
     finally:
         health.close()
+        for sub in subs:
+            sub.undeclare()
+        for tally in tallies:
+            tally.drain(counts)
         session.close()
         tele.close()
+    return counts
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -69,11 +108,11 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     stop = StopSignal()
     try:
-        serve(settings, keys, stop, log, args)
+        counts = serve(settings, keys, stop, log, args)
     except Exception as exc:  # zenoh raises its own error type, e.g. when the port is taken
         log("error", error=f"{type(exc).__name__}: {exc}")
         return 1
-    log("stopped", signal=stop.received)
+    log("stopped", signal=stop.received, **counts)
     return 0
 
 
