@@ -5,7 +5,7 @@ without seeing each other's data::
 
     eigenhrl/<run>/traj/<actor>          trajectory chunks        (pub/sub)
     eigenhrl/<run>/edges/<actor>         state-graph edges        (pub/sub)
-    eigenhrl/<run>/weights/<model>       versioned weights        (pub/sub, latest wins)
+    eigenhrl/<run>/weights/<model>       versioned weights        (pub/sub, the highest version wins)
     eigenhrl/<run>/weights/<model>/now   the current weights      (queryable, for late joiners)
     eigenhrl/<run>/metrics/<source>      scalar metrics           (pub/sub)
     eigenhrl/<run>/heartbeat/<source>    heartbeats               (pub/sub)
@@ -13,7 +13,9 @@ without seeing each other's data::
     eigenhrl/<run>/health/<source>       "are you serving?" probe (queryable)
 
 ``<model>`` is ``policy`` for the learner's network and ``spectral`` for the
-eigenfunction network.
+eigenfunction network. The last chunk of a traj, edges, metrics or
+heartbeat key is the sender's name, and a consumer refuses a message whose
+own ``actor_id`` or ``source`` is another (protocol.messages).
 """
 
 from __future__ import annotations

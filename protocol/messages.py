@@ -7,6 +7,26 @@ on any incompatible change; the codec refuses frames of another version.
 
 Shapes use T (steps in a chunk), B (environments of an actor), N (edges) and
 O (one observation's shape).
+
+Versions and sequence numbers across restarts:
+
+- ``Weights.version`` names one set of weights for the life of a run: a
+  publisher records each version before it sends it, and after a restart it
+  publishes its resumed weights under a version above every one it sent
+  before, even when its checkpoint is older than the last one sent. A
+  receiver therefore takes a version only if it is above the one it holds,
+  and versions never go back, whatever process restarts.
+- ``TrajectoryChunk.policy_version`` is the version of the weights that
+  acted; a learner trains on a chunk only if that is its current version (or
+  within its lag), so chunks acted with versions lost in a crash are dropped
+  as stale, never trained on under a version number that now names other
+  weights.
+- ``TrajectoryChunk.seq`` counts from 0 in each ``incarnation`` of an actor
+  (new at every start); a receiver counts the sequence numbers it never got
+  as missing, per (actor, incarnation).
+- A consumer decodes a frame before it keeps it, and checks the sender's
+  name in the message (``actor_id``, ``source``) against the last chunk of
+  its key; what fails is counted by reason and dropped, never queued.
 """
 
 from __future__ import annotations
@@ -113,7 +133,8 @@ class TrajectoryChunk(Message):
 
 @dataclass(frozen=True, eq=False)
 class Weights(Message):
-    """A versioned set of named tensors for the network that ``model`` names."""
+    """A versioned set of named tensors for the network that ``model`` names; the version is never reused in a
+    run and rises across the publisher's restarts (module doc)."""
 
     TYPE: ClassVar[str] = "weights"
     version: int = wire(Int())
