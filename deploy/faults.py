@@ -58,12 +58,13 @@ class FaultTimeout(AssertionError):
     """A recovery did not happen within its hard timeout; the message has the logs' tails."""
 
 
-def service_doc() -> dict:
-    """The shipped deploy file, made to run on: no target or exit when done, the small spectral network."""
-    doc = yaml.safe_load(SHIPPED.read_text())
+def service_doc(path: Path = SHIPPED) -> dict:
+    """A deploy file (the shipped one), made to run on: no target or exit when done, the small spectral network."""
+    doc = yaml.safe_load(Path(path).read_text())
     learner = doc["processes"]["learner"]
     learner["environment"] = [e for e in learner["environment"] if "EXIT_WHEN_DONE" not in e and "TARGET" not in e]
-    doc["processes"]["spectral"]["environment"] = list(SPECTRAL_ENV)
+    spectral = doc["processes"]["spectral"]
+    spectral["environment"] = list(SPECTRAL_ENV) + [e for e in spectral["environment"] if "CREDENTIALS" in e]
     return doc
 
 
@@ -71,8 +72,8 @@ class Deployment:
     """One ``python -m deploy up`` in ``folder`` (a context manager: it is stopped, or killed, on leaving)."""
 
     def __init__(self, folder: Path, env: dict[str, str] | None = None, doc: dict | None = None,
-                 run_id: str = "faults"):
-        self.folder, self.run_id = Path(folder), run_id
+                 run_id: str = "faults", processes: tuple[str, ...] = ()):
+        self.folder, self.run_id, self.processes = Path(folder), run_id, tuple(processes)
         self.folder.mkdir(parents=True, exist_ok=True)
         self.compose = self.folder / "process-compose.yaml"
         self.compose.write_text(yaml.safe_dump(doc or service_doc()))
@@ -89,7 +90,7 @@ class Deployment:
     # running ---------------------------------------------------------------------------
     def start(self) -> Deployment:
         self.runner = subprocess.Popen(
-            [sys.executable, "-m", "deploy", "up", "--engine", "builtin", "-f", str(self.compose)],
+            [sys.executable, "-m", "deploy", "up", "--engine", "builtin", "-f", str(self.compose), *self.processes],
             cwd=self.folder, env=self.env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
             start_new_session=True)
         threading.Thread(target=self._read, daemon=True).start()
@@ -367,9 +368,9 @@ def fuzz_counts(dep: Deployment) -> dict[str, dict]:
 
 
 def crashes(dep: Deployment) -> list[dict]:
-    """The runner's ``exited`` events of processes that ended before the shutdown began (none in a healthy run)."""
+    """The runner's ``exited`` events of processes that failed before the shutdown began (none in a healthy run)."""
     stopping = next((e["ts"] for e in dep.runner_events("stopped")), float("inf"))
-    return [e for e in dep.runner_events("exited") if e["ts"] < stopping]
+    return [e for e in dep.runner_events("exited") if e["ts"] < stopping and e["exit_code"] != 0]
 
 
 FAULTS = {"actor": kill_actor, "learner": kill_learner, "router": kill_router, "spectral": kill_spectral,

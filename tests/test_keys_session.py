@@ -61,13 +61,22 @@ def test_environment_then_flags():
     assert run_id_from(_parse([]), env=env) == "envrun"
 
 
-def test_remote_endpoints_need_allow_remote():
+def test_remote_endpoints_need_allow_remote_and_tls_or_the_plaintext_flag():
     with pytest.raises(ConfigError, match="not on loopback.*--allow-remote"):
-        settings_from(_parse(["--connect", "tcp/10.0.0.5:7447"]), env={})
-    s = settings_from(_parse(["--connect", "tcp/10.0.0.5:7447", "--allow-remote"]), env={})
-    assert s.connect == ("tcp/10.0.0.5:7447",)
-    s = settings_from(_parse(["--connect", "tcp/10.0.0.5:7447"]), env={"EIGENHRL_ALLOW_REMOTE": "1"})
+        settings_from(_parse(["--connect", "tls/10.0.0.5:7447"]), env={})
+    s = settings_from(_parse(["--connect", "tls/10.0.0.5:7447", "--allow-remote"]), env={})
+    assert s.connect == ("tls/10.0.0.5:7447",)
+    s = settings_from(_parse(["--connect", "quic/10.0.0.5:7447"]), env={"EIGENHRL_ALLOW_REMOTE": "1"})
     assert s.allow_remote
+    with pytest.raises(ConfigError, match="unencrypted.*in clear.*--allow-plaintext-remote"):
+        settings_from(_parse(["--connect", "tcp/10.0.0.5:7447", "--allow-remote"]), env={})
+    s = settings_from(_parse(["--connect", "tcp/10.0.0.5:7447", "--allow-remote", "--allow-plaintext-remote"]),
+                      env={})
+    assert s.allow_plaintext_remote
+    s = settings_from(_parse(["--connect", "tcp/10.0.0.5:7447"]),
+                      env={"EIGENHRL_ALLOW_REMOTE": "1", "EIGENHRL_ALLOW_PLAINTEXT_REMOTE": "yes"})
+    assert s.connect == ("tcp/10.0.0.5:7447",)
+    assert settings_from(_parse([]), env={}).connect == ("tcp/127.0.0.1:7447",)  # loopback needs neither
 
 
 @pytest.mark.parametrize("bad", ["127.0.0.1:7447", "tcp/127.0.0.1", "tcp/127.0.0.1:99999", "smtp/127.0.0.1:25"])
