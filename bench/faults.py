@@ -11,9 +11,10 @@ iterations) and the chunks lost (sequence numbers the learner never got, ``missi
 
 The baseline, from the same run: each process' cold start at the service's own start, from the runner's
 ``started`` to its ``ready`` line, most of which is importing torch; the restart's recovery is compared
-with it.
+with it. ``--profile secured`` runs the secured deploy file instead (authentication and access control on)
+and writes bench/results/faults-secured.json.
 
-    python -m bench.faults [--stop-seconds 30]
+    python -m bench.faults [--stop-seconds 30] [--profile default|secured]
 """
 
 from __future__ import annotations
@@ -25,8 +26,11 @@ import time
 from pathlib import Path
 
 from bench.report import target, write
-from deploy.faults import CHECKPOINT_EVERY, Deployment, crashes, kill_actor, kill_learner, kill_router, \
-    kill_spectral, stop_learner, versions_rise
+from deploy.faults import CHECKPOINT_EVERY, ROOT, Deployment, crashes, kill_actor, kill_learner, kill_router, \
+    kill_spectral, service_doc, stop_learner, versions_rise
+
+PROFILES = {"default": ROOT / "deploy" / "process-compose.yaml",
+            "secured": ROOT / "deploy" / "process-compose.secured.yaml"}
 
 
 def cold_starts(dep: Deployment) -> dict[str, float]:
@@ -47,10 +51,11 @@ def settle(dep: Deployment) -> None:
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m bench.faults", description=__doc__.split("\n\n")[0])
     p.add_argument("--stop-seconds", type=float, default=30.0, help="how long the learner stays stopped")
+    p.add_argument("--profile", choices=sorted(PROFILES), default="default", help="which deploy file")
     args = p.parse_args(argv)
     load_before = os.getloadavg()[0]
     with tempfile.TemporaryDirectory(prefix="bench-faults-") as folder:
-        with Deployment(Path(folder), run_id="bench-faults") as dep:
+        with Deployment(Path(folder), doc=service_doc(PROFILES[args.profile]), run_id="bench-faults") as dep:
             dep.training(3, timeout=240)
             untrained = dep.events("spectral", "eval")[0]["mean_score"]
             dep.wait("a trained spectral score", lambda: [
@@ -67,9 +72,9 @@ def main(argv: list[str] | None = None) -> int:
         unexpected = [e["process"] for e in crashes(dep)
                       if e["process"] not in ("actor-0", "learner", "router", "spectral")]
     actor, learner, router, spectral, stopped = rows
-    figures = {"load_before": load_before, "load_after": os.getloadavg()[0], "exit_code": exit_code,
-               "versions_rise": int(rising), "unexpected_exits": len(unexpected),
-               "checkpoint_every": CHECKPOINT_EVERY}
+    figures = {"secured": int(args.profile == "secured"), "load_before": load_before,
+               "load_after": os.getloadavg()[0], "exit_code": exit_code, "versions_rise": int(rising),
+               "unexpected_exits": len(unexpected), "checkpoint_every": CHECKPOINT_EVERY}
     for name, row in zip(("actor", "learner", "router", "spectral", "stop"), rows):
         figures.update({f"{name}.{k}": v for k, v in row.items() if isinstance(v, (int, float)) and k != "at"})
     for process, seconds in starts.items():
@@ -85,7 +90,7 @@ def main(argv: list[str] | None = None) -> int:
                target("unexpected_exits", "<=", 0), target("exit_code", "<=", 0)]
     table = [[r["fault"], r["restart_s"], r["recover_s"], r["from_fault_s"], r["updates_lost"], r["chunks_lost"]]
              for r in rows]
-    write("faults", figures, targets, table,
+    write("faults" if args.profile == "default" else f"faults-{args.profile}", figures, targets, table,
           ["fault", "back after s", "recovered after s", "from fault s", "updates lost", "chunks lost"])
     print(f"cold starts (s): {', '.join(f'{k} {v:.1f}' for k, v in starts.items())}; "
           f"spectral score untrained {spectral['score_untrained']:.3f}, "
