@@ -110,7 +110,8 @@ class ActorService:
                                                            lambda s: self.inbox.put(s.payload.to_bytes()))
         self.token = self.session.liveliness().declare_token(keys.alive("actor", self.actor_id))
         self.health = health_responder(self.session, keys, self.actor_id, "actor", self.incarnation)
-        self.tele = Telemetry(keys.run_id, self.actor_id, f"actors/{self.actor_id}", a.rerun, a.run_dir)
+        self.tele = Telemetry(keys.run_id, self.actor_id, f"actors/{self.actor_id}", a.rerun, a.run_dir,
+                              events=self.log)
 
     def close(self) -> None:
         for thing in ("health", "weights_sub", "traj_pub", "edge_pub", "token"):

@@ -40,7 +40,7 @@ def connected_sessions(session) -> int:
 def serve(settings, keys: Keys, stop: StopSignal, log: EventLog, args) -> None:
     session = settings.open()
     health = health_responder(session, keys, "router", "router", incarnation())
-    tele = Telemetry(keys.run_id, "router", "router", args.rerun, args.run_dir)
+    tele = Telemetry(keys.run_id, "router", "router", args.rerun, args.run_dir, events=log)
     log("ready", zid=str(session.zid()), listen=list(settings.listen), run_id=keys.run_id)
     last = -1
     try:

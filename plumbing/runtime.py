@@ -21,20 +21,35 @@ class EventLog:
     """Structured log lines on stdout: one JSON object per line.
 
     Every line has ``ts`` (unix seconds), ``proc`` (the process name) and
-    ``event``; the other keys depend on the event.
+    ``event``; the other keys depend on the event. :meth:`tee` hands each
+    record and its line to more sinks too (the telemetry's text log).
     """
 
     def __init__(self, proc: str, stream: TextIO | None = None):
         self.proc = proc
         self._stream = stream or sys.stdout
         self._lock = threading.Lock()
+        self._tees: list[Callable[[dict, str], None]] = []
 
     def __call__(self, event: str, **fields: Any) -> None:
-        line = json.dumps({"ts": round(time.time(), 3), "proc": self.proc, "event": event, **fields},
-                          default=str, separators=(",", ":"))
+        record = {"ts": round(time.time(), 3), "proc": self.proc, "event": event, **fields}
+        line = json.dumps(record, default=str, separators=(",", ":"))
         with self._lock:
             self._stream.write(line + "\n")
             self._stream.flush()
+            tees = list(self._tees)
+        for tee in tees:  # outside the lock: a sink may take its own
+            tee(record, line)
+
+    def tee(self, sink: Callable[[dict, str], None]) -> None:
+        """Also hand every later event to ``sink(record, line)``, which must not raise."""
+        with self._lock:
+            self._tees.append(sink)
+
+    def untee(self, sink: Callable[[dict, str], None]) -> None:
+        with self._lock:
+            if sink in self._tees:
+                self._tees.remove(sink)
 
 
 def read_events(path, event: str | None = None) -> list[dict]:
