@@ -61,11 +61,13 @@ class ServiceConfig:
     queue_size: int = setting(256, "bounded input queue, in chunks")
     eigen_score: float = setting(0.9, "eigenoptions=learned, live: the spectral worker's own score (mean_score of "
                                       "its last exact evaluation) from which its eigenfunctions are used")
+    episode_every: int = setting(5, "evaluations between two evaluation-episode strips in the telemetry (0: never; "
+                                    "the option map is logged at every evaluation)")
 
     def __post_init__(self) -> None:
         checks = {"host_busy": self.host_busy >= 0, "max_lag": self.max_lag >= 0, "queue_size": self.queue_size >= 1,
                   "total_updates": self.total_updates is None or self.total_updates >= 1,
-                  "eigen_score": 0 <= self.eigen_score <= 1}
+                  "eigen_score": 0 <= self.eigen_score <= 1, "episode_every": self.episode_every >= 0}
         require(self, checks, "service")
 
 
@@ -102,7 +104,7 @@ class LearnerService:
         self.done = False
         self.latest = Latest()  # the weights frame the now-queryable serves
         self.ckpt = self.run_dir / "learner" / "checkpoint.pt"
-        self.timers = {"decode_s": 0.0, "waiting_s": 0.0, "updating_s": 0.0, "evaluating_s": 0.0}
+        self.timers = {"decode_s": 0.0, "waiting_s": 0.0, "updating_s": 0.0, "evaluating_s": 0.0, "pictures_s": 0.0}
         self.spectral_in = Latest()  # spectral weights, newest wins (follows_spectral)
 
     @property
@@ -126,7 +128,8 @@ class LearnerService:
         self.now = Responder(self.session, keys.weights_now(), self.latest.peek)
         self.health = health_responder(self.session, keys, "learner", "learner", incarnation())
         self.token = self.session.liveliness().declare_token(keys.alive("learner", "learner"))
-        self.tele = Telemetry(keys.run_id, "learner", "learner", self.args.rerun, self.run_dir)
+        self.tele = Telemetry(keys.run_id, "learner", "learner", self.args.rerun, self.run_dir, events=self.log,
+                              blueprint="file")
         if self.follows_spectral:
             self.spectral_sub = self.session.declare_subscriber(
                 keys.weights("spectral"), lambda s: self.spectral_in.put(s.payload.to_bytes()))
@@ -286,7 +289,12 @@ class LearnerService:
 
         ev = {k: v for k, v in row.items() if k not in ("update", "env_steps", *CURVE_STATS)}
         self.log("eval", version=self.version, **ev)
-        self.tele.scalars({k: v for k, v in ev.items() if k != "mean_optimal_steps"}, update=self.version)
+        self.tele.scalars({k: v for k, v in ev.items() if k != "mean_optimal_steps"}, update=self.version,
+                          env_steps=self.learner.env_steps)
+        from .pictures import log_pictures
+
+        self.timers["pictures_s"] += log_pictures(self.tele, self.learner, len(self.learner.curve) - 1,
+                                                  self.svc.episode_every)
 
     def train(self) -> None:
         pending, self.pending, self.pending_steps = self.pending, [], 0
@@ -307,10 +315,11 @@ class LearnerService:
         if row is not None:
             self._log_evaluation(row)
         self.done = self.learner.finished(self.target, self.total_updates)
-        figures = self._figures(stats, row)
+        figures = self._figures(stats)
+        figures.update({k: v for k, v in self.counts.items() if k.startswith("dropped_")})  # drops by reason
         figures.update(batch_staleness=float(max(stale)), dropped_stale=self.counts["dropped_stale"],
-                       missing_seq=self.counts["missing_seq"])
-        self.tele.scalars(figures, update=self.version)
+                       missing_seq=self.counts["missing_seq"], queue_depth=self.inbox.qsize())
+        self.tele.scalars(figures, update=self.version, env_steps=self.learner.env_steps)
         self.log("update", version=self.version, chunks=len(chunks), steps=sum(c.num_steps for c in chunks),
                  versions_used=versions, env_steps=self.learner.env_steps, phi_version=self.learner.phi_version,
                  **self.progress(),
@@ -323,15 +332,14 @@ class LearnerService:
                      target=self.target.describe(), target_reached=self.target.reached(curve),
                      wall_s=round(time.monotonic() - self.started[0], 1), **report(curve))
 
-    def _figures(self, stats: dict, row: dict | None) -> dict:
+    def _figures(self, stats: dict) -> dict:
+        """The update's own figures (an evaluation's are in its own event and row, _log_evaluation)."""
         figures = {k: stats[k] for k in LOGGED if k in stats}
         for o in range(self.learner.model.k):  # task options, then eigenoptions
             names = (f"usage{o}", f"option{o}.kl", f"option{o}.gain", f"option{o}.accepted")
             figures.update({k: stats[k] for k in names if k in stats})
         figures.update({"gate.accepted": stats.get("gate.accepted", float("nan")), "update_s": stats["update_s"],
                         "mean_return": stats["train_success"]})
-        if row is not None:
-            figures.update({k: row[k] for k in ("success_rate", "ratio_to_optimal", "mean_steps")})
         return figures
 
     def progress(self) -> dict:

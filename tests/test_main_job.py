@@ -2,6 +2,7 @@
 threads that fit the host, and the progress line the runner shows."""
 
 import json
+import queue
 
 import pytest
 
@@ -10,6 +11,7 @@ from learner.local import build_parser as local_parser
 from learner.service import LearnerService
 from learner.service import build_parser as service_parser
 from plumbing.runtime import EventLog, StopSignal, fit_threads
+from plumbing.telemetry import Telemetry
 from tests.factories import Lines
 from tests.test_services import SMALL, _chunk
 
@@ -53,7 +55,7 @@ def test_service_stops_only_when_both_bounds_hold_over_two_evaluations(tmp_path)
                                                 "--target-success", "0.95", "--target-ratio", "1.2"])
     lines = Lines()
     svc = LearnerService(args, EventLog("learner", lines), StopSignal())
-    svc.tele = type("NoTelemetry", (), {"scalars": lambda *a, **k: None})()
+    svc.tele, svc.inbox = Telemetry("t", "learner", "learner", "off"), queue.Queue()  # not opened
     svc.weights_pub = type("NoPub", (), {"put": lambda *a: None})()
     svc.learner.curve.append({"update": 0, "env_steps": 0, "success_rate": 0.99, "ratio_to_optimal": 1.1})
     _fake_eval(svc, [{"success_rate": 0.99, "ratio_to_optimal": 3.0},   # success alone: no

@@ -1,6 +1,7 @@
 """The actor's and learner's handling of what arrives, without a network."""
 
 import json
+import queue
 
 import numpy as np
 import pytest
@@ -16,6 +17,7 @@ from learner.service import build_parser as learner_parser
 from nets.policy import build_model
 from plumbing.responder import Latest
 from plumbing.runtime import EventLog, StopSignal
+from plumbing.telemetry import Telemetry
 from protocol import StateEdges, decode, encode
 from protocol.models import policy_spec, to_weights
 from tests.factories import Lines
@@ -128,7 +130,7 @@ def test_learner_resumes_from_its_checkpoint_and_the_version_continues(tmp_path)
     first = LearnerService(args, EventLog("learner", Lines()), StopSignal())
     for seq in range(2):
         first.receive(_chunk(0, seq=seq))
-    first.tele = type("NoTelemetry", (), {"scalars": lambda *a, **k: None})()
+    first.tele, first.inbox = Telemetry("t", "learner", "learner", "off"), queue.Queue()  # not opened
     first.weights_pub = type("NoPub", (), {"put": lambda *a: None})()
     first.train()
     assert first.version == 1
@@ -222,7 +224,7 @@ def test_learner_opens_learned_eigenoptions_once_the_spectral_worker_scores_them
                                                 "--eigenfunctions", "1", "--eigen-score", "0.9",
                                                 "--run-dir", str(tmp_path)])
     svc = LearnerService(args, EventLog("learner", Lines()), StopSignal())
-    svc.tele = type("NoTelemetry", (), {"scalars": lambda *a, **k: None})()
+    svc.tele, svc.inbox = Telemetry("t", "learner", "learner", "off"), queue.Queue()  # not opened
     svc.weights_pub = type("NoPub", (), {"put": lambda *a: None})()
     assert svc.follows_spectral and svc.learner.model.open_options.tolist() == [True, True, False, False]
     svc.spectral_in.put(_spectral_frame(50, 0.5))  # not good enough yet

@@ -1,0 +1,117 @@
+"""The learner's pictures for Rerun: the option map and an evaluation episode.
+
+- :func:`option_map`: the gate's most likely option at every free cell, for
+  the 4 fixed goals of ``learner.eigenoptions.fixed_goals`` (one forward
+  pass over 4 × cells observations), drawn one room per goal: each cell in
+  its option's colour (``plumbing.images.palette``: tab10's blue, orange,
+  green, red, ... for options 0, 1, 2, 3, ...), walls grey, the goal red.
+- :func:`episode_strip`: one episode of the policy as it acts (sampling the
+  gate every τ steps and the options, with the same table look-ups as
+  ``learner.evaluate``), from the same start and goal every time (a fixed
+  seed), one frame per step, the agent drawn in the colour of the option
+  acting. A long episode shows its first frames and its last.
+
+:func:`log_pictures` logs the map at every evaluation and the strip every
+``episode_every`` evaluations.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import torch
+
+from actors.fourrooms import FourRoomsVectorEnv
+from actors.fourrooms.observe import GOAL, Observer
+from actors.rollout import sample_probs
+from plumbing.images import WALL, palette, tile
+
+from .eigenoptions import fixed_goals
+from .evaluate import PolicyTable
+
+EPISODE_SEED = 12345  # the episode strip's start and goal: the same at every evaluation of a run
+MAX_FRAMES = 40
+FRAMES_PER_ROW = 10
+
+
+@torch.no_grad()
+def option_map(model, env_options: dict) -> tuple[np.ndarray, np.ndarray]:
+    """(goals (G,) flat cells, chosen (G, C) the gate's argmax option at each free cell for each goal)."""
+    room = FourRoomsVectorEnv(num_envs=1, **env_options).room
+    goals = fixed_goals(room)
+    cells = room.free_flat
+    agent = np.tile(cells, goals.size)
+    goal = np.repeat(goals, cells.size)[:, None].repeat(env_options.get("num_goals", 1), axis=1)
+    x = model.preprocess(Observer(env_options["obs"], room)(agent, goal))
+    return goals, model.gate_logp(x).argmax(-1).numpy().reshape(goals.size, cells.size)
+
+
+def option_map_image(model, env_options: dict) -> np.ndarray:
+    """The option map as one (n, G·n + G − 1, 3) picture: the rooms side by side."""
+    room = FourRoomsVectorEnv(num_envs=1, **env_options).room
+    goals, chosen = option_map(model, env_options)
+    colours = palette(model.k)
+    rooms = []
+    for g, options in zip(goals, chosen):
+        flat = np.empty((room.size * room.size, 3), dtype=np.uint8)
+        flat[:] = WALL
+        flat[room.free_flat] = colours[options]
+        flat[g] = GOAL
+        rooms.append(flat.reshape(room.size, room.size, 3))
+    return tile(rooms)
+
+
+def episode(model, env_options: dict, option_duration: int, seed: int = EPISODE_SEED):
+    """One episode as it acts: (agent cells (T + 1,), options (T,), goals, success)."""
+    env = FourRoomsVectorEnv(num_envs=1, **env_options)
+    rng = np.random.default_rng(seed)
+    env.reset(seed=seed)
+    table = PolicyTable(model, env)
+    goals = env.goals[0].copy()
+    cells, options = [int(env.agent[0])], []
+    option, success = 0, False
+    for t in range(env.config.step_limit):
+        row = table.rows(np.zeros(1, dtype=np.int64), env.agent)
+        if t % option_duration == 0:
+            option = int(sample_probs(rng, table.gate[row])[0])
+        action = sample_probs(rng, table.options[row, [option]])
+        _, reward, terminated, truncated, info = env.step(action)
+        options.append(option)
+        if terminated[0] or truncated[0]:
+            cells.append(int(info["final_agent"][0]))
+            success = bool(reward[0] > 0)
+            break
+        cells.append(int(env.agent[0]))
+    return np.array(cells), np.array(options), goals, success
+
+
+def episode_strip(model, env_options: dict, option_duration: int, seed: int = EPISODE_SEED) -> np.ndarray:
+    """The episode's frames in rows of :data:`FRAMES_PER_ROW`, at most :data:`MAX_FRAMES` (the first ones and
+    the last); the agent in the colour of the option acting (the last option on the final frame)."""
+    room = FourRoomsVectorEnv(num_envs=1, **env_options).room
+    cells, options, goals, _ = episode(model, env_options, option_duration, seed)
+    shown = np.arange(cells.size)
+    if shown.size > MAX_FRAMES:
+        shown = np.concatenate([shown[:MAX_FRAMES - 1], shown[-1:]])
+    frames = Observer("rgb", room)(cells[shown], np.repeat(goals[None], shown.size, axis=0))
+    colours = palette(model.k)
+    acting = options[np.minimum(shown, options.size - 1)] if options.size else np.zeros(shown.size, int)
+    rows, cols = np.divmod(cells[shown], room.size)
+    frames[np.arange(shown.size), rows, cols] = colours[acting]
+    return tile(frames, FRAMES_PER_ROW)
+
+
+def log_pictures(telemetry, learner, evaluation: int, episode_every: int) -> float:
+    """Log the option map, and every ``episode_every``-th evaluation (0: never) the episode strip;
+    returns the seconds it took."""
+    if not telemetry.enabled:
+        return 0.0
+    t0 = time.perf_counter()
+    stamp = {"update": learner.updates, "env_steps": learner.env_steps}
+    telemetry.image("images/option_map", option_map_image(learner.model, learner.env_options), **stamp)
+    if episode_every and evaluation % episode_every == 0:
+        strip = episode_strip(learner.model, learner.env_options, learner.cfg.option_duration,
+                              EPISODE_SEED + learner.cfg.seed)
+        telemetry.image("images/episode", strip, **stamp)
+    return time.perf_counter() - t0
