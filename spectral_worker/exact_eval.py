@@ -28,6 +28,13 @@ from .train import ExactSampler
 FIGURES = ("mean_score", "subspace_similarity", "orthonormality_error", "eigenvalue_error")
 
 
+def strict_score(f: np.ndarray, vectors: np.ndarray) -> float:
+    """Mean |cos| of each learned vector with the exact eigenvector of its own index, ignoring the groups of
+    near-equal eigenvalues that ``mean_score`` allows any rotation in: 1 only if the order is exact too."""
+    u = f / np.maximum(np.linalg.norm(f, axis=0, keepdims=True), 1e-12)
+    return float(np.abs(np.einsum("ij,ij->j", u, vectors[:, :f.shape[1]])).mean())
+
+
 class ExactEvaluation:
     def __init__(self, room_cfg: RoomConfig):
         room = room_cfg.room()
@@ -35,15 +42,18 @@ class ExactEvaluation:
         self.lap = laplacian(room).toarray()
         self.obs = ExactSampler(room, room_cfg.obs, agent_only=True).obs  # (N, *agent view), cell-id order
         self.num_cells = room.num_free
+        self.room = room
+        self.outputs: np.ndarray | None = None  # the network's outputs at the last evaluation (N, k)
 
     def __call__(self, trainer) -> dict:
         """The figures over the agent cells; ``whitened_mean_score`` scores the output after an exact
         whitening over all cells, which separates the representation's quality from the layer's lag."""
-        f = trainer.evaluate_on(self.obs)
+        f = self.outputs = trainer.evaluate_on(self.obs)
         if not np.isfinite(f).all():
             return {"mean_score": float("nan"), "finite": False}
         s = score(f, self.spectrum, self.lap)
         out = {name: float(s[name]) for name in FIGURES}
+        out["strict_score"] = strict_score(f, self.spectrum.vectors)
         try:
             out["whitened_mean_score"] = float(score(whiten(f), self.spectrum)["mean_score"])
         except np.linalg.LinAlgError:  # rank-deficient outputs: nothing to whiten

@@ -152,6 +152,40 @@ def plot_eigenvectors(panels, indices, path, title: str | None = None) -> Path:
     return path
 
 
+def eigenfunction_image(room: Layout, spectrum, learned: np.ndarray) -> np.ndarray:
+    """Exact eigenvectors 2..k in the top row, the learned ones (whitened, then :func:`align`-ed) below, one
+    room each, one pixel per cell; each column on the symmetric colour scale of its exact vector."""
+    from plumbing.images import tile
+
+    from .spectrum import whiten
+
+    f = np.asarray(learned, dtype=np.float64)
+    try:
+        f = whiten(f)
+    except np.linalg.LinAlgError:  # rank-deficient outputs: shown as they are
+        pass
+    aligned = align(f, spectrum.vectors, spectrum.groups)
+    exact, shown = [], []
+    for j in range(1, f.shape[1]):  # the first is the constant
+        ge = to_grid(room, spectrum.vectors[:, j])
+        vmax = _scale(ge)
+        exact.append(render_rgb(ge, vmax))
+        shown.append(render_rgb(to_grid(room, aligned[:, j]), vmax))
+    return tile(exact + shown, columns=len(exact))
+
+
+def log_eigenfunctions(telemetry, evaluation, **timelines) -> float:
+    """Log the heatmaps of an ``ExactEvaluation``'s last outputs as ``images/eigenfunctions``; returns the
+    seconds it took (0 with telemetry off or outputs not finite)."""
+    f = evaluation.outputs
+    if not telemetry.enabled or f is None or not np.isfinite(f).all():
+        return 0.0
+    t0 = time.perf_counter()
+    telemetry.image("images/eigenfunctions", eigenfunction_image(evaluation.room, evaluation.spectrum, f),
+                    **timelines)
+    return time.perf_counter() - t0
+
+
 def log_heatmaps(telemetry, label: str, room: Layout, exact: np.ndarray, learned: np.ndarray, indices,
                  entity: str = "heatmaps", update: int | None = None) -> int:
     """Log exact and learned heatmaps as RGB images; returns how many were handed to telemetry.
@@ -229,8 +263,9 @@ def main(argv=None) -> int:
     if args.rerun != "off":
         from plumbing.telemetry import Telemetry
 
+        # its own recording, not a run's: no run layout, and a second call overwrites the first
         telemetry = Telemetry(f"heatmaps-{args.layout}{args.size}-{args.seed}", "heatmaps", "spectral",
-                              sink=args.rerun, run_dir=out)
+                              sink=args.rerun, run_dir=out, blueprint="none", restarts=False)
     panels, paths = [], []
     for rotate in (False, True):
         room = make_layout(args.layout, size, rotate180=rotate)

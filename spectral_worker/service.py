@@ -159,7 +159,8 @@ class SpectralService:
         self.spec = spectral_spec(args.obs, self.obs_shape, room.size, self.cfg.k, self.cfg.hidden,
                                   whiten=bool(whitens), encoder=self.cfg.encoder)
         self.latest = Latest()  # the weights frame the now-queryable serves
-        self.timers = {"ingest_s": 0.0, "train_s": 0.0, "eval_s": 0.0, "waiting_s": 0.0, "settled_s": 0.0}
+        self.timers = {"ingest_s": 0.0, "train_s": 0.0, "eval_s": 0.0, "waiting_s": 0.0, "settled_s": 0.0,
+                       "pictures_s": 0.0}
         self.resume()
 
     @property
@@ -192,7 +193,7 @@ class SpectralService:
         self.now = Responder(self.session, keys.weights_now(NAME), self.latest.peek)
         self.health = health_responder(self.session, keys, NAME, "spectral", incarnation())
         self.token = self.session.liveliness().declare_token(keys.alive("spectral", NAME))
-        self.tele = Telemetry(keys.run_id, NAME, NAME, self.args.rerun, self.run_dir)
+        self.tele = Telemetry(keys.run_id, NAME, NAME, self.args.rerun, self.run_dir, events=self.log)
 
     def close(self) -> None:
         close_service(self, declared=("edges_sub", "weights_pub", "token"))
@@ -284,7 +285,10 @@ class SpectralService:
         self.evals.append({"iteration": self.iterations, **ev})
         self.log("eval", iteration=self.iterations, states=self.store.num_states, edges=self.store.num_edges,
                  by_actor=dict(self.by_actor), **ev)
-        self.tele.scalars({k: v for k, v in ev.items() if isinstance(v, float)}, update=self.iterations)
+        self.tele.scalars({k: v for k, v in ev.items() if isinstance(v, float)}, iteration=self.iterations)
+        from .heatmaps import log_eigenfunctions
+
+        self.timers["pictures_s"] += log_eigenfunctions(self.tele, self.evaluation, iteration=self.iterations)
         return ev
 
     def save(self) -> None:
@@ -391,10 +395,12 @@ class SpectralService:
         values = {"loss": stats["loss"], "states": s.num_states, "edges": s.num_edges,
                   "evicted_states": s.evicted_states, "evicted_edges": s.evicted_edges,
                   "iterations_per_s": iterations_per_s, "dropped_malformed": 0, "dropped_queue_full": 0,
-                  "dropped_wrong_shape": 0, **self.counts}
+                  "dropped_wrong_shape": 0, **self.counts, "queue_depth": self.inbox.qsize()}
         for j, r in enumerate(np.asarray(stats.get("rayleigh", []), dtype=float).ravel()):
             values[f"rayleigh/{j}"] = r
-        self.tele.scalars(values, update=self.iterations)
+            if self.evaluation is not None:  # beside each quotient, the eigenvalue it should reach
+                values[f"exact/{j}"] = float(self.evaluation.spectrum.values[j])
+        self.tele.scalars(values, iteration=self.iterations)
 
 
 def main(argv: list[str] | None = None) -> int:
