@@ -150,3 +150,78 @@ def test_check_command(tmp_path):
     out = subprocess.run([sys.executable, "-m", "deploy", "check", "-f", str(bad)], capture_output=True, text=True,
                          timeout=60)
     assert out.returncode == 2 and "is_daemon not supported" in out.stderr
+
+
+def test_the_viewer_process_is_off_by_default_on_loopback_and_where_processes_stream():
+    from deploy.viewer import VIEWER, grpc_url, ports
+    from plumbing.telemetry import DEFAULT_URL, parse_sink
+
+    project = load(ROOT / "deploy" / "process-compose.yaml", {"EIGENHRL_RUN_ID": "x"})
+    viewer = project.processes[VIEWER]
+    assert viewer.disabled and VIEWER not in project.order()  # the main job does not start it
+    assert "--bind 127.0.0.1" in viewer.command and not viewer.depends_on
+    grpc, web = ports(viewer.command)
+    assert grpc_url(grpc) == DEFAULT_URL and web == 9090  # `--view` streams where `connect` goes by default
+    assert parse_sink(f"save+connect={grpc_url(grpc)}") == (True, DEFAULT_URL)
+
+
+def test_view_opens_every_recording_of_a_run_the_learners_first(tmp_path, capsys):
+    from deploy.viewer import view, view_command
+
+    for name in ("actor-0.rrd", "learner.restart1.rrd", "learner.rrd", "spectral.rrd"):
+        (tmp_path / name).write_bytes(b"")
+    command = view_command(tmp_path, web=False, grpc_port=1, web_port=2)
+    assert [Path(c).name for c in command[1:]] == ["learner.restart1.rrd", "learner.rrd", "actor-0.rrd",
+                                                   "spectral.rrd"]
+    web = view_command(tmp_path, web=True, grpc_port=7001, web_port=7002)
+    assert web[1:9] == ["--serve-web", "--bind", "127.0.0.1", "--port", "7001", "--web-viewer-port", "7002"]
+    assert view(tmp_path / "nope", web=False, grpc_port=1, web_port=2) == 2
+    assert "no such folder" in capsys.readouterr().err
+    (tmp_path / "empty").mkdir()
+    assert view(tmp_path / "empty", web=True, grpc_port=1, web_port=2, dry_run=True) == 2
+    assert "holds no .rrd file" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+@pytest.mark.filterwarnings("ignore:RRD file has no footer")  # the viewer's --save file, cut by its SIGTERM
+def test_up_view_streams_every_process_to_the_viewer_and_still_saves(tmp_path, port):
+    """`up --view` starts the viewer process first and points every process at it: what the viewer received and
+    what each process saved both hold the router's series."""
+    from plumbing.recordings import read_scalars
+    from plumbing.runtime import free_port
+
+    grpc = free_port()
+    doc = {"processes": {
+        "router": {"command": f"python -m plumbing.router --listen tcp/127.0.0.1:{port} --metrics-every 0.2"},
+        # a gRPC proxy that keeps what it receives, on the port the file names (as the shipped viewer's)
+        "viewer": {"command": f"rerun --serve-grpc --bind 127.0.0.1 --port {grpc} --save {tmp_path}/seen.rrd",
+                   "disabled": True},
+    }}
+
+    def stop_soon(proc):
+        deadline = time.monotonic() + 30
+        while not (tmp_path / "runs" / "t" / "router.rrd").exists():
+            assert time.monotonic() < deadline
+            time.sleep(0.2)
+        time.sleep(3)
+        proc.send_signal(signal.SIGTERM)
+    path = _write(tmp_path, doc)
+    proc = subprocess.Popen([sys.executable, "-m", "deploy", "up", "--view", "--window", "web", "-f", str(path)],
+                            cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                            start_new_session=True, env={**os.environ, "EIGENHRL_RUN_ID": "t",
+                                                         "PYTHONPATH": str(ROOT)})
+    try:
+        stop_soon(proc)
+        out, _ = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+    assert proc.returncode == 0, out
+    assert f"viewer: open http://127.0.0.1:9090/?url=rerun%2Bhttp%3A%2F%2F127.0.0.1%3A{grpc}%2Fproxy" in out
+    started = [json.loads(line)["process"] for line in out.splitlines()
+               if line.startswith('{"ts"') and '"event":"started"' in line]
+    assert started == ["viewer", "router"]
+    saved = read_scalars(tmp_path / "runs" / "t" / "router.rrd")["router/sessions_connected"]
+    seen = read_scalars(tmp_path / "seen.rrd")["router/sessions_connected"]
+    assert len(saved) >= 3 and len(seen) >= 3

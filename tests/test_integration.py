@@ -8,11 +8,12 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 import yaml
 
 from plumbing.runtime import free_port
-from plumbing.telemetry import read_scalars
+from plumbing.recordings import read_images, read_scalars, read_texts, read_views
 from tests.conftest import ROOT
 
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(420)]
@@ -135,6 +136,19 @@ def test_full_topology_trains_and_shuts_down_cleanly(tmp_path, mode):
     for name in actors:
         s = read_scalars(run_dir / f"{name}.rrd")
         assert len(s[f"actors/{name}/env_steps_per_s"]) >= 2 and f"actors/{name}/chunks_sent" in s
+        # the JSON events, as text logs (rows on other timelines land in other chunks: compared unordered)
+        texts = read_texts(run_dir / f"{name}.rrd")[f"actors/{name}/events"]
+        assert sorted(t for _, t in texts) == sorted(json.dumps(e, separators=(",", ":")) for e in actors[name])
+    # pictures at every evaluation: the option map for 4 goals; the episode strip at the first (every 5th)
+    images = read_images(run_dir / "learner.rrd")
+    maps = images["learner/images/option_map"]
+    assert [u for u, _ in maps] == [e["version"] for e in learner if e["event"] == "eval"]
+    assert all(m.shape == (8, 4 * 8 + 3, 3) for _, m in maps)
+    assert [u for u, _ in images["learner/images/episode"]] == [0]
+    assert {v["origin"] for v in read_views(run_dir / "learner.rrd")} >= {
+        "learner/learning/success", "health/env_steps_per_s", "spectral/images/eigenfunctions"}
+    assert sorted(e["event"] for e in learner) == sorted(
+        json.loads(t)["event"] for _, t in read_texts(run_dir / "learner.rrd")["learner/events"])
 
     # the spectral worker learned from both actors' edges and its score against the exact spectrum rose
     spectral = _events(logs / "spectral.log")
@@ -151,7 +165,12 @@ def test_full_topology_trains_and_shuts_down_cleanly(tmp_path, mode):
     assert done["states"] <= 33  # the size-8 room's free cells: the graph is over agent cells in every mode
     versions = [e["version"] for e in spectral if e["event"] == "weights"]
     assert versions == list(range(10, SPECTRAL_ITERATIONS + 1, 10))
-    assert len(read_scalars(run_dir / "spectral.rrd")["spectral/mean_score"]) == len(evals)
+    assert len(read_scalars(run_dir / "spectral.rrd", "iteration")["spectral/mean_score"]) == len(evals)
+    # the eigenfunctions' heatmaps at every evaluation: exact (row 1) above learned (row 2), k - 1 = 3 columns
+    heatmaps = read_images(run_dir / "spectral.rrd", "iteration")["spectral/images/eigenfunctions"]
+    assert [i for i, _ in heatmaps] == [e["iteration"] for e in evals]
+    assert all(h.shape == (2 * 8 + 1, 3 * 9 - 1, 3) for _, h in heatmaps)
+    assert np.array_equal(heatmaps[0][1][:8], heatmaps[-1][1][:8])  # the exact row does not change
 
     # nothing is left running
     assert _leftovers(run_id) == []
