@@ -25,6 +25,7 @@ from pathlib import Path
 
 OFFLINE = ("ERR_NAME_NOT_RESOLVED", "ERR_INTERNET_DISCONNECTED", "Failed to fetch", "ERR_CONNECTION_REFUSED")
 VIEWPORT = {"width": 1400, "height": 900}
+SCREENSHOT_TIMEOUT_MS = 120_000  # software rendering of a full run can take long to settle a frame
 # where the tab strip's labels sit in the viewer at VIEWPORT's size (the viewer draws on a canvas: no DOM to click)
 TAB_Y, TAB_X = 50, {"learning": 245, "options": 325, "spectral": 405, "service health": 507, "images": 602,
                     "logs": 673, "other": 735}
@@ -69,13 +70,13 @@ def check(url: str, out: Path, wait_s: float = 25.0, tabs: bool = False) -> dict
             page.on("pageerror", lambda e: errors.append(str(e)))
             page.goto(url)
             time.sleep(wait_s)
-            page.screenshot(path=str(out))
+            page.screenshot(path=str(out), timeout=SCREENSHOT_TIMEOUT_MS)
             shots.append(out)
             for name, x in (TAB_X.items() if tabs else ()):
                 page.mouse.click(x, TAB_Y)
                 time.sleep(3)
                 path = out.with_name(f"{out.stem}-{name.replace(' ', '-')}{out.suffix}")
-                page.screenshot(path=str(path))
+                page.screenshot(path=str(path), timeout=SCREENSHOT_TIMEOUT_MS)
                 shots.append(path)
         finally:
             browser.close()

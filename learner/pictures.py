@@ -4,7 +4,7 @@
   the 4 fixed goals of ``learner.eigenoptions.fixed_goals`` (one forward
   pass over 4 × cells observations), drawn one room per goal: each cell in
   its option's colour (``plumbing.images.palette``: tab10's blue, orange,
-  green, red, ... for options 0, 1, 2, 3, ...), walls grey, the goal red.
+  green, red, ... for options 0, 1, 2, 3, ...), walls grey, the goal white.
 - :func:`episode_strip`: one episode of the policy as it acts (sampling the
   gate every τ steps and the options, with the same table look-ups as
   ``learner.evaluate``), from the same start and goal every time (a fixed
@@ -23,7 +23,7 @@ import numpy as np
 import torch
 
 from actors.fourrooms import FourRoomsVectorEnv
-from actors.fourrooms.observe import GOAL, Observer
+from actors.fourrooms.observe import AGENT, Observer
 from actors.rollout import sample_probs
 from plumbing.images import WALL, palette, tile
 
@@ -57,7 +57,7 @@ def option_map_image(model, env_options: dict) -> np.ndarray:
         flat = np.empty((room.size * room.size, 3), dtype=np.uint8)
         flat[:] = WALL
         flat[room.free_flat] = colours[options]
-        flat[g] = GOAL
+        flat[g] = AGENT  # white: red is an option's colour here
         rooms.append(flat.reshape(room.size, room.size, 3))
     return tile(rooms)
 

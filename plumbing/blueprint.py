@@ -125,7 +125,11 @@ def layout():
     """The blueprint: one tab per group of :data:`TABS`, a grid of views in each."""
     import rerun.blueprint as rrb
 
-    kinds = {"series": rrb.TimeSeriesView, "image": rrb.Spatial2DView, "text": rrb.TextLogView}
+    # a plot spans all its data; without this the viewer showed a window around the time cursor
+    whole = rrb.TimeAxis(view_range=rrb.TimeRange(start=rrb.TimeRangeBoundary.infinite(),
+                                                  end=rrb.TimeRangeBoundary.infinite()))
+    kinds = {"series": lambda **kw: rrb.TimeSeriesView(axis_x=whole, **kw), "image": rrb.Spatial2DView,
+             "text": rrb.TextLogView}
     tabs = [rrb.Grid(*(kinds[kind](name=name, origin=origin) for name, kind, origin in views), name=tab)
             for tab, views in TABS]
     return rrb.Blueprint(rrb.Tabs(*tabs), rrb.TimePanel(timeline=TIMELINE), collapse_panels=False)

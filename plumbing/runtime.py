@@ -129,7 +129,8 @@ def add_process_arguments(parser: argparse.ArgumentParser, *, scope: str, defaul
 
     g = parser.add_argument_group("run")
     g.add_argument("--rerun", default="save",
-                   help="telemetry: save (runs/<run-id>/<process>.rrd) | off | connect=<url>")
+                   help="telemetry: save (runs/<run-id>/<process>.rrd) | off | connect=<url> | save+connect=<url> "
+                        "(both: python -m deploy up --view); connect alone goes to rerun+http://127.0.0.1:9876/proxy")
     g.add_argument("--run-dir", type=Path, default=None, help="default runs/<run-id>")
     add_session_arguments(parser, default_mode=default_mode)
     env_defaults(parser, scope)

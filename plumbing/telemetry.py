@@ -18,10 +18,11 @@ process goes on.
 Cheap by construction: each call to :meth:`Telemetry.scalars` writes one row
 per topic (a ``Scalars`` batch of all the topic's figures; topics in
 plumbing/blueprint.py), not one per figure, and the file's stream gathers
-rows for :data:`FILE_FLUSH_S` seconds into one chunk per entity. A chunk
-costs about 1.3 kB beside its data, so per-figure rows written as they came
-cost about 1.1 kB per scalar; a viewer's stream is flushed at once, so the
-live view is not delayed (docs/results.md, "Telemetry").
+rows for :data:`FILE_FLUSH_S` seconds into one chunk per entity: every chunk
+carries its own schema, which outweighs a row of a few scalars many times
+over, so rows written one chunk each, as they came, made files dozens of times
+larger. A viewer's stream is flushed at once, so the live view is not delayed
+(docs/results.md, "Telemetry").
 
 Restarts: a process that finds its file from an earlier incarnation in the
 run folder writes ``<process>.restart<n>.rrd`` instead, and its scalars and
@@ -40,6 +41,7 @@ import math
 import re
 import threading
 import time
+import zlib
 from pathlib import Path
 
 import numpy as np
@@ -47,7 +49,7 @@ import numpy as np
 from .blueprint import constants, layout, topic
 
 APP = "eigenhrl"
-FILE_FLUSH_S = 120.0  # seconds of rows the file's stream gathers into one chunk per entity (SIGKILL loses them)
+FILE_FLUSH_S = 300.0  # seconds of rows the file's stream gathers into one chunk per entity (SIGKILL loses them)
 DEFAULT_URL = "rerun+http://127.0.0.1:9876/proxy"
 LIVE_FLUSH_S = 2.0  # at close, how long the viewer's stream may take to deliver what is left
 
@@ -82,14 +84,24 @@ def _level(record: dict) -> str:
     return "WARN" if "error" in record or event.startswith(("bad_", "not_ready", "kill")) else "INFO"
 
 
+def _colours(who: str, count: int) -> np.ndarray:
+    """Colours for one process' series in a plot it shares with others: the viewer would give every process'
+    first series the same colour, so each process starts at its own place in the palette."""
+    from .images import palette
+
+    colours = palette(20)
+    start = zlib.crc32(who.encode())
+    return colours[[(start + i) % len(colours) for i in range(count)]]
+
+
 class Telemetry:
     """One process' logs to Rerun (module doc).
 
     ``blueprint``: where the run's layout (plumbing/blueprint.py) goes:
     ``viewer`` (default) to a connected viewer only, ``file`` into the .rrd
-    as well (the learner's: the blueprint takes about 180 kB, once per run is
-    enough, and ``python -m deploy view`` opens every file of the run
-    together), ``none`` nowhere. ``restarts``: a file of an earlier
+    as well (the learner's: a blueprint weighs as much as minutes of scalars,
+    once per run is enough, and ``python -m deploy view`` opens every file of
+    the run together), ``none`` nowhere. ``restarts``: a file of an earlier
     incarnation makes this one a restart (module doc); without, the file is
     overwritten.
     """
@@ -198,7 +210,8 @@ class Telemetry:
             legend = [(f"{who} {n}" if shared else n) + (f" (restart {self.restart})" if self.restart else "")
                       for n in names]
             keys = [f"{self.entity}/{n}" for n in names]
-            self._log(path, self._rr.SeriesLines(names=legend), self._rr.AnyValues(series_keys=keys), static=True)
+            lines = self._rr.SeriesLines(names=legend, colors=_colours(who, len(names)) if shared else None)
+            self._log(path, lines, self._rr.AnyValues(series_keys=keys), static=True)
         return names
 
     def image(self, name: str, rgb, update: int | None = None, **timelines: int) -> None:

@@ -174,7 +174,7 @@ def test_view_opens_every_recording_of_a_run_the_learners_first(tmp_path, capsys
     assert [Path(c).name for c in command[1:]] == ["learner.restart1.rrd", "learner.rrd", "actor-0.rrd",
                                                    "spectral.rrd"]
     web = view_command(tmp_path, web=True, grpc_port=7001, web_port=7002)
-    assert web[1:9] == ["--serve-web", "--bind", "127.0.0.1", "--port", "7001", "--web-viewer-port", "7002"]
+    assert web[1:8] == ["--serve-web", "--bind", "127.0.0.1", "--port", "7001", "--web-viewer-port", "7002"]
     assert view(tmp_path / "nope", web=False, grpc_port=1, web_port=2) == 2
     assert "no such folder" in capsys.readouterr().err
     (tmp_path / "empty").mkdir()

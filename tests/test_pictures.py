@@ -5,7 +5,7 @@ import pytest
 import torch
 
 from actors.fourrooms import FourRoomsVectorEnv, make_layout
-from actors.fourrooms.observe import GOAL
+from actors.fourrooms.observe import AGENT
 from learner.config import TrainConfig
 from learner.core import Learner
 from learner.eigenoptions import fixed_goals
@@ -40,7 +40,7 @@ def test_option_map_is_the_gates_argmax_for_four_goals(learner, monkeypatch):
     for g, goal in enumerate(goals):
         tile_ = image[:, g * (n + 1):g * (n + 1) + n]
         r, c = divmod(int(goal), n)
-        assert (tile_[r, c] == GOAL).all()
+        assert (tile_[r, c] == AGENT).all()
         free = ~room.walls
         free[r, c] = False
         assert (tile_[free] == palette(model.k)[2]).all() and (tile_[room.walls] == WALL).all()
