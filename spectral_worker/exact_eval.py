@@ -25,14 +25,7 @@ from actors.fourrooms import RoomConfig, laplacian
 from .spectrum import exact_spectrum, score, whiten
 from .train import ExactSampler
 
-FIGURES = ("mean_score", "subspace_similarity", "orthonormality_error", "eigenvalue_error")
-
-
-def strict_score(f: np.ndarray, vectors: np.ndarray) -> float:
-    """Mean |cos| of each learned vector with the exact eigenvector of its own index, ignoring the groups of
-    near-equal eigenvalues that ``mean_score`` allows any rotation in: 1 only if the order is exact too."""
-    u = f / np.maximum(np.linalg.norm(f, axis=0, keepdims=True), 1e-12)
-    return float(np.abs(np.einsum("ij,ij->j", u, vectors[:, :f.shape[1]])).mean())
+FIGURES = ("mean_score", "strict_score", "subspace_similarity", "orthonormality_error", "eigenvalue_error")
 
 
 class ExactEvaluation:
@@ -53,10 +46,10 @@ class ExactEvaluation:
             return {"mean_score": float("nan"), "finite": False}
         s = score(f, self.spectrum, self.lap)
         out = {name: float(s[name]) for name in FIGURES}
-        out["strict_score"] = strict_score(f, self.spectrum.vectors)
         try:
             out["whitened_mean_score"] = float(score(whiten(f), self.spectrum)["mean_score"])
         except np.linalg.LinAlgError:  # rank-deficient outputs: nothing to whiten
             out["whitened_mean_score"] = float("nan")
         out["per_vector"] = [round(float(v), 4) for v in s["per_vector"]]
+        out["strict_per_vector"] = [round(float(v), 4) for v in s["strict_per_vector"]]
         return out
