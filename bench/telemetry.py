@@ -13,9 +13,10 @@
 2. ``--run runs/<id>``: the sizes of a real run's recordings, split by kind
    (scalars, images, text logs, blueprint) by writing each kind's chunks
    into a file of its own, per 1,000 learner updates.
-3. Pictures: the learner's option map and episode strip (default
-   TrainConfig, n=16) and the spectral worker's heatmaps (k=8), seconds per
-   call, against the evaluation they go with.
+3. Time: seconds per ``scalars`` call with one learner update's figures
+   (topics against one ``rr.log`` per figure); the learner's option map and
+   episode strip (default TrainConfig, n=16) and the spectral worker's
+   heatmaps (k=8), seconds per call, against the evaluation they go with.
 
     python -m bench.telemetry [--updates 1000] [--speedup 50] [--run runs/<id>]
 """
@@ -192,6 +193,22 @@ def time_it(fn, repeat: int) -> float:
     return (time.perf_counter() - t0) / repeat
 
 
+def call_cost(repeat: int = 200) -> dict[str, float]:
+    """Seconds per scalars() call with one learner update's figures: topics against one log per figure."""
+    from plumbing.telemetry import Telemetry
+
+    rng = np.random.default_rng(0)
+    figures = learner_figures(rng)
+    out = {}
+    with tempfile.TemporaryDirectory() as d:
+        for name, writer in (("topics", Telemetry("bench", "learner", "learner", "save", Path(d))),
+                             ("baseline.per_figure", PerFigure(Path(d), "old", "learner", 0.2))):
+            out[f"{name}.learner_scalars_call_s"] = time_it(lambda w=writer: w.scalars(figures, update=1, env_steps=1),
+                                                             repeat)
+            writer.close()
+    return out
+
+
 def pictures(repeat: int) -> dict[str, float]:
     import torch
 
@@ -266,6 +283,7 @@ def main(argv=None) -> int:
     figures["simulated_s"] = simulated
     if args.run is not None:
         figures.update(real_run(args.run))
+    figures.update(call_cost())
     figures.update(pictures(args.repeat))
 
     width = max(map(len, figures))
