@@ -127,7 +127,8 @@ class ActorService:
             else None)
         self.token = self.session.liveliness().declare_token(keys.alive("actor", self.actor_id))
         self.health = health_responder(self.session, keys, self.actor_id, "actor", self.incarnation)
-        self.tele = Telemetry(keys.run_id, self.actor_id, f"actors/{self.actor_id}", a.rerun, a.run_dir)
+        self.tele = Telemetry(keys.run_id, self.actor_id, f"actors/{self.actor_id}", a.rerun, a.run_dir,
+                              events=self.log)
 
     def close(self) -> None:
         for thing in ("health", "weights_sub", "learner_sub", "traj_pub", "edge_pub", "token"):

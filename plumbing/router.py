@@ -69,7 +69,7 @@ def serve(settings, keys: Keys, stop: StopSignal, log: EventLog, args) -> Counte
     session = settings.open()
     health = health_responder(session, keys, "router", "router", incarnation())
     subs, tallies = watch(session, keys)
-    tele = Telemetry(keys.run_id, "router", "router", args.rerun, args.run_dir)
+    tele = Telemetry(keys.run_id, "router", "router", args.rerun, args.run_dir, events=log)
     log("ready", zid=str(session.zid()), listen=list(settings.listen), run_id=keys.run_id)
     last, counts, logged = -1, Counter(), Counter()
     try:
