@@ -231,7 +231,12 @@ def test_a_settled_worker_rests_between_steps_and_unsettles_when_the_score_falls
         svc.step()
     assert [it for it, _ in rests] == [settled_at + 1, settled_at + 2, settled_at + 3]
     assert all(seconds > 0 for _, seconds in rests)
-    svc.evaluation = lambda trainer: {"mean_score": 0.1}  # a worse score, as new states would bring
+    class Worse:  # a worse score, as new states would bring; no outputs to draw
+        outputs = None
+
+        def __call__(self, trainer):
+            return {"mean_score": 0.1}
+    svc.evaluation = Worse()
     while svc.iterations % 5:
         svc.step()
     assert not svc.settled and json.loads(svc.log._stream.lines[-1])["event"] == "unsettled"
