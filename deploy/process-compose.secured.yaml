@@ -132,9 +132,15 @@ processes:
       timeout_seconds: 15
 
   viewer:
-    description: Rerun viewer; enable it and run the others with EIGENHRL_RERUN=connect=rerun+http://127.0.0.1:9876/proxy
-    command: rerun --port 9876
+    description: Rerun gRPC proxy and web viewer on loopback; every process streams to it while it still saves its .rrd
+    # `python -m deploy up --view` starts it and sets EIGENHRL_RERUN=save+connect (which streams to port 9876);
+    # with process-compose: EIGENHRL_RERUN=save+connect process-compose -f deploy/process-compose.yaml up
+    #   router learner actor spectral viewer
+    # then open http://127.0.0.1:9090/?url=rerun%2Bhttp%3A%2F%2F127.0.0.1%3A9876%2Fproxy (or `rerun --connect`).
+    # Disabled: the main job runs without it, and without a display.
+    command: rerun --serve-web --bind 127.0.0.1 --port 9876 --web-viewer-port 9090
     disabled: true
+    log_location: runs/${EIGENHRL_RUN_ID}/logs/viewer.log
     shutdown:
       signal: 15
       timeout_seconds: 5
