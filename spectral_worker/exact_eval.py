@@ -35,11 +35,13 @@ class ExactEvaluation:
         self.lap = laplacian(room).toarray()
         self.obs = ExactSampler(room, room_cfg.obs, agent_only=True).obs  # (N, *agent view), cell-id order
         self.num_cells = room.num_free
+        self.room = room
+        self.outputs: np.ndarray | None = None  # the network's outputs at the last evaluation (N, k)
 
     def __call__(self, trainer) -> dict:
         """The figures over the agent cells; ``whitened_mean_score`` scores the output after an exact
         whitening over all cells, which separates the representation's quality from the layer's lag."""
-        f = trainer.evaluate_on(self.obs)
+        f = self.outputs = trainer.evaluate_on(self.obs)
         if not np.isfinite(f).all():
             return {"mean_score": float("nan"), "finite": False}
         s = score(f, self.spectrum, self.lap)
