@@ -37,10 +37,9 @@ from __future__ import annotations
 import argparse
 import json
 import math
-from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
-from bench.learning import N36_FLAGS, run_one
+from bench.learning import N36_FLAGS, run_all, selected
 from bench.report import RESULTS, target, write
 from learner.curves import plot_curves
 
@@ -177,16 +176,8 @@ def main() -> None:
     if "learned" in args.methods and (args.spectral_weights is None or not args.spectral_weights.is_file()):
         p.error("the learned method needs --spectral-weights FILE: a spectral worker's weights.bin "
                 "(runs/<run-id>/spectral/weights.bin of a service run on the n=36 room)")
-    runs = plan(args)
-    if args.only:
-        unknown = set(args.only.split(",")) - runs.keys()
-        if unknown:
-            p.error(f"unknown run(s) {', '.join(sorted(unknown))}; known: {', '.join(runs)}")
-        runs = {k: v for k, v in runs.items() if k in args.only.split(",")}
     folder = RESULTS / "eigenoptions"
-    folder.mkdir(parents=True, exist_ok=True)
-    with ThreadPoolExecutor(args.workers) as pool:
-        curves = dict(zip(runs, pool.map(lambda kv: run_one(kv[0], kv[1], folder, args.reuse), runs.items())))
+    curves = run_all(selected(plan(args), args.only, p), folder, args.workers, args.reuse)
     batch = int(N36_FLAGS[N36_FLAGS.index("--batch-steps") + 1])
     figures, rows = {}, []
     for name, curve in curves.items():

@@ -90,6 +90,23 @@ def run_one(name: str, flags: list[str], folder: Path, reuse: bool = False) -> l
     return rows
 
 
+def selected(plan: dict[str, list[str]], only: str | None, parser: argparse.ArgumentParser) -> dict[str, list[str]]:
+    """The runs named in ``only`` (comma-separated), or all; an unknown name is a usage error."""
+    if not only:
+        return plan
+    unknown = set(only.split(",")) - plan.keys()
+    if unknown:
+        parser.error(f"unknown run(s) {', '.join(sorted(unknown))}; known: {', '.join(plan)}")
+    return {k: v for k, v in plan.items() if k in only.split(",")}
+
+
+def run_all(plan: dict[str, list[str]], folder: Path, workers: int, reuse: bool) -> dict[str, list[dict]]:
+    """Every run of ``plan`` under ``folder``, ``workers`` at a time: name -> curve."""
+    folder.mkdir(parents=True, exist_ok=True)
+    with ThreadPoolExecutor(workers) as pool:
+        return dict(zip(plan, pool.map(lambda kv: run_one(kv[0], kv[1], folder, reuse), plan.items())))
+
+
 def untrained(flags: list[str]) -> dict:
     """The run's policy before its first update, evaluated as the run evaluates: the baseline a
     target on n=36 must beat, since a random walk often finds the goal within its step limit."""
@@ -122,16 +139,9 @@ def main() -> None:
     p.add_argument("--extra", action="append", default=None, metavar="ARG",
                    help="one more learner.local argument for every run, repeatable: --extra=--gamma --extra=0.95")
     args = p.parse_args()
-    plan = runs(args)
-    if args.only:
-        unknown = set(args.only.split(",")) - plan.keys()
-        if unknown:
-            p.error(f"unknown run(s) {', '.join(sorted(unknown))}; known: {', '.join(plan)}")
-        plan = {k: v for k, v in plan.items() if k in args.only.split(",")}
+    plan = selected(runs(args), args.only, p)
     folder = RESULTS / "learning"
-    folder.mkdir(parents=True, exist_ok=True)
-    with ThreadPoolExecutor(args.workers) as pool:
-        curves = dict(zip(plan, pool.map(lambda kv: run_one(kv[0], kv[1], folder, args.reuse), plan.items())))
+    curves = run_all(plan, folder, args.workers, args.reuse)
     figures, rows = {}, []
     for name, curve in curves.items():
         last = curve[-1]
