@@ -55,10 +55,12 @@ def run_service(seed: int, run_id: str, timeout: float) -> dict:
     if proc.returncode != 0 or not finished:
         raise RuntimeError(f"service seed {seed} did not finish (exit {proc.returncode}); see {log} and {logs}")
     fin = finished[-1]
-    updates = [e["update_s"] for e in read_events(logs / "learner.log", "update") if "update_s" in e]
+    events = [e for e in read_events(logs / "learner.log", "update") if "update_s" in e]
+    updates = [e["update_s"] for e in events]
     spectral = [e for e in read_events(logs / "spectral.log", "eval") if e["ts"] <= fin["ts"] + 1e-3]
     return {"wall_s": fin["ts"] - t0, "total_s": total, "env_steps": fin["env_steps"], "reached": fin["target_reached"],
             "final": fin["final"], "untrained": fin["untrained"], "update_s": statistics.median(updates),
+            "update_cpu_s": statistics.median(e.get("update_cpu_s", float("nan")) for e in events),
             "spectral_score": spectral[-1]["mean_score"] if spectral else float("nan"),
             "spectral_iterations": spectral[-1]["iteration"] if spectral else 0}
 
@@ -72,9 +74,12 @@ def run_local(seed: int, out: Path, timeout: float) -> dict:
     if proc.returncode != 0:
         raise RuntimeError(f"learner.local seed {seed} failed: {proc.stderr[-2000:]}")
     final = json.loads(proc.stdout.strip().splitlines()[-1])
-    updates = [json.loads(line)["update_s"] for line in (out / "updates.jsonl").read_text().splitlines()]
+    rows = [json.loads(line) for line in (out / "updates.jsonl").read_text().splitlines()]
+    # Learner.update alone, as the service's learner times it (the trainer's update_s adds the advantages)
+    updates = [r.get("learner_update_s", r["update_s"]) for r in rows]
     return {"wall_s": wall, "env_steps": final["env_steps"], "reached": final["target_reached"],
-            "final": final["final"], "untrained": final["untrained"], "update_s": statistics.median(updates)}
+            "final": final["final"], "untrained": final["untrained"], "update_s": statistics.median(updates),
+            "update_cpu_s": statistics.median(r.get("update_cpu_s", float("nan")) for r in rows)}
 
 
 def main() -> None:
@@ -96,7 +101,7 @@ def main() -> None:
                   f"final {r['final']}", flush=True)
     figures, rows = {}, []
     for (kind, seed), r in results.items():
-        for k in ("wall_s", "env_steps", "update_s"):
+        for k in ("wall_s", "env_steps", "update_s", "update_cpu_s"):
             figures[f"{kind}.s{seed}.{k}"] = r[k]
         figures[f"{kind}.s{seed}.reached"] = float(r["reached"])
         for label in ("untrained", "final"):
@@ -108,13 +113,19 @@ def main() -> None:
                      r["untrained"]["ratio_to_optimal"], r["final"]["success_rate"], r["final"]["ratio_to_optimal"],
                      r.get("spectral_score", "")])
     mean = lambda kind, k: statistics.mean(r[k] for (kd, _), r in results.items() if kd == kind)
-    median_update = {kind: statistics.median(r["update_s"] for (kd, _), r in results.items() if kd == kind)
-                     for kind in ("service", "local")}
+    median_of = lambda key: {kind: statistics.median(r[key] for (kd, _), r in results.items() if kd == kind)
+                             for kind in ("service", "local")}
+    median_update, median_cpu = median_of("update_s"), median_of("update_cpu_s")
+    per_step = {kind: sum(r["wall_s"] for (kd, _), r in results.items() if kd == kind)
+                / sum(r["env_steps"] for (kd, _), r in results.items() if kd == kind) for kind in ("service", "local")}
     figures.update({
         "service_mean_wall_s": mean("service", "wall_s"), "local_mean_wall_s": mean("local", "wall_s"),
         "service_mean_env_steps": mean("service", "env_steps"), "local_mean_env_steps": mean("local", "env_steps"),
         "service_over_local_wall": mean("service", "wall_s") / mean("local", "wall_s"),
         "service_over_local_update_s": median_update["service"] / median_update["local"],
+        # the update's own CPU time: above 1 the service's update does more work, not just waits for a core
+        "service_over_local_update_cpu_s": median_cpu["service"] / median_cpu["local"],
+        "service_over_local_wall_per_step": per_step["service"] / per_step["local"],
         "all_reached": float(all(r["reached"] for r in results.values())),
         "service_min_spectral_score": min(r["spectral_score"] for (kd, _), r in results.items() if kd == "service"),
     })

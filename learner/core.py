@@ -96,7 +96,7 @@ class Learner:
 
     def update(self, parts: list[dict], on_policy=None) -> dict:
         """One update on prepared parts of the current policy's data; returns its figures."""
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.thread_time()
         batch = join_parts(parts)
         stats = policy_update(self.model, batch, self.cfg)
         self.updates += 1
@@ -107,6 +107,8 @@ class Learner:
         if self.phi_version is not None:
             stats["phi_version"] = self.phi_version  # the spectral network's version behind the intrinsic rewards
         stats["update_s"] = time.perf_counter() - t0
+        # this thread's CPU time: beside update_s it tells work from waiting for a core or the GIL
+        stats["update_cpu_s"] = time.thread_time() - c0
         self.timers.updating += stats["update_s"]
         return stats
 

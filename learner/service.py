@@ -380,6 +380,7 @@ class LearnerService:
             names = (f"usage{o}", f"option{o}.kl", f"option{o}.gain", f"option{o}.accepted")
             figures.update({k: stats[k] for k in names if k in stats})
         figures.update({"gate.accepted": stats.get("gate.accepted", float("nan")), "update_s": stats["update_s"],
+                        "update_cpu_s": stats["update_cpu_s"],
                         "mean_return": stats["train_success"]})
         return figures
 

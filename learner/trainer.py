@@ -43,6 +43,7 @@ class Trainer:
         acting = time.perf_counter() - t0
         self.learner.timers.acting += acting
         stats = self.learner.update([self.learner.prepare(rollout)])
+        stats["learner_update_s"] = stats["update_s"]  # Learner.update alone, as the service times it
         stats["update_s"] = time.perf_counter() - t0 - acting  # advantages included, as before
         eps = rollout.episodes
         stats.update(update_index=self.updates, env_steps=self.env_steps, episodes=int(eps["r"].size),

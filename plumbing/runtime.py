@@ -116,6 +116,32 @@ def fit_threads(requested: int, busy_elsewhere: int = 0, cores: int | None = Non
     return max(1, (host_cores() if cores is None else cores) - busy_elsewhere)
 
 
+def lower_priority(nice: int) -> int:
+    """Add ``nice`` to this process' niceness, so that it yields its core to the processes beside it; returns
+    the niceness of its scheduling group where it could set it, else its own.
+
+    Linux's autogroup scheduling (``/proc/sys/kernel/sched_autogroup_enabled``, on by default on many
+    distributions) shares the CPU fairly between sessions, and niceness only orders the threads inside
+    one. A process started in a session of its own, as the bundled runner starts each process, then
+    competes with the learner as an equal whatever its niceness; so a session leader lowers its
+    session's group too. A process that shares its session leaves the group alone: that would lower the
+    others in it.
+    """
+    if nice < 0:
+        raise ValueError(f"nice must be >= 0 (a process may only lower its priority); got {nice}")
+    if not nice:
+        return os.getpriority(os.PRIO_PROCESS, 0)
+    own = os.nice(nice)
+    group = Path("/proc/self/autogroup")
+    if os.getsid(0) != os.getpid() or not group.exists():
+        return own
+    try:
+        group.write_text(str(min(own, 19)))
+        return int(group.read_text().split("nice")[-1])
+    except (OSError, ValueError):
+        return own
+
+
 def incarnation() -> int:
     """A fresh 63-bit id for this start of a process."""
     return int.from_bytes(os.urandom(8), "little") >> 1

@@ -53,7 +53,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import os
 import time
 from collections import Counter
 from dataclasses import dataclass
@@ -65,7 +64,7 @@ from actors.fourrooms import WorldConfig
 from plumbing.flags import add_config_arguments, config_of, setting
 from plumbing.intake import Intake
 from plumbing.responder import Latest, Responder, close_service, health_responder
-from plumbing.runtime import EventLog, StopSignal, add_process_arguments, incarnation, run_service
+from plumbing.runtime import EventLog, StopSignal, add_process_arguments, incarnation, lower_priority, run_service
 from plumbing.versions import VersionMark
 from protocol import ProtocolError, StateEdges, encode
 from protocol.keys import Keys
@@ -151,8 +150,7 @@ class SpectralService:
         self.args, self.log, self.stop = args, log, stop
         self.room_cfg, self.cfg = config_from(args)
         torch.set_num_threads(args.threads)
-        if args.nice:
-            os.nice(args.nice)
+        self.niceness = lower_priority(args.nice)
         self.keys = Keys(run_id_from(args))
         self.run_dir = args.run_dir or Path("runs") / self.keys.run_id
         self.ckpt = self.run_dir / NAME / "checkpoint.pt"
@@ -349,7 +347,8 @@ class SpectralService:
         if self.iterations:
             self.publish()  # late joiners get the resumed weights at once
         self.log("ready", iteration=self.iterations, min_states=self.min_states, obs=a.obs, obs_shape=self.obs_shape,
-                 k=self.cfg.k, method=getattr(self.cfg, "method", None), key=self.keys.all("edges"))
+                 k=self.cfg.k, method=getattr(self.cfg, "method", None), key=self.keys.all("edges"),
+                 niceness=self.niceness)
         last_metrics, last_iter, idle_since = time.monotonic(), self.iterations, time.monotonic()
         began = False
         while not self.stop.is_set():
