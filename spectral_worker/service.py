@@ -92,8 +92,9 @@ class WorkerConfig:
     settled_duty: float = setting(0.1, "share of the wall time a settled worker trains (it ingests and serves "
                                        "the rest)")
     threads: int = setting(1, "torch threads; 1, so the learner and actors keep their cores")
-    nice: int = setting(10, "added to the process' niceness: it trains all the time, so it yields the CPU to the "
-                            "learner and actors whenever they want it")
+    nice: int = setting(10, "added to the process' niceness (and its autogroup's when it leads its own session): "
+                            "it trains all the time, so it yields the CPU to the learner and actors whenever they "
+                            "want it; 0: leave it")
 
     def __post_init__(self) -> None:
         for name in ("max_states", "min_states", "publish_every", "checkpoint_every", "queue_size", "threads"):
