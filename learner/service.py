@@ -57,6 +57,7 @@ from plumbing.versions import VersionMark
 from protocol import ProtocolError, TrajectoryChunk, Weights, encode
 from protocol.keys import Keys
 from protocol.session import run_id_from, settings_from
+from protocol.stamps import send_stamp
 
 from .cli import add_train_arguments, config_from, target_from
 from .stopping import report
@@ -190,7 +191,7 @@ class LearnerService:
         frame = encode(to_weights(self.learner.model, self.learner.model.spec, self.version))
         self.mark.claim(self.version)  # before it leaves: a restart never reuses it (module doc)
         self.latest.put(frame)
-        self.weights_pub.put(frame)
+        self.weights_pub.put(frame, attachment=send_stamp())  # its send time, beside the frame
         self.log("weights", version=self.version, bytes=len(frame))
 
     def resume(self) -> None:

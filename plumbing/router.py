@@ -13,18 +13,30 @@ no other process consumes, as the consumers of the others do
 refused one by reason (``metrics.dropped_malformed``,
 ``metrics.malformed.<error>``, ``metrics.dropped_wrong_source``); an
 ``input`` event gives the counts when they change, and ``stopped`` the last.
+
+Across hosts, one router is the run's hub (``--hub ENDPOINT``: the learner
+host's, deploy/learner-host.yaml): it listens on ENDPOINT too, beside its
+loopback endpoint, under the hub's fixed Zenoh id
+(``protocol.access.hub_zid``). Every other host's router joins it
+(``--join ENDPOINT``, deploy/actor-host.yaml) and relays between the hub and
+its own host's processes; Zenoh retries the link while it is down. Either
+flag allows that one remote endpoint and needs ``--credentials``: the TLS
+rule of protocol/session.py still applies, so it is ``tls/`` unless
+``--allow-plaintext-remote`` is given.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import sys
 
 from collections import Counter
 
+from protocol.access import hub_zid
 from protocol.keys import Keys
 from protocol.messages import Heartbeat, Metrics
-from protocol.session import ConfigError, run_id_from, settings_from
+from protocol.session import ConfigError, ZenohSettings, run_id_from, settings_from
 
 from .intake import Intake, Tally
 from .responder import health_responder
@@ -38,8 +50,32 @@ def build_parser() -> argparse.ArgumentParser:
         description="Embedded Zenoh router for an eigenhrl run (listens on loopback by default).",
     )
     p.add_argument("--metrics-every", type=float, default=2.0, help="seconds between session counts")
+    mesh = p.add_mutually_exclusive_group()
+    mesh.add_argument("--hub", default=None, metavar="ENDPOINT",
+                      help="be the run's hub: also listen on ENDPOINT (tls/<address>:<port>) for other hosts' "
+                           "routers (env EIGENHRL_ROUTER_HUB; deploy/learner-host.yaml passes EIGENHRL_HUB_ENDPOINT)")
+    mesh.add_argument("--join", default=None, metavar="ENDPOINT",
+                      help="join the run's hub at ENDPOINT and relay between it and this host's processes "
+                           "(env EIGENHRL_ROUTER_JOIN; deploy/actor-host.yaml passes EIGENHRL_HUB_ENDPOINT)")
     add_process_arguments(p, scope="router", default_mode="router")
     return p
+
+
+def in_mesh(settings: ZenohSettings, hub: str | None, join: str | None) -> ZenohSettings:
+    """The settings of a hub or a joining router (module doc); unchanged for a router of one host."""
+    if hub is None and join is None:
+        return settings
+    flag, endpoint = ("--hub", hub) if hub is not None else ("--join", join)
+    if not endpoint.strip():
+        raise ConfigError(f"{flag}: empty endpoint; set EIGENHRL_HUB_ENDPOINT to the learner host's "
+                          "tls/<address>:<port>")
+    if not settings.credentials:
+        raise ConfigError(f"{flag}: a router that other hosts reach must authenticate them; give --credentials "
+                          "(EIGENHRL_ZENOH_CREDENTIALS), as the deploy files for hosts do")
+    if hub is not None:
+        return dataclasses.replace(settings, listen=(*settings.listen, hub), allow_remote=True,
+                                   extra={**settings.extra, "id": hub_zid(settings.run_id)})
+    return dataclasses.replace(settings, connect=(*settings.connect, join), allow_remote=True)
 
 
 def connected_sessions(session) -> int:
@@ -102,6 +138,7 @@ def main(argv: list[str] | None = None) -> int:
         settings = settings_from(args, default_mode="router")
         if settings.mode != "router":
             raise ConfigError(f"the router must run in router mode, got --zenoh-mode {settings.mode}")
+        settings = in_mesh(settings, args.hub, args.join)
         keys = Keys(run_id_from(args))
     except ValueError as exc:
         print(f"error: {exc}", file=sys.stderr)

@@ -26,10 +26,21 @@ Every role but the probe declares its own liveliness token
 ``metrics/*`` and ``heartbeat/*``; the learner and the actors follow each
 other's tokens. (A session's own puts still reach its own subscribers: that
 never leaves the process.)
+
+Across hosts (deploy/learner-host.yaml, deploy/actor-host.yaml) each host
+has a router, and every router enforces the table above on the sessions of
+its own host. The link between two routers is a relay: it carries anything
+on the run's keys, both ways, because what reaches it was already checked
+by the router that admitted its sender. The run's hub (the learner host's
+router) admits a relay that authenticates with the router's credentials;
+the router that joins the hub recognises it by the hub's Zenoh id,
+:func:`hub_zid` (Zenoh's user/password authentication goes one way, from
+the session that connects to the one that listens).
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
 from pathlib import Path
 
@@ -47,8 +58,18 @@ def _asks(role: str, keys: list[str]) -> list[dict]:
             _rule(f"{role}-is-answered", keys, ["reply", "declare_queryable"], ["egress"])]
 
 
+RELAYED = ["put", "delete", "declare_subscriber", "query", "reply", "declare_queryable", "liveliness_token",
+           "declare_liveliness_subscriber", "liveliness_query"]
+
+
+def hub_zid(run_id: str) -> str:
+    """The Zenoh id of a run's hub router: fixed by the run id, so that a joining router knows it (module doc)."""
+    return hashlib.sha256(f"eigenhrl-hub/{run_id}".encode()).hexdigest()[:32]
+
+
 def access_control(run_id: str) -> dict:
-    """The router's ``access_control`` config for one run: default deny, then what the module doc's table says."""
+    """The router's ``access_control`` config for one run: default deny, then what the module doc's table says,
+    and the relay between routers."""
     k = Keys(run_id)
     root = k.root
     allowed = {  # role -> (keys it puts, keys it subscribes to, its queryables, keys it asks, tokens it follows)
@@ -85,6 +106,10 @@ def access_control(run_id: str) -> dict:
     rules += probe
     policies.append({"rules": [r["id"] for r in probe], "subjects": ["probe"]})
     subjects = [{"id": role, "usernames": [role]} for role in ROLES if role != "router"]
+    rules.append(_rule("relay", [f"{root}/**"], RELAYED, ["ingress", "egress"]))
+    # another host's router, authenticated with the router's credentials; the hub, by its id
+    subjects += [{"id": "router", "usernames": ["router"]}, {"id": "hub", "zids": [hub_zid(run_id)]}]
+    policies.append({"rules": ["relay"], "subjects": ["router", "hub"]})
     return {"enabled": True, "default_permission": "deny", "rules": rules, "subjects": subjects,
             "policies": policies}
 

@@ -61,7 +61,8 @@ def _puts(acl: dict, role: str) -> set[str]:
 def test_access_rules_deny_by_default_and_let_each_role_put_only_its_own_keys():
     acl, k = access_control("r1"), Keys("r1")
     assert acl["enabled"] and acl["default_permission"] == "deny"
-    assert {s["id"]: s["usernames"] for s in acl["subjects"]} == {r: [r] for r in ROLES if r != "router"}
+    # every role by its user name; the router's (another host's router) and the hub's are the relay's
+    assert {s["id"]: s.get("usernames") for s in acl["subjects"]} == {**{r: [r] for r in ROLES}, "hub": None}
     own = {k.root + "/metrics/*", k.root + "/heartbeat/*"}
     assert _puts(acl, "actor") == {k.root + "/traj/*", k.root + "/edges/*"} | own
     assert _puts(acl, "learner") == {k.weights()} | own
@@ -188,3 +189,80 @@ def test_secured_service_admits_only_its_own_processes_and_an_actor_cannot_publi
             for s in (watcher, forger, learner):
                 s.close()
         assert dep.stop() == 0
+
+
+def test_routers_relay_between_each_other_and_know_the_hub_by_its_id():
+    from protocol.access import RELAYED, hub_zid
+
+    acl, k = access_control("r1"), Keys("r1")
+    relay = next(p for p in acl["policies"] if "router" in p["subjects"])
+    assert relay == {"rules": ["relay"], "subjects": ["router", "hub"]}
+    rule = next(r for r in acl["rules"] if r["id"] == "relay")
+    assert rule["key_exprs"] == [f"{k.root}/**"] and rule["messages"] == RELAYED  # the run's keys alone
+    assert {"id": "hub", "zids": [hub_zid("r1")]} in acl["subjects"]
+    assert hub_zid("r1") == hub_zid("r1") != hub_zid("r2") and len(hub_zid("r1")) == 32
+    int(hub_zid("r1"), 16)  # a Zenoh id: hex
+
+
+@pytest.mark.parametrize("flags, message", [
+    (["--hub", ""], "empty endpoint; set EIGENHRL_HUB_ENDPOINT"),
+    (["--join", " "], "empty endpoint"),
+    (["--hub", "tls/10.0.0.1:7448"], "must authenticate them; give --credentials"),
+    (["--join", "tcp/10.0.0.1:7448", "--credentials", "c.json"], "leaves this host unencrypted"),
+])
+def test_a_hub_or_a_joining_router_needs_an_endpoint_credentials_and_tls(flags, message):
+    from plumbing.router import build_parser, in_mesh
+    from protocol.session import settings_from
+
+    args = build_parser().parse_args(flags)
+    with pytest.raises(ConfigError, match=message):
+        in_mesh(settings_from(args, env={}, default_mode="router"), args.hub, args.join)
+
+
+def test_the_hub_listens_on_loopback_and_its_endpoint_under_the_hubs_id():
+    from plumbing.router import build_parser, in_mesh
+    from protocol.access import hub_zid
+    from protocol.session import settings_from
+
+    args = build_parser().parse_args(["--hub", "tls/10.0.0.1:7448", "--credentials", "c.json", "--run-id", "r1"])
+    hub = in_mesh(settings_from(args, env={}, default_mode="router"), args.hub, args.join)
+    assert hub.listen == ("tcp/127.0.0.1:7447", "tls/10.0.0.1:7448") and hub.extra["id"] == hub_zid("r1")
+    args = build_parser().parse_args(["--join", "tls/10.0.0.1:7448", "--credentials", "c.json"])
+    spoke = in_mesh(settings_from(args, env={}, default_mode="router"), args.hub, args.join)
+    assert spoke.connect == ("tls/10.0.0.1:7448",) and spoke.listen == ("tcp/127.0.0.1:7447",)
+    assert "id" not in spoke.extra  # one hub per run; every other router takes a fresh id
+
+
+@pytest.mark.skipif(shutil.which("openssl") is None, reason="needs the openssl command to make certificates")
+def test_hub_credentials_are_kept_and_a_copy_for_an_actor_host_is_checked(tmp_path):
+    from plumbing.credentials import check, main, tls_for
+
+    folder = tmp_path / "runs" / "r1" / "secrets"
+    args = ["init", "--keep", "--tls-for", "tls/10.0.0.1:7448", "--run-id", "r1", "--runs", str(tmp_path / "runs")]
+    assert main(args) == 0
+    before = {p.name: p.read_bytes() for p in folder.iterdir()}
+    assert {"ca.pem", "ca.key", "router.pem", "router.key", "actor.json", "users.txt"} <= set(before)
+    assert all(p.stat().st_mode & 0o777 == 0o600 for p in folder.iterdir())
+    assert main(args) == 0  # a restarted learner host keeps what the actor hosts hold copies of
+    assert {p.name: p.read_bytes() for p in folder.iterdir()} == before
+    text = subprocess.run(["openssl", "x509", "-in", str(folder / "router.pem"), "-noout", "-text"],
+                          capture_output=True, text=True, check=True).stdout
+    assert "IP Address:10.0.0.1" in text
+    tls_for(folder, "tls/learner.example:7448")  # another address: a new certificate from the same CA
+    assert (folder / "router.pem").read_bytes() != before["router.pem"]
+    assert (folder / "ca.pem").read_bytes() == before["ca.pem"]
+    assert check(folder) == []
+    (folder / "ca.pem").unlink()
+    (folder / "actor.json").chmod(0o644)
+    problems = check(folder)
+    assert any("ca.pem is missing" in p for p in problems) and any("actor.json is readable by others" in p
+                                                                   for p in problems)
+    assert main(["init", "--tls-for", "", "--run-id", "r1", "--runs", str(tmp_path / "runs")]) == 2
+
+
+def test_the_send_stamp_rides_beside_the_frame():
+    from protocol.stamps import send_stamp, sent_at
+
+    assert sent_at(send_stamp(1234.5)) == 1234.5
+    assert sent_at(None) is None and sent_at(b"") is None and sent_at(b"\x00" * 8) is None
+    assert abs(sent_at(send_stamp()) - time.time()) < 5

@@ -225,3 +225,75 @@ def test_up_view_streams_every_process_to_the_viewer_and_still_saves(tmp_path, p
     saved = read_scalars(tmp_path / "runs" / "t" / "router.rrd")["router/sessions_connected"]
     seen = read_scalars(tmp_path / "seen.rrd")["router/sessions_connected"]
     assert len(saved) >= 3 and len(seen) >= 3
+
+
+HOSTS_ENV = {"EIGENHRL_RUN_ID": "x", "EIGENHRL_HUB_ENDPOINT": "tls/10.0.0.1:7448"}
+
+
+def test_the_host_files_are_accepted():
+    learner = load(ROOT / "deploy" / "learner-host.yaml", HOSTS_ENV)
+    actor = load(ROOT / "deploy" / "actor-host.yaml", HOSTS_ENV)
+    assert learner.order() == ["secrets", "router", "learner", "spectral"]
+    assert actor.order() == ["secrets", "router", "actor"]
+    assert actor.processes["actor"].replicas == 2
+    assert actor.processes["actor"].depends_on == {"router": "process_healthy"}
+    assert learner.processes["router"].command == 'python -m plumbing.router --hub "tls/10.0.0.1:7448"'
+    assert actor.processes["router"].command == 'python -m plumbing.router --join "tls/10.0.0.1:7448"'
+    # the actor host's router is ready once the learner answers through it
+    assert actor.processes["router"].readiness.command.startswith("python -m plumbing.probe learner ")
+    # each replica names itself after its host, unique across hosts
+    assert actor.processes["actor"].command == \
+        'python -m actors --actor-id "${EIGENHRL_HOST_ID:-$(hostname)}-actor-${PC_REPLICA_NUM}"'
+
+
+def test_the_host_files_run_the_secured_profiles_processes_with_the_hub_and_tls_added():
+    secured = load(ROOT / "deploy" / "process-compose.secured.yaml", HOSTS_ENV).processes
+    learner = load(ROOT / "deploy" / "learner-host.yaml", HOSTS_ENV).processes
+    actor = load(ROOT / "deploy" / "actor-host.yaml", HOSTS_ENV).processes
+    secrets = "runs/x/secrets"
+    same = ("readiness", "restart", "backoff", "max_restarts", "exit_on_end", "signal", "shutdown_timeout",
+            "log_location", "disabled", "replicas")
+    for host, name, env, depends in [
+        (learner, "learner", {}, None), (learner, "spectral", {}, None),
+        (learner, "router", {"EIGENHRL_ZENOH_TLS_CERT": f"{secrets}/router.pem",
+                             "EIGENHRL_ZENOH_TLS_KEY": f"{secrets}/router.key"}, None),
+        (actor, "router", {"EIGENHRL_ZENOH_TLS_ROOT_CA": f"{secrets}/ca.pem"}, None),
+        (actor, "actor", {}, {"router": "process_healthy"}),
+    ]:
+        proc, ref = host[name], secured[name]
+        assert proc.environment == {**ref.environment, **env}, name
+        assert proc.depends_on == (depends or ref.depends_on), name
+        for field in same:
+            if not (host is actor and name == "router" and field == "readiness"):
+                assert getattr(proc, field) == getattr(ref, field), (name, field)
+    assert learner["learner"].command == secured["learner"].command
+    assert learner["secrets"].command == 'python -m plumbing.credentials init --keep --tls-for "tls/10.0.0.1:7448"'
+    assert actor["secrets"].command == "python -m plumbing.credentials check"
+
+
+@pytest.mark.parametrize("name, flag", [("learner-host", "--hub"), ("actor-host", "--join")])
+def test_the_hosts_routers_reach_each_other_only_over_tls_with_credentials(name, flag):
+    """The settings each host's router runs with: the remote endpoint is TLS, every session authenticates."""
+    from plumbing.router import build_parser, in_mesh
+    from protocol.session import settings_from
+
+    router = load(ROOT / "deploy" / f"{name}.yaml", HOSTS_ENV).processes["router"]
+    assert "plaintext" not in router.command.lower() and not any("PLAINTEXT" in k for k in router.environment)
+    args = build_parser().parse_args([flag, "tls/10.0.0.1:7448"])
+    settings = in_mesh(settings_from(args, env={**HOSTS_ENV, **router.environment}, default_mode="router"),
+                       args.hub, args.join)
+    remote = [ep for ep in (*settings.listen, *settings.connect) if not ep.startswith("tcp/127.0.0.1")]
+    assert remote == ["tls/10.0.0.1:7448"] and settings.credentials == "runs/x/secrets/router.json"
+    assert settings.tls == ({"cert": "runs/x/secrets/router.pem", "key": "runs/x/secrets/router.key"}
+                            if flag == "--hub" else {"root_ca": "runs/x/secrets/ca.pem"})
+
+
+def test_the_namespace_test_names_what_a_machine_lacks(monkeypatch):
+    """Where the multi-host test cannot run it is skipped with this reason (tests/test_multihost.py)."""
+    from deploy import netns
+
+    monkeypatch.setattr(netns.os, "geteuid", lambda: 1000)
+    assert netns.missing().startswith("root") and "uid 1000" in netns.missing()
+    monkeypatch.setattr(netns.os, "geteuid", lambda: 0)
+    monkeypatch.setattr(netns.shutil, "which", lambda name: None)
+    assert netns.missing() == "the ip command (iproute2)" and netns.netem_missing() == "the tc command (iproute2)"
