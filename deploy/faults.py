@@ -72,8 +72,9 @@ class Deployment:
     """One ``python -m deploy up`` in ``folder`` (a context manager: it is stopped, or killed, on leaving)."""
 
     def __init__(self, folder: Path, env: dict[str, str] | None = None, doc: dict | None = None,
-                 run_id: str = "faults", processes: tuple[str, ...] = ()):
-        self.folder, self.run_id, self.processes = Path(folder), run_id, tuple(processes)
+                 run_id: str = "faults", processes: tuple[str, ...] = (), prefix: tuple[str, ...] = ()):
+        # prefix: what the runner's command line runs under, e.g. ip netns exec NS (deploy/netns.py)
+        self.folder, self.run_id, self.processes, self.prefix = Path(folder), run_id, tuple(processes), tuple(prefix)
         self.folder.mkdir(parents=True, exist_ok=True)
         self.compose = self.folder / "process-compose.yaml"
         self.compose.write_text(yaml.safe_dump(doc or service_doc()))
@@ -90,7 +91,8 @@ class Deployment:
     # running ---------------------------------------------------------------------------
     def start(self) -> Deployment:
         self.runner = subprocess.Popen(
-            [sys.executable, "-m", "deploy", "up", "--engine", "builtin", "-f", str(self.compose), *self.processes],
+            [*self.prefix, sys.executable, "-m", "deploy", "up", "--engine", "builtin", "-f", str(self.compose),
+             *self.processes],
             cwd=self.folder, env=self.env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
             start_new_session=True)
         threading.Thread(target=self._read, daemon=True).start()
