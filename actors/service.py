@@ -107,7 +107,7 @@ class ActorService:
         self.version = -1
         self.policy_lag_ms = 0.0
         self.counts = Counter({"chunks_sent": 0, "steps_sent": 0, "edges_sent": 0, "weights_applied": 0,
-                               "weights_rejected": 0})
+                               "weights_rejected": 0, "traj_bytes": 0, "edges_bytes": 0})
         self.inbox = Newest(Weights, Tally("weights_"))
         self.learner_seen = threading.Event()  # a learner's liveliness token appeared: ask for its weights
         self.timers = {"acting_s": 0.0, "publish_s": 0.0, "waiting_s": 0.0}
@@ -265,16 +265,20 @@ class ActorService:
     def _publish(self, records: list, edges: list, version: int) -> None:
         rollout = self.actor.rollout_from(records)
         chunk = rollout.to_chunk(self.actor_id, self.incarnation, self.counts["chunks_sent"], version)
-        self.traj_pub.put(encode(chunk))
+        frame = encode(chunk)
+        self.traj_pub.put(frame)
         self.counts["chunks_sent"] += 1
+        self.counts["traj_bytes"] += len(frame)  # what crosses to another host per step (docs/scaling.md)
         self.counts["steps_sent"] += chunk.num_steps
         if edges:
             a0, a1 = (np.concatenate(parts) for parts in zip(*edges))
             h0, h1, o0, o1 = self.env.agent_edges(a0, a1)  # distinct within the chunk
             msg = StateEdges(actor_id=self.actor_id, seq=self.counts["chunks_sent"] - 1, hash_s=h0,
                              hash_next=h1, obs=o0, next_obs=o1)
-            self.edge_pub.put(encode(msg))
+            frame = encode(msg)
+            self.edge_pub.put(frame)
             self.counts["edges_sent"] += int(h0.size)
+            self.counts["edges_bytes"] += len(frame)
 
 
 def main(argv: list[str] | None = None) -> int:

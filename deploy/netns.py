@@ -5,8 +5,8 @@
 with its loopback up, and one veth pair between them. ``run`` starts a
 command inside one; ``link(False)`` takes the pair down (both ends lose
 carrier, as an unplugged cable) and ``link(True)`` brings it back;
-``delay(ms)`` adds a netem delay of ``ms`` each way (RTT ``2 * ms``) with
-``tc``. Leaving the context kills what still runs in either namespace and
+``delay(rtt_ms)`` adds a round trip of ``rtt_ms`` with ``tc`` (a netem
+delay of half of it each way). Leaving the context kills what still runs in either namespace and
 deletes both (the veth pair goes with them), whatever happened inside.
 
 It needs root, ``ip`` with network namespaces and veth links, and for
@@ -99,13 +99,13 @@ class TwoHosts:
         for ns, end in self._ends.items():
             _ip("-n", ns, "link", "set", end, "up" if up else "down")
 
-    def delay(self, ms: float) -> None:
-        """A netem delay of ``ms`` each way (0: none)."""
+    def delay(self, rtt_ms: float) -> None:
+        """``rtt_ms`` more round trip between the hosts: a netem delay of half of it each way (0: none)."""
         for ns, end in self._ends.items():
             subprocess.run(["tc", "-n", ns, "qdisc", "del", "dev", end, "root"], capture_output=True, timeout=30)
-            if ms > 0:
-                subprocess.run(["tc", "-n", ns, "qdisc", "add", "dev", end, "root", "netem", "delay", f"{ms}ms"],
-                               capture_output=True, text=True, timeout=30, check=True)
+            if rtt_ms > 0:
+                subprocess.run(["tc", "-n", ns, "qdisc", "add", "dev", end, "root", "netem", "delay",
+                                f"{rtt_ms / 2}ms"], capture_output=True, text=True, timeout=30, check=True)
 
     def pids(self, ns: str) -> list[int]:
         out = _ip("netns", "pids", ns, check=False)
