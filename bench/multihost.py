@@ -37,6 +37,7 @@ import asyncio
 import json
 import os
 import shutil
+import signal
 import subprocess
 import sys
 import tempfile
@@ -182,7 +183,11 @@ def figures_of(learner: Deployment, actor: Deployment, watcher: Watcher, actors:
             "weight_ms_p99": float(np.percentile(lat, 99)) if lat else float("nan"),
             "weights_seen": len(lat), "bytes_per_step": wire / steps if steps else float("nan"),
             "traj_bytes_per_step": sum(a.get("traj_bytes", 0) for a in stopped) / steps if steps else float("nan"),
-            "weights_bytes": weights[-1]["bytes"] if weights else 0}
+            "weights_bytes": weights[-1]["bytes"] if weights else 0,
+            # what one actor (one core) produces while it acts, and how long it waited for weights
+            "actor_steps_per_acting_s": steps / sum(a["acting_s"] for a in stopped),
+            "actor_waiting_share": sum(a["waiting_s"] for a in stopped) / sum(
+                a["acting_s"] + a["publish_s"] + a["waiting_s"] for a in stopped)}
 
 
 def one_host(folder: Path, actors: int, warmup: int, updates: int) -> dict:
@@ -258,6 +263,8 @@ def main(argv: list[str] | None = None) -> int:
     if lacking:
         print(f"error: bench.multihost needs {lacking}", file=sys.stderr)
         return 2
+    # SIGTERM unwinds like an error, so that the namespaces and every service in them are cleaned up
+    signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))
     rtts = [float(r) for r in args.rtts.split(",") if r.strip()]
     scale = [int(n) for n in args.scale.split(",") if n.strip()]
     no_netem = netns.netem_missing()
