@@ -56,7 +56,7 @@ def test_service_stops_only_when_both_bounds_hold_over_two_evaluations(tmp_path)
     lines = Lines()
     svc = LearnerService(args, EventLog("learner", lines), StopSignal())
     svc.tele, svc.inbox = Telemetry("t", "learner", "learner", "off"), queue.Queue()  # not opened
-    svc.weights_pub = type("NoPub", (), {"put": lambda *a: None})()
+    svc.weights_pub = type("NoPub", (), {"put": lambda *a, **kw: None})()
     svc.learner.curve.append({"update": 0, "env_steps": 0, "success_rate": 0.99, "ratio_to_optimal": 1.1})
     _fake_eval(svc, [{"success_rate": 0.99, "ratio_to_optimal": 3.0},   # success alone: no
                      {"success_rate": 0.97, "ratio_to_optimal": 1.1},   # once: not yet

@@ -100,6 +100,8 @@ def test_actors_on_another_host_train_the_learner_and_a_link_outage_is_survived_
     # nothing crashed or was restarted on either host: the outage was ridden through, not restarted through
     for dep in (learner, actor):
         assert dep.runner_events("restarting") == [], dep.tails()
+    sessions = [(round(e["ts"] - down, 1), e["connected"]) for e in learner.events("router", "sessions", down - 3)]
     print(f"\noutage {up - down:.1f} s: sent {sum(sent.values())}, received {stopped['received']}, "
-          f"missing {stopped.get('missing_seq', 0)}, trained {stopped.get('trained', 0)}, dropped {dropped}")
+          f"missing {stopped.get('missing_seq', 0)}, trained {stopped.get('trained', 0)}, dropped {dropped}; "
+          f"the hub's sessions from the outage on (s, count): {sessions}")
     assert _leftovers(learner.run_id) == []

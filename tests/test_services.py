@@ -2,6 +2,7 @@
 
 import json
 import queue
+import time
 
 import numpy as np
 import pytest
@@ -21,6 +22,7 @@ from plumbing.runtime import EventLog, StopSignal
 from plumbing.telemetry import Telemetry
 from protocol import StateEdges, decode, encode
 from protocol.models import policy_spec, to_weights
+from protocol.stamps import sent_at
 from tests.factories import Lines
 
 SMALL = ["--size", "8", "--mode", "deterministic", "--obs", "coords", "--rerun", "off"]
@@ -144,7 +146,7 @@ def test_learner_resumes_from_its_checkpoint_and_the_version_continues(tmp_path)
     for seq in range(2):
         first.receive(_chunk(0, seq=seq))
     first.tele, first.inbox = Telemetry("t", "learner", "learner", "off"), queue.Queue()  # not opened
-    first.weights_pub = type("NoPub", (), {"put": lambda *a: None})()
+    first.weights_pub = type("NoPub", (), {"put": lambda *a, **kw: None})()
     first.train()
     assert first.version == 1
     first.save()
@@ -175,8 +177,10 @@ def test_a_restarted_learner_publishes_above_every_version_before_and_drops_chun
     again = _stubbed(LearnerService(args, EventLog("learner", Lines()), StopSignal()))  # the first one was killed
     again.resume()
     assert again.learner.updates == 1 and again.version == 4  # 2 and 3 named weights that are lost
+    before = time.time()
     again.broadcast()
     assert decode(again.weights_pub.frames[-1]).version == 4
+    assert before <= sent_at(again.weights_pub.attachments[-1]) <= time.time()  # its send time, beside the frame
     again.receive(_chunk(3, seq=3))  # acted with a lost version
     again.receive(_chunk(4, seq=5))
     c = again.counts
@@ -188,10 +192,11 @@ def test_a_restarted_learner_publishes_above_every_version_before_and_drops_chun
 
 class _Capture:
     def __init__(self):
-        self.frames = []
+        self.frames, self.attachments = [], []
 
-    def put(self, frame):
+    def put(self, frame, attachment=None):
         self.frames.append(frame)
+        self.attachments.append(attachment)
 
 
 def test_actor_edges_join_the_episodes_of_every_goal_into_one_room(tmp_path):
@@ -268,7 +273,7 @@ def test_learner_opens_learned_eigenoptions_once_the_spectral_worker_scores_them
                                                 "--run-dir", str(tmp_path)])
     svc = LearnerService(args, EventLog("learner", Lines()), StopSignal())
     svc.tele, svc.inbox = Telemetry("t", "learner", "learner", "off"), queue.Queue()  # not opened
-    svc.weights_pub = type("NoPub", (), {"put": lambda *a: None})()
+    svc.weights_pub = type("NoPub", (), {"put": lambda *a, **kw: None})()
     assert svc.follows_spectral and svc.learner.model.open_options.tolist() == [True, True, False, False]
     svc.spectral_in.put(_spectral_frame(50, 0.5))  # not good enough yet
     svc.receive(_chunk(0, seq=0))
