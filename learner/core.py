@@ -25,6 +25,7 @@ from pathlib import Path
 import torch
 
 from actors.fourrooms import FourRoomsVectorEnv
+from nets.adam import Adam
 from nets.policy import build_model
 from protocol.models import policy_spec
 
@@ -61,7 +62,8 @@ class Learner:
         probe = FourRoomsVectorEnv(num_envs=1, **self.env_options)  # the shapes the model reads
         self.obs_shape = tuple(probe.single_observation_space.shape)
         self.model = build_model(spec_for(cfg, self.obs_shape, probe.room.size))
-        self.value_optimiser = torch.optim.Adam(self.model.values.parameters(), lr=cfg.value_lr)
+        # torch.optim.Adam's steps without its import of torch._dynamo, seconds of every (re)start (nets/adam.py)
+        self.value_optimiser = Adam(self.model.values.parameters(), lr=cfg.value_lr)
         self.generator = torch.Generator().manual_seed(cfg.seed)
         self.room = probe.room
         self.phi, self.phi_version = None, None
