@@ -72,13 +72,14 @@ class Deployment:
     """One ``python -m deploy up`` in ``folder`` (a context manager: it is stopped, or killed, on leaving)."""
 
     def __init__(self, folder: Path, env: dict[str, str] | None = None, doc: dict | None = None,
-                 run_id: str = "faults", processes: tuple[str, ...] = ()):
+                 run_id: str = "faults", processes: tuple[str, ...] = (), small: bool = True):
+        """``small``: the tiny service of SMALL_ENV; False runs the deploy file's own settings (the main job's)."""
         self.folder, self.run_id, self.processes = Path(folder), run_id, tuple(processes)
         self.folder.mkdir(parents=True, exist_ok=True)
         self.compose = self.folder / "process-compose.yaml"
         self.compose.write_text(yaml.safe_dump(doc or service_doc()))
         port = free_port()
-        self.env = {**os.environ, **SMALL_ENV, **(env or {}), "EIGENHRL_RUN_ID": run_id,
+        self.env = {**os.environ, **(SMALL_ENV if small else {}), **(env or {}), "EIGENHRL_RUN_ID": run_id,
                     "EIGENHRL_ZENOH_CONNECT": f"tcp/127.0.0.1:{port}", "EIGENHRL_ZENOH_LISTEN": f"tcp/127.0.0.1:{port}",
                     "OMP_NUM_THREADS": "1",
                     # this checkout's code in every process, whatever the installed package points at
@@ -120,6 +121,10 @@ class Deployment:
         return self.runner.returncode
 
     # reading ---------------------------------------------------------------------------------
+    def runner_text(self) -> str:
+        """Everything the runner printed so far (its events, one JSON line each)."""
+        return "".join(self._lines)
+
     def runner_events(self, event: str | None = None, process: str | None = None) -> list[dict]:
         import json
 
@@ -365,6 +370,21 @@ def fuzz_counts(dep: Deployment) -> dict[str, dict]:
                     "applied": {a: last(a).get("weights_applied", 0) for a in ACTORS}},
         "metrics": refused(router, "metrics."), "heartbeat": refused(router, "heartbeat."),
     }
+
+
+def chunk_accounts(dep: Deployment) -> dict[str, int]:
+    """After the deployment stopped: the chunks the actors sent (every incarnation that stopped) against what
+    the learner's last incarnation received, trained on and dropped (by reason), and the sequence gaps."""
+    learner = dep.events("learner", "stopped")
+    if not learner:
+        raise FaultTimeout(f"the learner logged no stopped event\n{dep.tails()}")
+    last = learner[-1]
+    sent = sum(e.get("chunks_sent", 0) for a in ACTORS for e in dep.events(a, "stopped"))
+    dropped = {k: v for k, v in last.items() if k.startswith("dropped_") and isinstance(v, int)}
+    received, trained = last.get("received", 0), last.get("trained", 0)
+    return {"sent": sent, "received": received, "trained": trained, **dropped,
+            "missing_seq": last.get("missing_seq", 0), "unaccounted": received - trained - sum(dropped.values()),
+            "not_received": sent - received}
 
 
 def crashes(dep: Deployment) -> list[dict]:
