@@ -66,7 +66,14 @@ def assign(slices: Sequence[ParamSlice], vector: torch.Tensor) -> None:
             i += dst.numel()
 
 
-def flat_grad(value: torch.Tensor, slices: Sequence[ParamSlice], **kw) -> torch.Tensor:
+def flat_grad(value: torch.Tensor, slices: Sequence[ParamSlice], grad_outputs: torch.Tensor | None = None,
+              **kw) -> torch.Tensor:
+    """∇ of a scalar ``value``, or Jᵀ ``grad_outputs`` of a tensor one, flat over ``slices``."""
+    if grad_outputs is not None:
+        # as the gradient of the scalar (value · grad_outputs).sum(): the same numbers (the sum's backward seeds
+        # ones, and 1·w = w exactly), while a tensor grad_outputs makes torch.autograd.grad import sympy (for a
+        # shape check) on its first call, seconds of a (re)started learner's first update
+        value = (value * grad_outputs).sum()
     tensors = list(dict.fromkeys(s.tensor for s in slices))  # unique, in order
     grads = torch.autograd.grad(value, tensors, allow_unused=True, **kw)
     by_tensor = dict(zip(map(id, tensors), grads))

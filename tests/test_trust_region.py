@@ -4,7 +4,8 @@ from torch import nn
 
 from learner.information import categorical_kl
 from learner.trust_region import (
-    ParamSlice, TrustRegionConfig, assign, categorical_fvp, fisher_vector_product, flat, slices_of, trust_region_step,
+    ParamSlice, TrustRegionConfig, assign, categorical_fvp, fisher_vector_product, flat, flat_grad, slices_of,
+    trust_region_step,
 )
 from nets.linalg import conjugate_gradient
 
@@ -147,3 +148,13 @@ def test_param_slices_touch_only_their_member():
     assign(slices, torch.arange(6.0))
     assert w[0].abs().sum() == 0 and w[2].abs().sum() == 0 and w[1].flatten().tolist() == [0, 1, 2, 3]
     assert b.flatten().tolist() == [0, 0, 4, 5, 0, 0]
+
+
+def test_flat_grad_of_a_tensor_is_torch_s_vector_jacobian_product_bit_for_bit():
+    torch.manual_seed(3)
+    net = torch.nn.Sequential(torch.nn.Linear(5, 8), torch.nn.Tanh(), torch.nn.Linear(8, 3))
+    out = torch.log_softmax(net(torch.randn(40, 5)), -1)
+    w = torch.randn(40, 3)
+    want = torch.cat([g.reshape(-1) for g in torch.autograd.grad(out, list(net.parameters()), grad_outputs=w,
+                                                                 retain_graph=True)])
+    assert torch.equal(flat_grad(out, slices_of(net.parameters()), grad_outputs=w), want)
