@@ -50,6 +50,14 @@ def test_distances_equal_a_plain_bfs(room):
     assert np.array_equal(d, d.T)
 
 
+def test_distances_equal_scipy_s_shortest_paths_for_every_pair(room):
+    from scipy.sparse import csgraph
+
+    d = distances(room)
+    want = csgraph.shortest_path(adjacency(room), method="D", unweighted=True)
+    assert d.dtype == np.int32 and not d.flags.writeable and np.array_equal(d, want)
+
+
 def test_following_distances_reaches_the_goal_in_exactly_that_many_steps():
     env = FourRoomsEnv(size=16, mode="stochastic", obs="coords")
     room, d = env.room, distances(env.room)

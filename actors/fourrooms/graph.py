@@ -9,14 +9,20 @@ D - W), so it is left out of W.
 from __future__ import annotations
 
 from functools import lru_cache
+from typing import TYPE_CHECKING
 
 import numpy as np
-import scipy.sparse as sp
-from scipy.sparse import csgraph
 
 from protocol.hashing import mix64
 
 from .layout import Layout
+
+if TYPE_CHECKING:
+    import scipy.sparse as sp
+
+# scipy is imported where a sparse matrix is built, not with this module: the actors and the learner read
+# distances only, and importing scipy.sparse is a second of a (re)start under load (docs/results.md,
+# "Faults and hostile input")
 
 # Action order shared by the environments: up, down, left, right.
 ACTION_DELTAS = np.array([(-1, 0), (1, 0), (0, -1), (0, 1)], dtype=np.int64)
@@ -24,6 +30,8 @@ ACTION_DELTAS = np.array([(-1, 0), (1, 0), (0, -1), (0, 1)], dtype=np.int64)
 
 def adjacency(layout: Layout) -> sp.csr_matrix:
     """Symmetric 0/1 adjacency W (N×N, float64) of the deterministic grid graph."""
+    import scipy.sparse as sp
+
     n, free, cid = layout.size, layout.free_flat, layout.cell_id
     rows, cols = [], []
     for step in (1, n):  # right and down neighbours; symmetrised below
@@ -39,6 +47,8 @@ def adjacency(layout: Layout) -> sp.csr_matrix:
 
 def laplacian(layout: Layout, normalized: bool = False) -> sp.csr_matrix:
     """Combinatorial L = D - W, or the symmetric normalised I - D^-1/2 W D^-1/2."""
+    import scipy.sparse as sp
+
     w = adjacency(layout)
     deg = np.asarray(w.sum(axis=1)).ravel()
     if not normalized:
@@ -47,14 +57,40 @@ def laplacian(layout: Layout, normalized: bool = False) -> sp.csr_matrix:
     return (sp.identity(layout.num_free) - inv_sqrt @ w @ inv_sqrt).tocsr()
 
 
+def _moves(layout: Layout) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Per direction, the (from, to) cell ids of every move between two free cells."""
+    n, free, cid = layout.size, layout.free_flat, layout.cell_id
+    out = []
+    for step in (1, -1, n, -n):
+        nb = free + step
+        ok = (nb >= 0) & (nb < n * n)
+        ok[ok] = cid[nb[ok]] >= 0
+        out.append((cid[free[ok]], cid[nb[ok]]))
+    return out
+
+
 @lru_cache(maxsize=8)
 def _distances_cached(layout: Layout) -> np.ndarray:
-    d = csgraph.shortest_path(adjacency(layout), method="D", unweighted=True)
-    if np.isinf(d).any():
+    """Breadth-first from every cell at once: column j of ``frontier`` is source j's cells at the current depth
+    (cells in rows, so a move copies whole rows; distances are symmetric)."""
+    count = layout.num_free
+    d = np.zeros((count, count), dtype=np.int32)
+    reached = np.eye(count, dtype=bool)
+    frontier, depth = reached.copy(), 0
+    moves = _moves(layout)
+    while frontier.any():
+        depth += 1
+        nxt = np.zeros_like(frontier)
+        for src, dst in moves:  # dst is unique within one direction, so the in-place OR is safe
+            nxt[dst] |= frontier[src]
+        nxt &= ~reached
+        reached |= nxt
+        d[nxt] = depth
+        frontier = nxt
+    if not reached.all():
         raise ValueError(f"layout {layout.name!r} is not connected")
-    out = d.astype(np.int32)
-    out.setflags(write=False)
-    return out
+    d.setflags(write=False)
+    return d
 
 
 def distances(layout: Layout) -> np.ndarray:
