@@ -92,6 +92,10 @@ def main(argv: list[str] | None = None) -> int:
              for r in rows]
     write("faults" if args.profile == "default" else f"faults-{args.profile}", figures, targets, table,
           ["fault", "back after s", "recovered after s", "from fault s", "updates lost", "chunks lost"])
+    print(f"after the restart (s): learner ready {learner['ready_s']:.1f}, its first batch complete "
+          f"{learner['batch_ready_s']:.1f}, updated {learner['recover_s']:.1f} "
+          f"(that update {learner['first_update_s']:.2f}); "
+          f"actor ready {actor['ready_s']:.1f}, applied weights {actor['recover_s']:.1f}")
     print(f"cold starts (s): {', '.join(f'{k} {v:.1f}' for k, v in starts.items())}; "
           f"spectral score untrained {spectral['score_untrained']:.3f}, "
           f"before the kill {spectral['score_before']:.3f}, "

@@ -223,6 +223,11 @@ def _last_update(dep: Deployment, before: float) -> dict:
     return updates[-1]
 
 
+def _batch_complete(update: dict) -> float:
+    """When ``update`` began, its batch complete: the update's ``ts`` less its own duration."""
+    return update["ts"] - update.get("update_s", 0.0)
+
+
 # the faults -----------------------------------------------------------------------------------
 def _row(fault: str, t: float, back: float, recovered: float, updates_lost, chunks_lost, **facts) -> dict:
     """One row of the fault table: ``t`` the fault, ``back`` when the process was back (restarted, continued),
@@ -241,6 +246,7 @@ def kill_learner(dep: Deployment, phase: int = 2, timeout: float = 90) -> dict:
     before = _last_update(dep, t)
     restart = dep.restarted("learner", t, timeout)
     resumed = dep.next_event("learner", "resumed", t, timeout)
+    ready = dep.next_event("learner", "ready", t, timeout)
     first = dep.next_event("learner", "update", t, timeout)
     settled = dep.next_event("learner", "update", t, timeout, n=3)
     reused = [e for e in dep.events("learner", "update", t) if e["version"] <= before["version"]]
@@ -248,6 +254,8 @@ def kill_learner(dep: Deployment, phase: int = 2, timeout: float = 90) -> dict:
                 settled["missing_seq"] - resumed.get("missing_seq", 0),
                 version_before=before["version"], updates_before=before["updates"],
                 resumed_updates=resumed["updates"], resumed_version=resumed["version"],
+                ready_s=ready["ts"] - restart["ts"], batch_ready_s=_batch_complete(first) - restart["ts"],
+                first_update_s=first.get("update_s"),
                 first_version_after=first["version"], reused_versions=len(reused))
 
 
@@ -295,11 +303,12 @@ def kill_actor(dep: Deployment, actor: str = "actor-0", timeout: float = 90) -> 
     before = _last_update(dep, time.time())
     t = dep.signal(actor, signal.SIGKILL)
     back = dep.restarted(actor, t, timeout)["ts"]
+    ready = dep.next_event(actor, "ready", t, timeout)
     applied = dep.next_event(actor, "applied", t, timeout)
     joined = dep.next_event("learner", "actor_joined", t, timeout, where=lambda e: e["actor"] == actor)
     settled = dep.next_event("learner", "update", applied["ts"], timeout, n=2)
     return _row(f"kill -9 {actor}", t, back, applied["ts"], 0, settled["missing_seq"] - before["missing_seq"],
-                token_s=joined["ts"] - back)
+                token_s=joined["ts"] - back, ready_s=ready["ts"] - back)
 
 
 def stop_learner(dep: Deployment, seconds: float = 30, timeout: float = 90) -> dict:
