@@ -72,14 +72,16 @@ class Deployment:
     """One ``python -m deploy up`` in ``folder`` (a context manager: it is stopped, or killed, on leaving)."""
 
     def __init__(self, folder: Path, env: dict[str, str] | None = None, doc: dict | None = None,
-                 run_id: str = "faults", processes: tuple[str, ...] = (), prefix: tuple[str, ...] = ()):
-        # prefix: what the runner's command line runs under, e.g. ip netns exec NS (deploy/netns.py)
+                 run_id: str = "faults", processes: tuple[str, ...] = (), prefix: tuple[str, ...] = (),
+                 small: bool = True):
+        """``small``: the tiny service of SMALL_ENV; False runs the deploy file's own settings (the main job's).
+        ``prefix``: what the runner's command line runs under, e.g. ip netns exec NS (deploy/netns.py)."""
         self.folder, self.run_id, self.processes, self.prefix = Path(folder), run_id, tuple(processes), tuple(prefix)
         self.folder.mkdir(parents=True, exist_ok=True)
         self.compose = self.folder / "process-compose.yaml"
         self.compose.write_text(yaml.safe_dump(doc or service_doc()))
         port = free_port()
-        self.env = {**os.environ, **SMALL_ENV, **(env or {}), "EIGENHRL_RUN_ID": run_id,
+        self.env = {**os.environ, **(SMALL_ENV if small else {}), **(env or {}), "EIGENHRL_RUN_ID": run_id,
                     "EIGENHRL_ZENOH_CONNECT": f"tcp/127.0.0.1:{port}", "EIGENHRL_ZENOH_LISTEN": f"tcp/127.0.0.1:{port}",
                     "OMP_NUM_THREADS": "1",
                     # this checkout's code in every process, whatever the installed package points at
@@ -122,6 +124,10 @@ class Deployment:
         return self.runner.returncode
 
     # reading ---------------------------------------------------------------------------------
+    def runner_text(self) -> str:
+        """Everything the runner printed so far (its events, one JSON line each)."""
+        return "".join(self._lines)
+
     def runner_events(self, event: str | None = None, process: str | None = None) -> list[dict]:
         import json
 
@@ -220,6 +226,11 @@ def _last_update(dep: Deployment, before: float) -> dict:
     return updates[-1]
 
 
+def _batch_complete(update: dict) -> float:
+    """When ``update`` began, its batch complete: the update's ``ts`` less its own duration."""
+    return update["ts"] - update.get("update_s", 0.0)
+
+
 # the faults -----------------------------------------------------------------------------------
 def _row(fault: str, t: float, back: float, recovered: float, updates_lost, chunks_lost, **facts) -> dict:
     """One row of the fault table: ``t`` the fault, ``back`` when the process was back (restarted, continued),
@@ -238,6 +249,7 @@ def kill_learner(dep: Deployment, phase: int = 2, timeout: float = 90) -> dict:
     before = _last_update(dep, t)
     restart = dep.restarted("learner", t, timeout)
     resumed = dep.next_event("learner", "resumed", t, timeout)
+    ready = dep.next_event("learner", "ready", t, timeout)
     first = dep.next_event("learner", "update", t, timeout)
     settled = dep.next_event("learner", "update", t, timeout, n=3)
     reused = [e for e in dep.events("learner", "update", t) if e["version"] <= before["version"]]
@@ -245,6 +257,8 @@ def kill_learner(dep: Deployment, phase: int = 2, timeout: float = 90) -> dict:
                 settled["missing_seq"] - resumed.get("missing_seq", 0),
                 version_before=before["version"], updates_before=before["updates"],
                 resumed_updates=resumed["updates"], resumed_version=resumed["version"],
+                ready_s=ready["ts"] - restart["ts"], batch_ready_s=_batch_complete(first) - restart["ts"],
+                first_update_s=first.get("update_s"),
                 first_version_after=first["version"], reused_versions=len(reused))
 
 
@@ -292,11 +306,12 @@ def kill_actor(dep: Deployment, actor: str = "actor-0", timeout: float = 90) -> 
     before = _last_update(dep, time.time())
     t = dep.signal(actor, signal.SIGKILL)
     back = dep.restarted(actor, t, timeout)["ts"]
+    ready = dep.next_event(actor, "ready", t, timeout)
     applied = dep.next_event(actor, "applied", t, timeout)
     joined = dep.next_event("learner", "actor_joined", t, timeout, where=lambda e: e["actor"] == actor)
     settled = dep.next_event("learner", "update", applied["ts"], timeout, n=2)
     return _row(f"kill -9 {actor}", t, back, applied["ts"], 0, settled["missing_seq"] - before["missing_seq"],
-                token_s=joined["ts"] - back)
+                token_s=joined["ts"] - back, ready_s=ready["ts"] - back)
 
 
 def stop_learner(dep: Deployment, seconds: float = 30, timeout: float = 90) -> dict:
@@ -367,6 +382,21 @@ def fuzz_counts(dep: Deployment) -> dict[str, dict]:
                     "applied": {a: last(a).get("weights_applied", 0) for a in ACTORS}},
         "metrics": refused(router, "metrics."), "heartbeat": refused(router, "heartbeat."),
     }
+
+
+def chunk_accounts(dep: Deployment) -> dict[str, int]:
+    """After the deployment stopped: the chunks the actors sent (every incarnation that stopped) against what
+    the learner's last incarnation received, trained on and dropped (by reason), and the sequence gaps."""
+    learner = dep.events("learner", "stopped")
+    if not learner:
+        raise FaultTimeout(f"the learner logged no stopped event\n{dep.tails()}")
+    last = learner[-1]
+    sent = sum(e.get("chunks_sent", 0) for a in ACTORS for e in dep.events(a, "stopped"))
+    dropped = {k: v for k, v in last.items() if k.startswith("dropped_") and isinstance(v, int)}
+    received, trained = last.get("received", 0), last.get("trained", 0)
+    return {"sent": sent, "received": received, "trained": trained, **dropped,
+            "missing_seq": last.get("missing_seq", 0), "unaccounted": received - trained - sum(dropped.values()),
+            "not_received": sent - received}
 
 
 def crashes(dep: Deployment) -> list[dict]:
