@@ -38,7 +38,8 @@ ROUTES: tuple[tuple[str, str, str], ...] = (
     ("learner", r"batch_staleness", "health/staleness/{id}"),
     ("learner", r"update_s", "health/update_s/{id}"),
     # the spectral worker's exact evaluations and training
-    ("spectral", r"mean_score|strict_score|whitened_mean_score|subspace_similarity", "{entity}/score"),
+    ("spectral", r"(ritz_)?mean_score|(ritz_)?strict_score|whitened_mean_score|subspace_similarity",
+     "{entity}/score"),
     ("spectral", r"orthonormality_error|eigenvalue_error", "{entity}/errors"),
     ("spectral", r"(rayleigh|exact)/\d+", "{entity}/rayleigh"),
     ("spectral", r"loss", "{entity}/loss"),
@@ -90,7 +91,8 @@ TABS: tuple[tuple[str, tuple[tuple[str, str, str], ...]], ...] = (
         ("eigenoptions: share of optimal cells", "series", "learner/options/eigenoptions"),
     )),
     ("spectral", (
-        ("score: grouped (mean_score), strict, whitened", "series", "spectral/score"),
+        ("score: grouped (mean_score), strict, whitened; ritz_: the published, Ritz-rotated", "series",
+         "spectral/score"),
         ("Rayleigh quotients and exact eigenvalues", "series", "spectral/rayleigh"),
         ("errors", "series", "spectral/errors"),
         ("loss", "series", "spectral/loss"),

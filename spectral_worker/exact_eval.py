@@ -38,14 +38,20 @@ class ExactEvaluation:
         self.room = room
         self.outputs: np.ndarray | None = None  # the network's outputs at the last evaluation (N, k)
 
-    def __call__(self, trainer) -> dict:
+    def __call__(self, trainer, rotation: np.ndarray | None = None) -> dict:
         """The figures over the agent cells; ``whitened_mean_score`` scores the output after an exact
-        whitening over all cells, which separates the representation's quality from the layer's lag."""
+        whitening over all cells, which separates the representation's quality from the layer's lag.
+        ``rotation`` (K × K, the Ritz step's: ritz.py): ``ritz_mean_score``, ``ritz_strict_score`` and
+        ``ritz_strict_per_vector`` score the outputs times it, the functions the worker publishes."""
         f = self.outputs = trainer.evaluate_on(self.obs)
         if not np.isfinite(f).all():
             return {"mean_score": float("nan"), "finite": False}
         s = score(f, self.spectrum, self.lap)
         out = {name: float(s[name]) for name in FIGURES}
+        if rotation is not None:
+            r = score(f @ rotation, self.spectrum)
+            out["ritz_mean_score"], out["ritz_strict_score"] = float(r["mean_score"]), float(r["strict_score"])
+            out["ritz_strict_per_vector"] = [round(float(v), 4) for v in r["strict_per_vector"]]
         try:
             out["whitened_mean_score"] = float(score(whiten(f), self.spectrum)["mean_score"])
         except np.linalg.LinAlgError:  # rank-deficient outputs: nothing to whiten

@@ -8,9 +8,17 @@ trains the spectral network continuously on uniform state and edge batches
 ``--publish-every`` iterations it broadcasts versioned weights (version = the
 iteration count; network and Cholesky factor, described by a ``spectral``
 ModelSpec) on ``weights/spectral`` and serves the latest on
-``weights/spectral/now``. Every ``--eval-every`` iterations it scores the
+``weights/spectral/now``. What it publishes is a Ritz-rotated copy (``--ritz``,
+on by default; ritz.py): the network's outputs on the store's states and edges
+give the Rayleigh–Ritz rotation, folded into a copy's last linear layer, so the
+published functions come ordered by Ritz value and unmixed inside clusters of
+near-equal eigenvalues, in the same model spec; training goes on with the
+unrotated network. A rotation that cannot be formed (outputs linearly dependent
+on the stored states, non-finite) is logged and counted (``ritz_refused``) and
+the unrotated weights go out. Every ``--eval-every`` iterations it scores the
 network against the exact spectrum of the room named by the env flags
-(``--size``, ``--layout``, ``--mode``, ``--obs``: the same as the actors').
+(``--size``, ``--layout``, ``--mode``, ``--obs``: the same as the actors'),
+the raw outputs and (``ritz_*``) the Ritz-rotated ones it publishes.
 
 The states are agent cells, whatever the mode: the actors hash the agent's
 cell alone (``actors.fourrooms.agent_hash``) and send its goal-free view
@@ -92,6 +100,8 @@ class WorkerConfig:
                                        "--settled-duty of the time, until one scores below it again; 0: never settle")
     settled_duty: float = setting(0.1, "share of the wall time a settled worker trains (it ingests and serves "
                                        "the rest)")
+    ritz: bool = setting(True, "publish the Ritz-rotated network (the rotation from the stored graph, folded into "
+                               "the last layer; ritz.py) and score it beside the raw one (--no-ritz: raw only)")
     threads: int = setting(1, "torch threads; 1, so the learner and actors keep their cores")
     nice: int = setting(10, "added to the process' niceness: it trains all the time, so it yields the CPU to the "
                             "learner and actors whenever they want it")
@@ -178,6 +188,7 @@ class SpectralService:
         self.intake = Intake(StateEdges, args.queue_size)
         self.mark = VersionMark(self.run_dir / NAME / "version")
         self.version_offset = 0  # version - iterations: above 0 once a restart skipped versions (module doc)
+        self._ritz: tuple[int, object] | None = None  # (iteration, Ritz or None): one rotation per iteration
         self.resume()
 
     @property
@@ -260,9 +271,35 @@ class SpectralService:
 
     # weights, evaluation, checkpoints ---------------------------------------------------
     def published_modules(self):
+        """The modules a weights frame carries: a Ritz-rotated copy of the network (``--ritz``), else the
+        network itself."""
         from torch import nn
 
-        return nn.ModuleDict({"net": self.trainer.net, "chol": self.trainer.chol})
+        from . import ritz
+
+        net, chol = self.trainer.net, self.trainer.chol
+        rotation = self.ritz_now()
+        if rotation is not None:
+            net, chol = ritz.fold(net, chol, rotation.rotation, whitened=self.trainer.method.whitens)
+        return nn.ModuleDict({"net": net, "chol": chol})
+
+    def ritz_now(self):
+        """The Ritz rotation (ritz.Ritz) of the network as it is now on the stored graph; None without
+        ``--ritz``, before any edge, or where it cannot be formed (logged and counted)."""
+        from . import ritz
+
+        if not self.args.ritz or self.store.num_edges == 0:
+            return None
+        if self._ritz is not None and self._ritz[0] == self.iterations:
+            return self._ritz[1]
+        try:
+            found = ritz.of_store(self.trainer, self.store)
+        except ValueError as exc:
+            self.counts["ritz_refused"] += 1
+            self.log("ritz_refused", iteration=self.iterations, error=str(exc))
+            found = None
+        self._ritz = (self.iterations, found)
+        return found
 
     def published_spec(self):
         """The spec, with the last exact evaluation's mean_score as ``score`` (a learner opens its learned
@@ -289,13 +326,14 @@ class SpectralService:
         self.weights_pub.put(frame)
         checkpoint.write_bytes(self.weights_file, frame)  # for a learner outside the run (--spectral-weights)
         self.counts["published"] += 1
-        self.log("weights", version=self.version, iteration=self.iterations, bytes=len(frame))
+        self.log("weights", version=self.version, iteration=self.iterations, bytes=len(frame),
+                 ritz=self._ritz is not None and self._ritz[0] == self.iterations and self._ritz[1] is not None)
 
     def evaluate(self) -> dict | None:
         if self.evaluation is None:
             return None
         t0 = time.perf_counter()
-        ev = self.evaluation(self.trainer)
+        ev = self.evaluation(self.trainer, getattr(self.ritz_now(), "rotation", None))
         self.timers["eval_s"] += time.perf_counter() - t0
         ev = {k: round(v, 5) if isinstance(v, float) else v for k, v in ev.items()}
         self.evals.append({"iteration": self.iterations, **ev})

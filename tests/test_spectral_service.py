@@ -117,7 +117,15 @@ def test_published_weights_rebuild_the_worker_outputs_and_a_restart_resumes(tmp_
     obs = svc.evaluation.obs
     with torch.no_grad():
         y = fresh["chol"](fresh["net"](fresh["net"].preprocess(obs))).double().numpy()
-    assert np.allclose(y, svc.trainer.evaluate_on(obs), atol=1e-5)
+    # a Ritz-rotated copy (ritz.py) of the network it trains, scored beside the raw outputs
+    rotation = svc.ritz_now().rotation
+    raw = svc.trainer.evaluate_on(obs)
+    assert not np.allclose(rotation, np.eye(4), atol=1e-3)
+    assert np.allclose(y, raw @ rotation, atol=1e-4)
+    assert {"ritz_strict_score", "ritz_mean_score", "strict_score"} <= set(svc.evals[-1])
+    lap = svc.evaluation.lap
+    quotients = np.einsum("ij,ij->j", y, lap @ y) / np.einsum("ij,ij->j", y, y)
+    assert np.all(np.diff(quotients) > -1e-5)  # ordered by Ritz value
 
     svc.save()
     saved = [p.detach().clone() for p in svc.trainer.net.parameters()] + [svc.trainer.chol.factor.clone()]
@@ -135,6 +143,26 @@ def test_published_weights_rebuild_the_worker_outputs_and_a_restart_resumes(tmp_
     assert round(again.evaluation(again.trainer)["mean_score"], 5) == svc.evals[-2]["mean_score"]
     with pytest.raises(ValueError, match="checkpoint"):
         service(tmp_path, "--k", "3")  # another network: refused, not silently replaced
+
+
+def test_without_ritz_the_network_itself_is_published_and_a_refused_rotation_is_counted(tmp_path):
+    svc = service(tmp_path, "--no-ritz")
+    for msg, _ in zip(walk(), range(6)):
+        svc.receive(encode(msg))
+    svc.step()
+    svc.publish()
+    w = decode(svc.latest.peek(), expect=Weights)
+    fresh = build_spectral(w.model)
+    load_weights(fresh, w)
+    obs = svc.evaluation.obs
+    with torch.no_grad():
+        y = fresh["chol"](fresh["net"](fresh["net"].preprocess(obs))).double().numpy()
+    assert np.allclose(y, svc.trainer.evaluate_on(obs), atol=1e-5) and "ritz_strict_score" not in svc.evaluate()
+    ritzed = service(tmp_path / "r")
+    ritzed.receive(encode(next(walk(num_envs=1, steps=2))))  # 3 states at most: fewer than the k=4 outputs
+    ritzed.publish()
+    assert ritzed.counts["ritz_refused"] == 1 and ritzed.counts["published"] == 1
+    assert any('"ritz_refused"' in line and "states >= K" in line for line in ritzed.log._stream.lines)
 
 
 @pytest.mark.slow
@@ -181,7 +209,8 @@ def test_the_network_reads_the_agent_view_of_every_kind(tmp_path, obs):
     load_weights(fresh, w)
     with torch.no_grad():
         y = fresh["chol"](fresh["net"](fresh["net"].preprocess(svc.evaluation.obs))).double().numpy()
-    assert y.shape == (ROOM.num_free, 3) and np.allclose(y, svc.trainer.evaluate_on(svc.evaluation.obs), atol=1e-5)
+    rotated = svc.trainer.evaluate_on(svc.evaluation.obs) @ svc.ritz_now().rotation  # the published copy
+    assert y.shape == (ROOM.num_free, 3) and np.allclose(y, rotated, atol=1e-4)
 
 
 @pytest.mark.slow
