@@ -13,6 +13,10 @@ update trained full batch on the exact graph; with it and ``thesis`` in the
 same run, the thesis method's strict score is reported over the limit's.
 ``whitened`` scores the same outputs after an exact Gram-Schmidt over all
 states, which separates the representation from the Cholesky layer's lag.
+``ritz`` and ``ritz_strict`` score them after the Rayleigh–Ritz step on the
+room's graph (spectral_worker/ritz.py, what the worker publishes), for every
+method, the limit too; with thesis and limit in the run the thesis method's
+Ritz strict score is also reported over the limit's Ritz strict score.
 
     python -m bench.spectral_accuracy                       # the full matrix (long: hours on 2 cores)
     python -m bench.spectral_accuracy --rooms n16 --obs coords --seeds 1
@@ -32,6 +36,7 @@ import torch
 
 from actors.fourrooms import laplacian, make_layout
 from bench.report import target, write
+from spectral_worker import ritz
 from spectral_worker.spectrum import exact_spectrum, score, whiten
 from spectral_worker.train import ExactSampler, SpectralConfig, SpectralTrainer
 
@@ -84,17 +89,29 @@ def run_one(room_name: str, obs: str, method: str, seed: int, args) -> dict:
     for i in range(1, iterations + 1):
         trainer.step(sampler)
         if i % max(1, iterations // 5) == 0 or i == iterations:
-            curve.append((i, score(trainer.evaluate_on(sampler.obs), spectrum)["mean_score"]))
+            f = trainer.evaluate_on(sampler.obs)
+            s, r = score(f, spectrum), ritz_score(trainer, sampler, f, spectrum)
+            curve.append((i, s["mean_score"], s["strict_score"], r["strict_score"]))
             print(f"  {room_name} {obs} {method} seed {seed}: iteration {i}/{iterations} score {curve[-1][1]:.4f} "
-                  f"({time.perf_counter() - t0:.0f} s)", flush=True)
+                  f"strict {curve[-1][2]:.4f} Ritz strict {curve[-1][3]:.4f} ({time.perf_counter() - t0:.0f} s)",
+                  flush=True)
     wall = time.perf_counter() - t0
     f = trainer.evaluate_on(sampler.obs)
     lap = laplacian(room).toarray()
-    s, w = score(f, spectrum, lap), score(whiten(f), spectrum)
+    s, w, r = score(f, spectrum, lap), score(whiten(f), spectrum), ritz_score(trainer, sampler, f, spectrum)
     return {"mean_score": s["mean_score"], "strict_score": s["strict_score"], "whitened": w["mean_score"],
+            "ritz": r["mean_score"], "ritz_strict": r["strict_score"],
             "subspace": s["subspace_similarity"],
             "orthonormality_error": s["orthonormality_error"], "eigenvalue_error": s["eigenvalue_error"],
             "wall_s": wall, "samples": trainer.samples, "iterations": iterations, "curve": curve}
+
+
+def ritz_score(trainer, sampler, f, spectrum) -> dict:
+    """The score of outputs ``f`` after the Ritz step on the sampler's graph; NaN where it cannot be formed."""
+    try:
+        return score(f @ ritz.of_store(trainer, sampler).rotation, spectrum)
+    except ValueError:  # e.g. outputs linearly dependent on the room's states
+        return {"mean_score": float("nan"), "strict_score": float("nan")}
 
 
 def observations(room_name: str, args) -> list[str]:
@@ -127,7 +144,7 @@ def main() -> None:
     p = argparse.ArgumentParser(prog="python -m bench.spectral_accuracy", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--rooms", default="n16,n36,classic", help="comma list of " + ", ".join(ROOMS))
-    p.add_argument("--obs", default="coords,rgb", help="comma list of coords, rgb")
+    p.add_argument("--obs", default="coords,rgb", help="comma list of coords, onehot, rgb")
     p.add_argument("--methods", default=",".join(METHODS),
                    help=f"comma list of {', '.join(METHODS)}, and {LIMIT} (the thesis method full batch)")
     p.add_argument("--seeds", type=int, default=3)
@@ -170,14 +187,15 @@ def main() -> None:
                 runs = [results[(room_name, obs, method, seed)] for seed in seeds(args)]
                 key = f"{room_name}.{obs}.{method}"
                 mean = {m: statistics.fmean(r[m] for r in runs) for m in
-                        ("mean_score", "strict_score", "whitened", "subspace", "orthonormality_error",
-                         "eigenvalue_error", "wall_s")}
+                        ("mean_score", "strict_score", "ritz", "ritz_strict", "whitened", "subspace",
+                         "orthonormality_error", "eigenvalue_error", "wall_s")}
                 for m, v in mean.items():
                     figures[f"{key}.{m}"] = v
                 figures[f"{key}.samples"] = runs[0]["samples"]
                 figures[f"{key}.min_seed_score"] = min(r["mean_score"] for r in runs)
                 rows.append([room_name, obs, method, len(runs), runs[0]["iterations"], runs[0]["samples"],
-                             mean["mean_score"], mean["strict_score"], figures[f"{key}.min_seed_score"],
+                             mean["mean_score"], mean["strict_score"], mean["ritz"], mean["ritz_strict"],
+                             figures[f"{key}.min_seed_score"],
                              mean["whitened"],
                              mean["subspace"], mean["orthonormality_error"], mean["eigenvalue_error"], mean["wall_s"]])
                 if method == "thesis":
@@ -187,13 +205,18 @@ def main() -> None:
                 figures[key] = (figures[f"{room_name}.{obs}.thesis.strict_score"]
                                 / figures[f"{room_name}.{obs}.{LIMIT}.strict_score"])
                 targets.append(target(key, ">=", STRICT_OF_LIMIT))
+                key = f"{room_name}.{obs}.thesis_ritz_strict_over_limit_ritz"
+                figures[key] = (figures[f"{room_name}.{obs}.thesis.ritz_strict"]
+                                / figures[f"{room_name}.{obs}.{LIMIT}.ritz_strict"])
+                targets.append(target(key, ">=", STRICT_OF_LIMIT))
             if "thesis" in args.methods.split(","):
                 for base in (m for m in args.methods.split(",") if m not in ("thesis", LIMIT)):
                     t = figures[f"{room_name}.{obs}.thesis.mean_score"]
                     b = figures[f"{room_name}.{obs}.{base}.mean_score"]
                     figures[f"{room_name}.{obs}.thesis_over_{base}"] = t / b if b else float("nan")
     write(args.name, figures, targets, rows,
-          ["room", "obs", "method", "seeds", "iters", "samples", "score", "strict", "min", "whitened", "subspace",
+          ["room", "obs", "method", "seeds", "iters", "samples", "score", "strict", "ritz", "ritz_strict", "min",
+           "whitened", "subspace",
            "orth_err", "eig_err", "wall_s"])
 
 

@@ -36,6 +36,22 @@ def degree_scale(room: Layout) -> np.ndarray:
     return np.sqrt(np.asarray(adjacency(room).sum(axis=1)).ravel())
 
 
+def ritz_basis(basis: np.ndarray, room: Layout, laplacian: str) -> np.ndarray:
+    """A network's basis (``basis_of``) after the Rayleigh–Ritz step on the room's exact graph (ritz.py):
+    ``comb``: its outputs, states weighted uniformly; ``lsym``: the outputs under the basis' √d, weighted
+    by the degree (L f = λ D f), and √d back on the Ritz vectors. ValueError naming the problem where the
+    step cannot be formed (non-finite or linearly dependent outputs)."""
+    from .ritz import ritz
+
+    if laplacian not in LAPLACIANS:
+        raise ValueError(f"laplacian must be one of {', '.join(LAPLACIANS)}, got {laplacian!r}")
+    w = adjacency(room).tocoo()
+    keep = w.row < w.col
+    scale = degree_scale(room)[:, None] if laplacian == "lsym" else np.ones((room.num_free, 1))
+    r = ritz(basis / scale, w.row[keep], w.col[keep], weights=scale[:, 0] ** 2, edge_weights=w.data[keep])
+    return basis @ r.rotation
+
+
 def network_outputs(modules, obs) -> np.ndarray:
     """(N, k) float64 outputs of a spectral ``net`` and its Cholesky layer at the observations."""
     import torch

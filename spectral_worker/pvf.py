@@ -48,7 +48,11 @@ last iterate is reported) or after ``max_iterations``.
   ``weights.bin`` frame or ``checkpoint.pt`` (``--learned``, for the basis of its Laplacian), the
   running worker's ``weights/spectral/now`` asked once (``--live``), or networks trained here on
   the room's exact graph, one per ``--learn-k`` (default 20, 50 and every non-goal cell), a size
-  using the first outputs of the narrowest network that has them. Trained
+  using the first outputs of the narrowest network that has them. ``learned_ritz`` and
+  ``learned_lsym_ritz``: the same networks' outputs after the Rayleigh–Ritz step on the room's
+  exact graph (ritz.py; uniform state weights for L, the degree for L_sym), each network on its
+  own, so a size takes the first Ritz vectors of that network's span, ordered by Ritz value,
+  rather than its first outputs, which may mix eigenvectors of near-equal eigenvalues. Trained
   here: the thesis method, full batch (every state and edge once an iteration), onehot agent
   planes read flat, the thesis-step settings that worked at d=50 (docs/results.md, "Spectral
   defaults"), seeded; each network is saved under ``--out`` (or ``--learn-dir``) and read back,
@@ -93,10 +97,13 @@ from . import learned_basis
 from .spectrum import exact_spectrum, subspace_similarity
 
 NUM_ACTIONS = len(ACTION_DELTAS)
-BASES = ("lsym", "comb", "learned", "learned_lsym", "ggk")
+BASES = ("lsym", "comb", "learned", "learned_lsym", "learned_ritz", "learned_lsym_ritz", "ggk")
 BASIS_NAMES = {"lsym": "L_sym eigenvectors", "comb": "L eigenvectors", "learned": "spectral network of L",
-               "learned_lsym": "spectral network of L_sym", "ggk": "geodesic Gaussian kernels"}
-LEARNS = {"learned": "comb", "learned_lsym": "lsym"}  # the exact basis each learned one approximates
+               "learned_lsym": "spectral network of L_sym", "learned_ritz": "spectral network of L, Ritz step",
+               "learned_lsym_ritz": "spectral network of L_sym, Ritz step", "ggk": "geodesic Gaussian kernels"}
+# the exact basis each learned one approximates
+LEARNS = {"learned": "comb", "learned_lsym": "lsym", "learned_ritz": "comb", "learned_lsym_ritz": "lsym"}
+RITZ = {"learned_ritz": "learned", "learned_lsym_ritz": "learned_lsym"}  # a Ritz basis and the one it rotates
 SOURCES = ("model", "samples")
 TIE = 1e-9  # how much better an action's Q̂ must be to replace the current one
 RANK_TOL = 1e-10
@@ -676,11 +683,18 @@ def build_bases(task: GoalTask, names, args, out: Path, sizes) -> tuple[dict, di
             bases[name] = geodesic_kernels(task.room, args.kernel_width)
             info["ggk"] = {"width": task.room.size / 4 if args.kernel_width is None else args.kernel_width,
                            "centres": "farthest-point from the cell of smallest eccentricity"}
+        elif name in RITZ:
+            base = RITZ[name]
+            if base not in bases:
+                built, got = build_bases(task, [base], args, out, sizes)
+                bases[base], info[base] = built[base], got[base]
+            bases[name] = [learned_basis.ritz_basis(y, task.room, LEARNS[name]) for y in bases[base]]
+            info[name] = {**info[base], "ritz": "the room's exact graph, each network on its own"}
         elif given is not None and given[1]["laplacian"] == LEARNS[name]:
             bases[name], info[name] = [given[0]], {"learns": LEARNS[name], "networks": [given[1]]}
         else:
             bases[name], info[name] = learned_networks(task, name, args, out, sizes)
-    return bases, info
+    return bases, {n: info[n] for n in names if n in info}
 
 
 def run(args) -> dict:

@@ -240,6 +240,27 @@ def test_training_is_seeded_and_cached(tmp_path):
     assert not np.allclose(learned_basis.cached(room, other, tmp_path / "a")[0], first)
 
 
+@pytest.mark.parametrize("laplacian", ["comb", "lsym"])
+def test_the_ritz_step_turns_a_mixed_basis_into_the_first_eigenvectors(tiny, laplacian):
+    exact = pvf.laplacian_basis(tiny.room, normalized=laplacian == "lsym")[:, :10]
+    rng = np.random.default_rng(3)
+    mixing = np.eye(10)
+    mixing[0, 1:] = rng.normal(size=9)  # the constant (√d for L_sym) into the rest, as a network's raw outputs
+    mixing[1:, 1:] = rng.normal(size=(9, 9))  # every column a blend of all nine: no first s span the right ones
+    mixed = exact @ mixing
+    assert pvf.subspace_similarity(mixed[:, :5], exact[:, :5]) < 0.95
+    y = learned_basis.ritz_basis(mixed, tiny.room, laplacian)
+    for size in (3, 5, 10):
+        assert pvf.subspace_similarity(y[:, :size], exact[:, :size]) == pytest.approx(1.0, abs=1e-9)
+    data, v_star = pvf.model_transitions(tiny), pvf.value_iteration(tiny).max(axis=1)
+    for size in (3, 5):  # the same LSPI figures as the exact basis of that size
+        got, want = (pvf.lspi(tiny, pvf.orthonormal_features(tiny, b[:, :size]), data) for b in (y, exact))
+        a, b = pvf.assess(tiny, got.q, got.policy, v_star), pvf.assess(tiny, want.q, want.policy, v_star)
+        assert a["success"] == b["success"] and a["rel_error"] == pytest.approx(b["rel_error"], rel=1e-6)
+    with pytest.raises(ValueError, match="rank"):
+        learned_basis.ritz_basis(np.repeat(exact[:, :3], 2, axis=1), tiny.room, laplacian)
+
+
 def test_parse_sizes():
     assert pvf.parse_sizes("50,5,full,5", 176) == [5, 50, 176]
     for bad in ("0", "177", "five", ""):
@@ -267,7 +288,7 @@ def test_cli_tiny_run(tmp_path, capsys):
     # the networks have k=4 outputs: size 3 only; the others 3 and 32, each from the model and from samples
     assert {(r["basis"], r["source"], r["size"]) for r in rows} == {
         *((b, s, n) for b in ("lsym", "comb", "ggk") for s in ("model", "samples") for n in (3, 32)),
-        *((b, s, 3) for b in ("learned", "learned_lsym") for s in ("model", "samples"))}
+        *((b, s, 3) for b in pvf.LEARNS for s in ("model", "samples"))}
     for r in rows:
         if r["size"] == 32:
             assert r["rel_error"] <= 1e-6 and r["success"] == 1.0 and r["false_absorbing"] == 0
