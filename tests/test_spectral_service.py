@@ -263,7 +263,7 @@ def test_a_settled_worker_rests_between_steps_and_unsettles_when_the_score_falls
     class Worse:  # a worse score, as new states would bring; no outputs to draw
         outputs = None
 
-        def __call__(self, trainer):
+        def __call__(self, trainer, rotation=None):
             return {"mean_score": 0.1}
     svc.evaluation = Worse()
     while svc.iterations % 5:
@@ -368,7 +368,8 @@ def test_worker_learns_from_the_stream_publishes_and_stops_cleanly(tmp_path, por
     obs = ExactEvaluation(RoomConfig(size=8, mode="deterministic", obs="coords")).obs
     with torch.no_grad():
         y = model["chol"](model["net"](model["net"].preprocess(obs))).double().numpy()
-    assert score(y, exact_spectrum(ROOM))["mean_score"] == pytest.approx(evals[-1]["mean_score"], abs=1e-3)
+    # the Ritz-rotated copy it published is what the last evaluation scored as ritz_*
+    assert score(y, exact_spectrum(ROOM))["mean_score"] == pytest.approx(evals[-1]["ritz_mean_score"], abs=1e-3)
     assert (tmp_path / "spectral" / "checkpoint.pt").exists()
 
 
