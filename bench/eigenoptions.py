@@ -20,6 +20,10 @@ steps until a training episode first reaches the goal (the end of the update
 whose batch held the first success) and until that 95%.
 
 Every run's untrained evaluation (update 0) is in its curve and in the table.
+Runs with eigenoptions add their quality at the last evaluation: the share
+of cells whose greedy step raises each eigenoption's intrinsic return (min
+and mean over the eigenoptions) and the mean share where it is optimal
+(learner/eigenoptions.py ``raising_shares``, ``optimal_shares``).
 Wall time is the run's compute time, acting plus updating, summed from
 ``updates.jsonl`` (evaluations excluded, so runs that shared the machine
 differently compare).
@@ -116,10 +120,19 @@ def first_goal(updates: list[dict], batch_steps: int) -> float:
     return math.inf
 
 
+def eigen_quality(row: dict, measure: str) -> tuple[float, float]:
+    """(min, mean) over the eigenoptions of an evaluation's ``eigen<j>.<measure>``; nan without eigenoptions."""
+    values = [v for k, v in row.items() if k.startswith("eigen") and k.endswith("." + measure)]
+    return (min(values), sum(values) / len(values)) if values else (math.nan, math.nan)
+
+
 def summarise(name: str, curve: list[dict], updates: list[dict], batch_steps: int) -> dict:
     seconds = compute_seconds(updates)
     last, first = curve[-1], curve[0]
-    out = {"untrained_success": first["success_rate"], "untrained_ratio": first["ratio_to_optimal"],
+    raises, optimal = eigen_quality(last, "raises"), eigen_quality(last, "optimal")
+    out = {"eigen_raises_min": raises[0], "eigen_raises_mean": raises[1], "eigen_optimal_min": optimal[0],
+           "eigen_optimal_mean": optimal[1],
+           "untrained_success": first["success_rate"], "untrained_ratio": first["ratio_to_optimal"],
            "final_success": last["success_rate"], "final_ratio": last["ratio_to_optimal"],
            "best_ratio": min(r["ratio_to_optimal"] for r in curve[1:]) if len(curve) > 1 else math.inf,
            "env_steps": float(last["env_steps"]), "compute_s": seconds[-1] if seconds else 0.0}
@@ -186,7 +199,8 @@ def main() -> None:
         rows.append([name, summary["untrained_success"], summary["untrained_ratio"], summary["env_steps"],
                      summary["compute_s"], summary["final_success"], summary["final_ratio"], summary["best_ratio"],
                      summary.get("steps_to_target", math.nan), summary.get("steps_to_first_goal", math.nan),
-                     summary.get("steps_to_95", math.nan)])
+                     summary.get("steps_to_95", math.nan), summary["eigen_raises_min"],
+                     summary["eigen_raises_mean"], summary["eigen_optimal_mean"]])
     targets = targets_for(figures, curves, args)
     dense = {k: v for k, v in curves.items() if not k.startswith("sparse-")}
     if dense:
@@ -194,7 +208,8 @@ def main() -> None:
         print(f"plot: {folder / 'eigenoptions.png'}")
     write("eigenoptions", figures, targets, rows,
           ["run", "untrained success", "untrained steps/opt", "env steps", "compute s", "success", "steps/opt",
-           "best steps/opt", "steps to target", "sparse: first goal", "sparse: 95%"])
+           "best steps/opt", "steps to target", "sparse: first goal", "sparse: 95%", "eigen raises min",
+           "eigen raises mean", "eigen optimal mean"])
 
 
 if __name__ == "__main__":

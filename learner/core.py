@@ -149,8 +149,7 @@ class Learner:
                               seed=seed, greedy=True)
             result.update({f"greedy_{k}": v for k, v in greedy.items()})
         if self.phi is not None:
-            result.update(eigenoption_quality(self.model, self.env_options, self.phi, self.cfg.options,
-                                              self.cfg.gamma))
+            result.update(eigenoption_quality(self.model, self.env_options, self.phi, self.cfg.gamma))
         self.timers.evaluating += time.perf_counter() - t0
         return result
 

@@ -31,6 +31,13 @@ The choices this module makes, and why:
   its sign is fixed by making it positive at the first free cell (the
   top-left corner); a flipped sign would swap two eigenoptions.
 
+Option quality, at every evaluation (``learner.evaluate.eigenoption_quality``,
+over 4 fixed goals): ``eigen<j>.raises``, the share of an eigenoption's cells
+where its greedy step raises its intrinsic return (:func:`raising_shares`;
+the issue's measure, target ≥ 0.9 with exact φ), and ``eigen<j>.optimal``,
+the share where its greedy action is optimal for its discounted eigenpurpose
+(:func:`optimal_shares`).
+
 Sources of φ (``--eigenoptions``): ``exact``, the eigenvectors of the
 room's combinatorial Laplacian, which isolates what eigenoptions do from
 how well φ is learned; ``learned``, the spectral worker's network from the
@@ -206,6 +213,27 @@ def optimal_shares(greedy: np.ndarray, phi: np.ndarray, room: Layout, gamma: flo
         taken = np.take_along_axis(q[None].repeat(greedy.shape[1], 0), greedy[e][..., None], axis=2)[..., 0]
         optimal = taken >= best[None] - 1e-6 * np.abs(best).max()
         shares.append(float(optimal[:, live].mean()) if live.any() else float("nan"))
+    return np.array(shares)
+
+
+def raising_shares(greedy: np.ndarray, phi: np.ndarray, room: Layout) -> np.ndarray:
+    """Per eigenoption, the share of its cells where its greedy step raises its intrinsic return: the cell the
+    greedy action leads to (its intended move; a wall leaves the agent in place, which raises nothing) has a
+    higher φ of the option's sign, r = ±(φ_i(s') − φ_i(s)) > 0.
+
+    greedy (E, G, C) and phi (n*n, m) as in :func:`optimal_shares`. Its cells are those with a neighbour of
+    higher signed φ: at a local maximum no single step raises the return, and the share leaves it out. Unlike
+    ``optimal_shares`` this needs no discounting: it asks only that each step climbs, which the optimal policy
+    of the eigenpurpose does everywhere except where it steps down to reach a higher peak."""
+    signed = signed_rewards(phi)
+    nxt, free = _moves(room), room.free_flat
+    scale = 1e-6 * max(float(np.abs(signed).max()), 1e-12)
+    shares = []
+    for e in range(greedy.shape[0]):
+        gain = signed[nxt, e] - signed[free, e][:, None]  # (C, 4): each action's reward
+        live = gain.max(axis=1) > scale
+        taken = np.take_along_axis(gain[None].repeat(greedy.shape[1], 0), greedy[e][..., None], axis=2)[..., 0]
+        shares.append(float((taken[:, live] > scale).mean()) if live.any() else float("nan"))
     return np.array(shares)
 
 

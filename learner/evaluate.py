@@ -111,20 +111,34 @@ def evaluate(model, env_options: dict, episodes: int, option_duration: int, seed
 
 
 @torch.no_grad()
-def eigenoption_quality(model, env_options: dict, phi: np.ndarray, task_options: int, gamma: float) -> dict:
-    """Per eigenoption, over 4 fixed goals, the share of its cells where its greedy action is optimal for
-    its eigenpurpose (learner/eigenoptions.py ``optimal_shares``): ``eigen<j>.optimal``."""
+def cell_inputs(model, env_options: dict, goals: np.ndarray):
+    """The room and the model's inputs with the agent at every free cell, for each goal of ``goals`` (flat
+    cells; goal-major: row g * C + c is goal g, cell c, the room's order of free cells)."""
     from actors.fourrooms.observe import Observer
 
-    from .eigenoptions import fixed_goals, optimal_shares
-
     room = FourRoomsVectorEnv(num_envs=1, **env_options).room
-    goals = fixed_goals(room)
     cells = room.free_flat
     agent = np.tile(cells, goals.size)
-    goal = np.repeat(goals, cells.size)[:, None]
-    x = model.preprocess(Observer(env_options["obs"], room)(agent, goal))
-    greedy = model.option_logp(x).argmax(-1).numpy()  # (G*C, k + E)
-    eigen = greedy[:, task_options:].T.reshape(-1, goals.size, cells.size)  # (E, G, C)
-    shares = optimal_shares(eigen, phi, room, gamma)
-    return {f"eigen{j}.optimal": float(share) for j, share in enumerate(shares)}
+    goal = np.repeat(goals, cells.size)[:, None].repeat(env_options.get("num_goals", 1), axis=1)
+    return room, model.preprocess(Observer(env_options["obs"], room)(agent, goal))
+
+
+@torch.no_grad()
+def eigenoption_greedy(model, env_options: dict, goals: np.ndarray) -> np.ndarray:
+    """(E, G, C) each eigenoption's greedy action at every free cell, for each of the G ``goals``."""
+    room, x = cell_inputs(model, env_options, goals)
+    greedy = model.option_logp(x).argmax(-1).numpy()  # (G*C, k): task options, then eigenoptions
+    return greedy[:, model.k - model.eigenoptions:].T.reshape(-1, goals.size, room.num_free)
+
+
+def eigenoption_quality(model, env_options: dict, phi: np.ndarray, gamma: float) -> dict:
+    """Per eigenoption j, over 4 fixed goals (learner/eigenoptions.py): ``eigen<j>.optimal``, the share of its
+    cells where its greedy action is optimal for its eigenpurpose (``optimal_shares``), and
+    ``eigen<j>.raises``, the share where its greedy step raises its intrinsic reward (``raising_shares``)."""
+    from .eigenoptions import fixed_goals, optimal_shares, raising_shares
+
+    room = FourRoomsVectorEnv(num_envs=1, **env_options).room
+    greedy = eigenoption_greedy(model, env_options, fixed_goals(room))
+    out = {f"eigen{j}.optimal": float(share) for j, share in enumerate(optimal_shares(greedy, phi, room, gamma))}
+    out.update({f"eigen{j}.raises": float(share) for j, share in enumerate(raising_shares(greedy, phi, room))})
+    return out

@@ -35,6 +35,7 @@ ROUTES: tuple[tuple[str, str, str], ...] = (
     ("learner", r"kl_hier|kl_hier_bound", "{entity}/options/kl_bound"),
     ("learner", r"gate\.kl|option\d+\.kl", "{entity}/options/kl"),
     ("learner", r"eigen\d+\.optimal", "{entity}/options/eigenoptions"),
+    ("learner", r"eigen\d+\.raises", "{entity}/options/eigen_raises"),
     ("learner", r"batch_staleness", "health/staleness/{id}"),
     ("learner", r"update_s", "health/update_s/{id}"),
     # the spectral worker's exact evaluations and training
@@ -88,6 +89,7 @@ TABS: tuple[tuple[str, tuple[tuple[str, str, str], ...]], ...] = (
         ("hierarchical KL and its bound", "series", "learner/options/kl_bound"),
         ("trust-region KL per step", "series", "learner/options/kl"),
         ("eigenoptions: share of optimal cells", "series", "learner/options/eigenoptions"),
+        ("eigenoptions: share of cells whose greedy step raises φ", "series", "learner/options/eigen_raises"),
     )),
     ("spectral", (
         ("score: grouped (mean_score), strict, whitened", "series", "spectral/score"),
@@ -108,6 +110,8 @@ TABS: tuple[tuple[str, tuple[tuple[str, str, str], ...]], ...] = (
     ("images", (
         ("eigenfunctions: exact (top) and learned (bottom)", "image", "spectral/images/eigenfunctions"),
         ("option map: the gate's option per cell, 4 goals", "image", "learner/images/option_map"),
+        ("eigenoptions' greedy actions, first goal (up blue, down orange, left green, right red; top of φ white)",
+         "image", "learner/images/eigenoptions"),
         ("an evaluation episode", "image", "learner/images/episode"),
     )),
     ("logs", (("events", "text", "/"),)),

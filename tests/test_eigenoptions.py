@@ -119,6 +119,27 @@ def test_on_option_gae_runs_over_one_execution_of_the_option_only():
     assert adv[0, 0] == pytest.approx(1 - 0.5)
 
 
+def test_a_greedy_step_raises_its_return_where_it_climbs_its_signed_phi():
+    """φ = the cell's column: +φ's return rises stepping right, −φ's stepping left, nothing else raises it."""
+    n, free = ROOM.size, ROOM.free_flat
+    phi = (np.arange(n * n) % n).astype(np.float32)[:, None]
+    c = free.size
+    right, up, left = (np.full((1, c), a) for a in (3, 0, 2))  # actors.fourrooms.ACTION_DELTAS' order
+    for greedy, want in ((right, [1.0, 0.0]), (up, [0.0, 0.0]), (left, [0.0, 1.0])):
+        assert eo.raising_shares(np.stack([greedy, greedy]), phi, ROOM).tolist() == want
+    # +φ's cells are those with a free cell to their right; a wall there leaves the agent in place
+    climbs = ~ROOM.walls.ravel()[free + 1]
+    assert 0 < climbs.sum() < c
+    alternate = np.where(np.arange(c) % 2 == 0, 3, 0)[None].repeat(2, 0)  # right on even cells, up on odd
+    share = eo.raising_shares(np.stack([alternate, np.concatenate([left, up])]), phi, ROOM)
+    assert share[0] == pytest.approx((np.arange(c) % 2 == 0)[climbs].mean()) and share[1] == 0.5  # −φ: 1 of 2 goals
+
+    exact = eo.exact_table(ROOM, 2)  # hill-climbing the exact φ raises it wherever some step does
+    signed, moves = eo.signed_rewards(exact), eo._moves(ROOM)
+    climb = np.stack([(signed[moves, e] - signed[free, e][:, None]).argmax(1)[None] for e in range(4)])
+    assert eo.raising_shares(climb, exact, ROOM).tolist() == [1.0] * 4
+
+
 @pytest.fixture(scope="module")
 def trained():
     """n=8 stochastic coords, m=1: options 0-1 are the task's, 2 climbs φ_2 (the first non-constant
@@ -139,9 +160,12 @@ def test_eigenoptions_join_the_gate_and_learn_to_climb_their_eigenfunction(train
     assert min(stats[f"usage{o}"] for o in range(4)) > 0.02  # the gate keeps picking every option
     after = t.evaluate()
     shares = [(before[f"eigen{j}.optimal"], after[f"eigen{j}.optimal"]) for j in range(2)]
+    raises = [(before[f"eigen{j}.raises"], after[f"eigen{j}.raises"]) for j in range(2)]
     # the share of cells where the greedy action is optimal for the eigenpurpose: +φ_2 learns it in these 90
     # updates; −φ_2, which the gate picks less here, gets better but slower
     assert shares[0][1] >= 0.9 > shares[0][0] and shares[1][1] > shares[1][0] + 0.1, shares
+    # the issue's measure, the share of cells whose greedy step climbs: at its target (0.9) for +φ_2
+    assert raises[0][1] >= 0.9 > raises[0][0] and raises[1][1] > raises[1][0] + 0.1, raises
     with pytest.raises(ValueError, match="trhpo"):
         TrainConfig(algo="trpo", eigenoptions="exact")
 

@@ -9,7 +9,8 @@ from actors.fourrooms.observe import AGENT
 from learner.config import TrainConfig
 from learner.core import Learner
 from learner.eigenoptions import fixed_goals
-from learner.pictures import MAX_FRAMES, episode, episode_strip, log_pictures, option_map, option_map_image
+from learner.pictures import (MAX_FRAMES, eigenoption_field_image, episode, episode_strip, log_pictures, option_map,
+                              option_map_image)
 from plumbing.images import WALL, palette, tile
 from plumbing.recordings import read_images
 from plumbing.telemetry import Telemetry
@@ -44,6 +45,45 @@ def test_option_map_is_the_gates_argmax_for_four_goals(learner, monkeypatch):
         free = ~room.walls
         free[r, c] = False
         assert (tile_[free] == palette(model.k)[2]).all() and (tile_[room.walls] == WALL).all()
+
+
+@pytest.fixture(scope="module")
+def with_eigenoptions():
+    torch.set_num_threads(1)
+    return Learner(TrainConfig(**WORLD, options=2, eigenoptions="exact", eigenfunctions=2))
+
+
+def test_the_eigenoption_field_colours_each_cell_by_its_greedy_action(with_eigenoptions, monkeypatch):
+    learner = with_eigenoptions
+    model, room, n = learner.model, learner.room, learner.room.size
+    image = eigenoption_field_image(model, learner.env_options, learner.phi)
+    assert image.shape == (n, 4 * n + 3, 3) and image.dtype == np.uint8  # 2m = 4 eigenoptions side by side
+    # option o (2 task options, then +φ_1, +φ_2, −φ_1, −φ_2) takes action o % 4 everywhere
+    logits = torch.full((model.k, 4), -5.0)
+    logits[torch.arange(model.k), torch.arange(model.k) % 4] = 0.0
+    monkeypatch.setattr(model, "option_logp", lambda x: logits.expand(x.shape[0], -1, -1))
+    image = eigenoption_field_image(model, learner.env_options, learner.phi)
+    signed = np.concatenate([learner.phi, -learner.phi], axis=1)
+    for e in range(4):
+        tile_ = image[:, e * (n + 1):e * (n + 1) + n]
+        top = np.zeros(n * n, bool)
+        top[room.free_flat[np.argmax(signed[room.free_flat, e])]] = True
+        top = top.reshape(n, n)
+        assert (tile_[top] == AGENT).all() and (tile_[room.walls] == WALL).all()
+        assert (tile_[~room.walls & ~top] == palette(4)[(2 + e) % 4]).all()
+
+
+def test_the_eigenoption_fields_are_logged_at_every_evaluation(with_eigenoptions, learner, tmp_path):
+    tele = Telemetry("t", "learner", "learner", "save", tmp_path)
+    for evaluation in range(3):
+        log_pictures(tele, with_eigenoptions, evaluation, episode_every=0)
+    log_pictures(tele, learner, 3, episode_every=0)  # no eigenoptions: no field
+    tele.close()
+    images = read_images(tele.path)
+    n = with_eigenoptions.room.size
+    fields = images["learner/images/eigenoptions"]
+    assert len(fields) == 3 and len(images["learner/images/option_map"]) == 4
+    assert all(image.shape == (n, 4 * n + 3, 3) for _, image in fields)
 
 
 def test_the_episode_is_the_same_at_every_call_and_moves_one_cell_at_a_time(learner):
