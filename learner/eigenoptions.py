@@ -29,7 +29,8 @@ The choices this module makes, and why:
 - **Scale and sign.** Each φ_i is scaled to unit variance over the free
   cells, so the intrinsic rewards of all eigenoptions are comparable, and
   its sign is fixed by making it positive at the first free cell (the
-  top-left corner); a flipped sign would swap two eigenoptions.
+  top-left corner), or the first after it where it is clearly non-zero; a
+  flipped sign would swap two eigenoptions.
 
 Option quality, at every evaluation (``learner.evaluate.eigenoption_quality``,
 over 4 fixed goals): ``eigen<j>.raises``, the share of an eigenoption's cells
@@ -53,10 +54,16 @@ from actors.fourrooms import Layout, laplacian
 from actors.fourrooms.observe import AGENT, GOAL
 
 def normalise_columns(phi_free: np.ndarray) -> np.ndarray:
-    """(free cells, m) functions scaled to unit variance over the cells, positive at the first cell."""
+    """(free cells, m) functions scaled to unit variance over the cells, positive at the first cell where they
+    are clearly non-zero (above 1e-6 of their unit scale).
+
+    Not simply at the first cell: that cell can lie on a nodal line, where the value is rounding noise (on
+    n=36 the exact φ_3 is antisymmetric about the diagonal and about 1e-13 at the top-left corner, and its
+    sign there changed with the BLAS thread count), and a flipped sign swaps two eigenoptions."""
     centred = phi_free - phi_free.mean(axis=0)
     scaled = centred / np.maximum(centred.std(axis=0), 1e-12)
-    sign = np.where(scaled[0] < 0, -1.0, 1.0)
+    first = (np.abs(scaled) > 1e-6).argmax(axis=0)
+    sign = np.where(scaled[first, np.arange(scaled.shape[1])] < 0, -1.0, 1.0)
     return scaled * sign
 
 

@@ -35,7 +35,8 @@ def test_the_exact_table_holds_scaled_laplacian_eigenvectors_with_a_fixed_sign()
     table = eo.exact_table(ROOM, 3)
     phi = table[ROOM.free_flat].astype(np.float64)
     assert np.allclose(phi.mean(0), 0, atol=1e-6) and np.allclose(phi.std(0), 1, atol=1e-5)
-    assert (phi[0] > 0).all()  # positive at the first free cell
+    clear = (np.abs(phi) > 1e-6).argmax(0)  # φ_3 is 0 at the first free cell, on its nodal line
+    assert (phi[clear, np.arange(3)] > 0).all() and clear[0] == 0  # positive at the first cell where non-zero
     assert np.allclose(table[~np.isin(np.arange(64), ROOM.free_flat)], 0)
     lap = laplacian(ROOM).toarray()
     values = np.linalg.eigvalsh(lap)
@@ -43,6 +44,21 @@ def test_the_exact_table_holds_scaled_laplacian_eigenvectors_with_a_fixed_sign()
         assert np.allclose(lap @ phi[:, i], values[i + 1] * phi[:, i], atol=1e-4)
     with pytest.raises(ValueError, match="eigenfunctions"):
         eo.exact_table(ROOM, 0)
+
+
+def test_the_sign_of_phi_does_not_hang_on_rounding_noise_at_the_first_cell():
+    rng = np.random.default_rng(0)
+    f = rng.normal(size=(30, 2))
+    f[0, 1] = 0.0  # the second function's first cell on a nodal line
+    noisy = [f.copy(), f.copy()]
+    noisy[0][0, 1], noisy[1][0, 1] = 1e-13, -1e-13
+    a, b = eo.normalise_columns(noisy[0]), eo.normalise_columns(noisy[1])
+    assert np.allclose(a, b) and np.allclose(np.abs(a), np.abs(eo.normalise_columns(-f)))
+    assert a[0, 0] > 0 and a[np.flatnonzero(np.abs(a[:, 1]) > 1e-6)[0], 1] > 0
+    # n=36: φ_3 is about 1e-13 at the top-left corner; the table's sign is that of the next cell, (0, 1)
+    room = make_layout("thesis", 36)
+    phi = eo.exact_table(room, 2)[room.free_flat]
+    assert abs(phi[0, 1]) < 1e-6 and phi[1, 1] > 1e-3 and phi[0, 0] > 0
 
 
 @pytest.mark.parametrize("kind", ["coords", "onehot", "rgb"])
