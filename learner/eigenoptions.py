@@ -29,7 +29,15 @@ The choices this module makes, and why:
 - **Scale and sign.** Each φ_i is scaled to unit variance over the free
   cells, so the intrinsic rewards of all eigenoptions are comparable, and
   its sign is fixed by making it positive at the first free cell (the
-  top-left corner); a flipped sign would swap two eigenoptions.
+  top-left corner), or the first after it where it is clearly non-zero; a
+  flipped sign would swap two eigenoptions.
+
+Option quality, at every evaluation (``learner.evaluate.eigenoption_quality``,
+over 4 fixed goals): ``eigen<j>.raises``, the share of an eigenoption's cells
+where its greedy step raises its intrinsic return (:func:`raising_shares`;
+the issue's measure, target ≥ 0.9 with exact φ), and ``eigen<j>.optimal``,
+the share where its greedy action is optimal for its discounted eigenpurpose
+(:func:`optimal_shares`).
 
 Sources of φ (``--eigenoptions``): ``exact``, the eigenvectors of the
 room's combinatorial Laplacian, which isolates what eigenoptions do from
@@ -46,10 +54,16 @@ from actors.fourrooms import Layout, laplacian
 from actors.fourrooms.observe import AGENT, GOAL
 
 def normalise_columns(phi_free: np.ndarray) -> np.ndarray:
-    """(free cells, m) functions scaled to unit variance over the cells, positive at the first cell."""
+    """(free cells, m) functions scaled to unit variance over the cells, positive at the first cell where they
+    are clearly non-zero (above 1e-6 of their unit scale).
+
+    Not simply at the first cell: that cell can lie on a nodal line, where the value is rounding noise (on
+    n=36 the exact φ_3 is antisymmetric about the diagonal and about 1e-13 at the top-left corner, and its
+    sign there changed with the BLAS thread count), and a flipped sign swaps two eigenoptions."""
     centred = phi_free - phi_free.mean(axis=0)
     scaled = centred / np.maximum(centred.std(axis=0), 1e-12)
-    sign = np.where(scaled[0] < 0, -1.0, 1.0)
+    first = (np.abs(scaled) > 1e-6).argmax(axis=0)
+    sign = np.where(scaled[first, np.arange(scaled.shape[1])] < 0, -1.0, 1.0)
     return scaled * sign
 
 
@@ -206,6 +220,27 @@ def optimal_shares(greedy: np.ndarray, phi: np.ndarray, room: Layout, gamma: flo
         taken = np.take_along_axis(q[None].repeat(greedy.shape[1], 0), greedy[e][..., None], axis=2)[..., 0]
         optimal = taken >= best[None] - 1e-6 * np.abs(best).max()
         shares.append(float(optimal[:, live].mean()) if live.any() else float("nan"))
+    return np.array(shares)
+
+
+def raising_shares(greedy: np.ndarray, phi: np.ndarray, room: Layout) -> np.ndarray:
+    """Per eigenoption, the share of its cells where its greedy step raises its intrinsic return: the cell the
+    greedy action leads to (its intended move; a wall leaves the agent in place, which raises nothing) has a
+    higher φ of the option's sign, r = ±(φ_i(s') − φ_i(s)) > 0.
+
+    greedy (E, G, C) and phi (n*n, m) as in :func:`optimal_shares`. Its cells are those with a neighbour of
+    higher signed φ: at a local maximum no single step raises the return, and the share leaves it out. Unlike
+    ``optimal_shares`` this needs no discounting: it asks only that each step climbs, which the optimal policy
+    of the eigenpurpose does everywhere except where it steps down to reach a higher peak."""
+    signed = signed_rewards(phi)
+    nxt, free = _moves(room), room.free_flat
+    scale = 1e-6 * max(float(np.abs(signed).max()), 1e-12)
+    shares = []
+    for e in range(greedy.shape[0]):
+        gain = signed[nxt, e] - signed[free, e][:, None]  # (C, 4): each action's reward
+        live = gain.max(axis=1) > scale
+        taken = np.take_along_axis(gain[None].repeat(greedy.shape[1], 0), greedy[e][..., None], axis=2)[..., 0]
+        shares.append(float((taken[:, live] > scale).mean()) if live.any() else float("nan"))
     return np.array(shares)
 
 
