@@ -69,6 +69,10 @@ def test_full_topology_trains_and_shuts_down_cleanly(tmp_path, case):
     deploy["processes"]["learner"]["environment"] = [e for e in learner_env
                                                      if "EXIT_WHEN_DONE" not in e and "TARGET" not in e]
     deploy["processes"]["spectral"]["environment"] = SPECTRAL_ENV
+    if case == "learned":
+        # 8 updates of this small room take the learner about 2 s, less than the worker needs from its start
+        # to weights that score 0.3: here the learner starts once the worker serves, so that it meets them
+        deploy["processes"]["learner"]["depends_on"]["spectral"] = {"condition": "process_healthy"}
     compose = tmp_path / "process-compose.yaml"
     compose.write_text(yaml.safe_dump(deploy))
     run_id, port = f"itest-{case}-{os.getpid()}", free_port()  # unique: another run may share the host
