@@ -58,8 +58,10 @@ class ActorConfig:
     """The actor process' own settings (the world is the shared WorldConfig; τ comes with the weights)."""
 
     actor_id: str | None = setting(None, "default actor-<PC_REPLICA_NUM or pid>")
-    num_envs: int = setting(64, "B, batched environments")
-    chunk_steps: int = setting(32, "T, steps per trajectory chunk")
+    # the in-process trainer's batch (TrainConfig: 64 envs x 64 steps) split over the deploy file's 2 actors,
+    # so that the service and learner.local learn from batches of one shape
+    num_envs: int = setting(32, "B, batched environments")
+    chunk_steps: int = setting(64, "T, steps per trajectory chunk")
     seed: int = setting(0, "combined with the actor id")
     chunks_per_version: int = setting(1, "chunks to send per policy version before waiting for the next one "
                                          "(0: never wait); on-policy learning drops chunks of superseded versions, "

@@ -86,8 +86,6 @@ processes:
     replicas: 2
     environment:
       - EIGENHRL_ZENOH_CREDENTIALS=runs/${EIGENHRL_RUN_ID}/secrets/actor.json
-      - EIGENHRL_ACTOR_NUM_ENVS=32    # the trainer's 64 x 64 batch over 2 replicas, as process-compose.yaml
-      - EIGENHRL_ACTOR_CHUNK_STEPS=64
     log_location: runs/${EIGENHRL_RUN_ID}/logs/actor.log
     depends_on:
       learner:

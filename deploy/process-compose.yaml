@@ -16,7 +16,8 @@
 #
 # Cores: the spectral worker keeps one thread busy all the time, so the learner is told
 # (EIGENHRL_LEARNER_HOST_BUSY=1) and takes the host's other cores (--threads 0, its default): one on a
-# 2-core host. The actors act with one thread each, while the learner waits for their chunks.
+# 2-core host. The actors act with one thread each, while the learner waits for their chunks; each
+# steps 32 envs x 64 steps a chunk (its defaults), so the 2 together bring learner.local's 64 x 64 batch.
 # The spectral worker runs at niceness 10 (--nice), its session's autogroup too when it leads one.
 version: "0.5"
 name: eigenhrl
@@ -78,11 +79,6 @@ processes:
     description: rollout actors stepping batched four-room envs
     command: python -m actors
     replicas: 2
-    environment:
-      # the in-process trainer's batch (TrainConfig: 64 envs x 64 steps) split over the 2 replicas,
-      # so the service and learner.local learn from batches of the same shape
-      - EIGENHRL_ACTOR_NUM_ENVS=32
-      - EIGENHRL_ACTOR_CHUNK_STEPS=64
     log_location: runs/${EIGENHRL_RUN_ID}/logs/actor.log
     depends_on:
       learner:

@@ -19,6 +19,9 @@ from tests.conftest import ROOT
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(420)]
 
 UPDATES = 8
+# learned: 8 updates of this small room take the learner a few seconds, about what the spectral worker needs
+# from the actors' first edges to weights that score 0.3; more updates, so that the learner meets those
+LEARNED_UPDATES = 20
 SPECTRAL_ITERATIONS = 100
 # the worker's own settings: a small network, and its EVAL_EVERY apart from the learner's
 SPECTRAL_ENV = ["EIGENHRL_SPECTRAL_K=4", "EIGENHRL_SPECTRAL_HIDDEN=64 64", "EIGENHRL_SPECTRAL_STATE_BATCH=256",
@@ -58,21 +61,21 @@ def _leftovers(run_id: str) -> list[int]:
 # learned: stochastic, with the eigenoptions of the live spectral worker's first non-constant function,
 # opened once its own evaluation scores 0.3 (reached within the worker's first evaluations here)
 LEARNED_ENV = {"EIGENHRL_LEARNER_EIGENOPTIONS": "learned", "EIGENHRL_LEARNER_EIGENFUNCTIONS": "1",
-               "EIGENHRL_LEARNER_EIGEN_SCORE": "0.3"}
+               "EIGENHRL_LEARNER_EIGEN_SCORE": "0.3",
+               # the worker at the learner's priority: at its default niceness it yields to any busy process,
+               # and this case is about the learner meeting its weights, not about who goes first
+               "EIGENHRL_SPECTRAL_NICE": "0"}
 
 
 @pytest.mark.parametrize("case", ["deterministic", "stochastic", "learned"])
 def test_full_topology_trains_and_shuts_down_cleanly(tmp_path, case):
+    n_updates = LEARNED_UPDATES if case == "learned" else UPDATES
     mode = "deterministic" if case == "deterministic" else "stochastic"
     deploy = yaml.safe_load((ROOT / "deploy" / "process-compose.yaml").read_text())
     learner_env = deploy["processes"]["learner"]["environment"]
     deploy["processes"]["learner"]["environment"] = [e for e in learner_env
                                                      if "EXIT_WHEN_DONE" not in e and "TARGET" not in e]
     deploy["processes"]["spectral"]["environment"] = SPECTRAL_ENV
-    if case == "learned":
-        # 8 updates of this small room take the learner about 2 s, less than the worker needs from its start
-        # to weights that score 0.3: here the learner starts once the worker serves, so that it meets them
-        deploy["processes"]["learner"]["depends_on"]["spectral"] = {"condition": "process_healthy"}
     compose = tmp_path / "process-compose.yaml"
     compose.write_text(yaml.safe_dump(deploy))
     run_id, port = f"itest-{case}-{os.getpid()}", free_port()  # unique: another run may share the host
@@ -80,7 +83,7 @@ def test_full_topology_trains_and_shuts_down_cleanly(tmp_path, case):
            "EIGENHRL_ZENOH_CONNECT": f"tcp/127.0.0.1:{port}", "EIGENHRL_ZENOH_LISTEN": f"tcp/127.0.0.1:{port}",
            "EIGENHRL_SIZE": "8", "EIGENHRL_MODE": mode, "EIGENHRL_OBS": "coords",
            "EIGENHRL_MAX_STEPS": "60", "EIGENHRL_LEARNER_BATCH_STEPS": "1024",
-           "EIGENHRL_LEARNER_TOTAL_UPDATES": str(UPDATES), "EIGENHRL_LEARNER_EVAL_EVERY": "4",
+           "EIGENHRL_LEARNER_TOTAL_UPDATES": str(n_updates), "EIGENHRL_LEARNER_EVAL_EVERY": "4",
            "EIGENHRL_LEARNER_EVAL_EPISODES": "64", "EIGENHRL_ACTOR_NUM_ENVS": "8", "EIGENHRL_ACTOR_CHUNK_STEPS": "64",
            "EIGENHRL_LEARNER_MAX_KL": "0.05", "EIGENHRL_ACTOR_METRICS_EVERY": "0.5",
            **(LEARNED_ENV if case == "learned" else {})}
@@ -92,7 +95,7 @@ def test_full_topology_trains_and_shuts_down_cleanly(tmp_path, case):
         while not all(any(e["event"] == "finished" for e in _events(logs / f"{name}.log"))
                       for name in ("learner", "spectral")):
             if runner.poll() is not None or time.monotonic() > deadline:
-                pytest.fail(f"the learner did not finish {UPDATES} updates or the spectral worker "
+                pytest.fail(f"the learner did not finish {n_updates} updates or the spectral worker "
                             f"{SPECTRAL_ITERATIONS} iterations (runner exit {runner.poll()}); "
                             f"stalled here:\n{_tails(logs)}")
             time.sleep(0.5)
@@ -114,14 +117,14 @@ def test_full_topology_trains_and_shuts_down_cleanly(tmp_path, case):
 
     # weight versions advance, and both actors applied every one of them
     published = [e["version"] for e in learner if e["event"] == "weights"]
-    assert published == list(range(UPDATES + 1))
+    assert published == list(range(n_updates + 1))
     for name, events in actors.items():
         applied = [e["version"] for e in events if e["event"] == "applied"]
-        assert applied == sorted(applied) and set(range(1, UPDATES + 1)) <= set(applied), (name, applied)
+        assert applied == sorted(applied) and set(range(1, n_updates + 1)) <= set(applied), (name, applied)
 
     # every chunk trained on carried the version current at that update (max lag 0)
     updates = [e for e in learner if e["event"] == "update"]
-    assert [u["version"] for u in updates] == list(range(1, UPDATES + 1))
+    assert [u["version"] for u in updates] == list(range(1, n_updates + 1))
     assert all(u["versions_used"] == [u["version"] - 1] for u in updates)
 
     # every chunk sent is received, and every received chunk is trained on or dropped with a reason
@@ -135,7 +138,7 @@ def test_full_topology_trains_and_shuts_down_cleanly(tmp_path, case):
     # the policy got better (in the one fixed room of deterministic mode; a stochastic room needs far more
     # than these few updates, and its learning is measured by bench/service_to_target.py)
     evals = [e for e in learner if e["event"] == "eval"]
-    assert evals[0]["version"] == 0 and evals[-1]["version"] == UPDATES
+    assert evals[0]["version"] == 0 and evals[-1]["version"] == n_updates
     if mode == "deterministic":
         assert evals[-1]["mean_steps"] < 0.7 * evals[0]["mean_steps"]
         assert evals[-1]["success_rate"] >= evals[0]["success_rate"]
@@ -143,8 +146,8 @@ def test_full_topology_trains_and_shuts_down_cleanly(tmp_path, case):
     # the Rerun recordings on disk hold the learner's and both actors' series
     run_dir = tmp_path / "runs" / run_id
     series = read_scalars(run_dir / "learner.rrd")
-    assert len(series["learner/mi"]) == UPDATES and "learner/success_rate" in series
-    assert [u for u, _ in series["learner/value_loss"]] == list(range(1, UPDATES + 1))
+    assert len(series["learner/mi"]) == n_updates and "learner/success_rate" in series
+    assert [u for u, _ in series["learner/value_loss"]] == list(range(1, n_updates + 1))
     for name in actors:
         s = read_scalars(run_dir / f"{name}.rrd")
         assert len(s[f"actors/{name}/env_steps_per_s"]) >= 2 and f"actors/{name}/chunks_sent" in s
@@ -156,7 +159,8 @@ def test_full_topology_trains_and_shuts_down_cleanly(tmp_path, case):
     maps = images["learner/images/option_map"]
     assert [u for u, _ in maps] == [e["version"] for e in learner if e["event"] == "eval"]
     assert all(m.shape == (8, 4 * 8 + 3, 3) for _, m in maps)
-    assert [u for u, _ in images["learner/images/episode"]] == [0]
+    # the episode strip every 5th evaluation (the learner's --episode-every), the untrained one first
+    assert [u for u, _ in images["learner/images/episode"]] == [e["version"] for e in evals][::5]
     assert {v["origin"] for v in read_views(run_dir / "learner.rrd")} >= {
         "learner/learning/success", "health/env_steps_per_s", "spectral/images/eigenfunctions"}
     assert sorted(e["event"] for e in learner) == sorted(
