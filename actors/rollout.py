@@ -9,6 +9,7 @@ behaviour policy. Used by the in-process trainer and by the actor process.
 
 from __future__ import annotations
 
+import zlib
 from dataclasses import dataclass, field, fields
 
 import numpy as np
@@ -46,6 +47,11 @@ class Rollout:
     def from_chunk(cls, chunk: TrajectoryChunk) -> Rollout:
         # copies: decoded arrays are read-only views of the received frame
         return cls(**{f.name: np.array(getattr(chunk, f.name)) for f in fields(cls) if f.name != "episodes"})
+
+
+def actor_seed(seed: int, actor_id: str) -> int:
+    """The seed of the named actor's envs and sampler in a run seeded with ``seed``."""
+    return seed * 1_000_003 + zlib.crc32(actor_id.encode())
 
 
 def sample_categorical(rng: np.random.Generator, logp: torch.Tensor) -> np.ndarray:

@@ -35,7 +35,6 @@ import argparse
 import os
 import threading
 import time
-import zlib
 from collections import Counter
 from dataclasses import dataclass
 
@@ -94,7 +93,7 @@ class ActorService:
     def __init__(self, args, log: EventLog, stop: StopSignal):
         import torch
 
-        from .rollout import HierarchicalActor  # torch behind it: only the process needs it
+        from .rollout import HierarchicalActor, actor_seed  # torch behind it: only the process needs it
 
         torch.set_num_threads(1)
         self.args, self.log, self.stop = args, log, stop
@@ -103,7 +102,7 @@ class ActorService:
         self.incarnation = incarnation()
         self.keys = Keys(run_id_from(args))
         self.env = FourRoomsVectorEnv(num_envs=self.cfg.num_envs, **self.world.env_options)
-        self.seed = self.cfg.seed * 1_000_003 + zlib.crc32(self.actor_id.encode())
+        self.seed = actor_seed(self.cfg.seed, self.actor_id)
         self._actor_cls = HierarchicalActor
         self.actor = None
         self.version = -1

@@ -8,8 +8,12 @@ the host to itself):
   learner, two actors, spectral worker, Rerun recordings), with only the seed
   and run id set;
 - ``python -m learner.local`` with the same settings (the TrainConfig
-  defaults and the deploy file's stop rule, success >= 0.95 and
-  steps/optimal <= 1.2 over two consecutive evaluations), alone.
+  defaults, the deploy file's stop rule, success >= 0.95 and
+  steps/optimal <= 1.2 over two consecutive evaluations, and ``--actors``
+  set to the deploy file's actor replicas), alone. Its envs are then split
+  and seeded as the service's actors are, and it learns from the same
+  batches: when no chunk is lost or stale, both reach the target after the
+  same env steps, and the wall ratio is the service's cost.
 
 Wall time is from launch to the learner's ``finished`` event (service) or to
 the process' exit (in-process). The learner's median update time inside the
@@ -33,6 +37,7 @@ import time
 from pathlib import Path
 
 from bench.report import RESULTS, target, write
+from deploy.compose import load
 from plumbing.runtime import read_events
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -62,12 +67,20 @@ def run_service(seed: int, run_id: str, timeout: float) -> dict:
             "final": fin["final"], "untrained": fin["untrained"], "update_s": statistics.median(updates),
             "update_cpu_s": statistics.median(e.get("update_cpu_s", float("nan")) for e in events),
             "spectral_score": spectral[-1]["mean_score"] if spectral else float("nan"),
-            "spectral_iterations": spectral[-1]["iteration"] if spectral else 0}
+            "spectral_iterations": spectral[-1]["iteration"] if spectral else 0,
+            # chunks acted on a superseded version: their envs moved on, so the batches leave learner.local's
+            "dropped_stale": events[-1].get("dropped_stale", 0) if events else 0}
+
+
+def deployed_actors() -> int:
+    """The actor replicas the deploy file starts."""
+    return load(DEPLOY, {"EIGENHRL_RUN_ID": "bench"}).processes["actor"].replicas
 
 
 def run_local(seed: int, out: Path, timeout: float) -> dict:
     cmd = [sys.executable, "-m", "learner.local", "--seed", str(seed), "--out", str(out),
-           "--target-success", str(STOP["success"]), "--target-ratio", str(STOP["ratio"])]
+           "--target-success", str(STOP["success"]), "--target-ratio", str(STOP["ratio"]),
+           "--actors", str(deployed_actors())]
     t0 = time.time()
     proc = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=timeout)
     wall = time.time() - t0
@@ -109,6 +122,7 @@ def main() -> None:
             figures[f"{kind}.s{seed}.{label}_ratio"] = r[label]["ratio_to_optimal"]
         if kind == "service":
             figures[f"service.s{seed}.spectral_score"] = r["spectral_score"]
+            figures[f"service.s{seed}.dropped_stale"] = float(r["dropped_stale"])
         rows.append([kind, seed, r["wall_s"], r["env_steps"], r["update_s"], r["untrained"]["success_rate"],
                      r["untrained"]["ratio_to_optimal"], r["final"]["success_rate"], r["final"]["ratio_to_optimal"],
                      r.get("spectral_score", "")])
@@ -127,6 +141,9 @@ def main() -> None:
         "service_over_local_update_cpu_s": median_cpu["service"] / median_cpu["local"],
         "service_over_local_wall_per_step": per_step["service"] / per_step["local"],
         "all_reached": float(all(r["reached"] for r in results.values())),
+        # seeds where the service learned from learner.local's very batches, to the same target update
+        "seeds_with_same_env_steps": float(sum(results["service", s]["env_steps"] == results["local", s]["env_steps"]
+                                               for s in range(args.seeds))),
         "service_min_spectral_score": min(r["spectral_score"] for (kd, _), r in results.items() if kd == "service"),
     })
     print(f"n=16 stochastic onehot, TrainConfig defaults; stop: success >= {STOP['success']} and steps/opt <= "

@@ -21,7 +21,7 @@ UNUSED_BY_TRPO = ("mi_weight", "mi_over", "gate_max_kl", "usage_weight", "usage_
 # runs trained with: a saved config that lacks one means this.
 PREDATING = {"usage_weight": 0.0,  # the gate had no usage term
              "eigenoptions": "none", "eigenfunctions": 2, "spectral_weights": None,  # nor eigenoptions
-             "usage_over": "all"}
+             "usage_over": "all", "actors": 1}
 
 
 @dataclass
@@ -80,6 +80,10 @@ class TrainConfig:
                                         "them as an image", choices=("mlp", "cnn", "keypoints"))
     # the run
     num_envs: int = setting(64, "batched envs the in-process trainer steps")
+    actors: int = setting(1, "groups the in-process trainer splits its envs into, each with its own sampler: "
+                             "1 seeds it with --seed; N > 1 seeds them as the service seeds its actors "
+                             "actor-0 .. actor-<N-1>, so that 2 with --num-envs 64 step the envs of the "
+                             "deploy file's two actors")
     batch_steps: int = setting(4096, "env steps per update (num_envs x rollout length)")
     total_steps: int = setting(3_000_000, "the step budget: stop after this many")
     eval_every: int = setting(10, "updates between evaluations")
@@ -110,7 +114,8 @@ class TrainConfig:
             "entropy_weight": self.entropy_weight >= 0, "max_kl": self.max_kl > 0,
             "gate_max_kl": self.gate_max_kl is None or self.gate_max_kl > 0,
             "gamma": 0 < self.gamma <= 1, "gae_lambda": 0 <= self.gae_lambda <= 1,
-            "num_envs": self.num_envs >= 1, "fisher_subsample": self.fisher_subsample >= 1,
+            "num_envs": self.num_envs >= 1, "actors": self.actors >= 1 and self.num_envs % self.actors == 0,
+            "fisher_subsample": self.fisher_subsample >= 1,
             "threads": self.threads >= 1, "eval_every": self.eval_every >= 1,
             "checkpoint_every": self.checkpoint_every >= 1, "eigenfunctions": self.eigenfunctions >= 1,
             "cg_iters": self.cg_iters >= 1,
@@ -121,7 +126,8 @@ class TrainConfig:
         bad = [name for name, ok in checks.items() if not ok]
         if bad:
             raise ValueError(f"invalid setting(s): {', '.join(f'{b}={getattr(self, b)!r}' for b in bad)}"
-                             " (batch_steps must be a multiple of num_envs and <= total_steps)")
+                             " (batch_steps must be a multiple of num_envs and <= total_steps; "
+                             "num_envs a multiple of actors)")
 
     @property
     def rollout_length(self) -> int:

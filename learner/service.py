@@ -337,7 +337,10 @@ class LearnerService:
                                                   self.svc.episode_every)
 
     def train(self) -> None:
-        pending, self.pending, self.pending_steps = self.pending, [], 0
+        # in actor order, whatever order they came in: a batch's content is then the same from run to run,
+        # and a learner.local run with as many --actors learns from it as this one does
+        pending = sorted(self.pending, key=lambda p: (p[0].actor_id, p[0].incarnation, p[0].seq))
+        self.pending, self.pending_steps = [], 0
         chunks = [c for c, _ in pending]
         versions = sorted({c.policy_version for c in chunks})
         # The actors act on the policy alone, so they collect the next batch while the values are fitted

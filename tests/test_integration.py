@@ -58,6 +58,28 @@ def _leftovers(run_id: str) -> list[int]:
     return found
 
 
+def _same_as_in_process(checkpoint: Path, mode: str, n_updates: int, threads: int, evals: list[dict]) -> None:
+    """The service learned what the in-process trainer with as many actors learns: same weights, same curve."""
+    import torch
+
+    from learner.config import TrainConfig
+    from learner.trainer import Trainer
+
+    cfg = TrainConfig(size=8, mode=mode, obs="coords", max_steps=60, batch_steps=1024, num_envs=16, actors=2,
+                      eval_every=4, eval_episodes=64, max_kl=0.05, threads=threads, seed=0)
+    trainer = Trainer(cfg)
+    trainer.start()
+    for _ in range(n_updates):
+        trainer.after_update(trainer.train_update())
+    served = torch.load(checkpoint, weights_only=False)["trainer"]
+    assert served["updates"] == trainer.updates == n_updates
+    mine = trainer.model.state_dict()
+    differ = [k for k, v in served["model"].items() if not torch.equal(v, mine[k])]
+    assert not differ, f"the service's weights differ from the in-process trainer's in {differ}"
+    assert [r["success_rate"] for r in trainer.curve] == [e["success_rate"] for e in evals]
+    assert [r["mean_steps"] for r in trainer.curve] == [e["mean_steps"] for e in evals]
+
+
 # learned: stochastic, with the eigenoptions of the live spectral worker's first non-constant function,
 # opened once its own evaluation scores 0.3 (reached within the worker's first evaluations here)
 LEARNED_ENV = {"EIGENHRL_LEARNER_EIGENOPTIONS": "learned", "EIGENHRL_LEARNER_EIGENFUNCTIONS": "1",
@@ -142,6 +164,10 @@ def test_full_topology_trains_and_shuts_down_cleanly(tmp_path, case):
     if mode == "deterministic":
         assert evals[-1]["mean_steps"] < 0.7 * evals[0]["mean_steps"]
         assert evals[-1]["success_rate"] >= evals[0]["success_rate"]
+
+    if case != "learned":  # the live φ arrives when it arrives: only the other cases are reproducible
+        threads = [e for e in learner if e["event"] == "ready"][-1]["threads"]
+        _same_as_in_process(tmp_path / "runs" / run_id / "learner" / "checkpoint.pt", mode, n_updates, threads, evals)
 
     # the Rerun recordings on disk hold the learner's and both actors' series
     run_dir = tmp_path / "runs" / run_id
