@@ -19,12 +19,16 @@ from .config import TrainConfig
 from .stopping import Target
 
 WORLD = tuple(WorldConfig.__dataclass_fields__)
+# what only the in-process trainer reads: the service's envs are its actors'
+IN_PROCESS = ("num_envs", "actors")
 
 
-def add_train_arguments(p: argparse.ArgumentParser, *, defaults: dict | None = None) -> None:
-    """The world, training and stop-rule flags; ``defaults``: this program's own defaults for some."""
+def add_train_arguments(p: argparse.ArgumentParser, *, defaults: dict | None = None, skip: tuple = ()) -> None:
+    """The world, training and stop-rule flags; ``defaults``: this program's own defaults for some;
+    ``skip``: training settings it has no use for (they keep their defaults)."""
     add_config_arguments(p, WorldConfig, "the world (shared by every process of a run)")
-    add_config_arguments(p, TrainConfig, "training (learner.config.TrainConfig)", skip=WORLD, defaults=defaults)
+    add_config_arguments(p, TrainConfig, "training (learner.config.TrainConfig)", skip=WORLD + tuple(skip),
+                         defaults=defaults)
     add_config_arguments(p, Target, "stop rule (both bounds, over consecutive evaluations)", prefix="target_")
 
 

@@ -59,7 +59,7 @@ from protocol.keys import Keys
 from protocol.session import run_id_from, settings_from
 from protocol.stamps import send_stamp
 
-from .cli import add_train_arguments, config_from, target_from
+from .cli import IN_PROCESS, add_train_arguments, config_from, target_from
 from .stopping import report
 
 LOGGED = ("mi", "h_o", "h_o_given_x", "usage_entropy", "value_loss", "gate.kl", "gate.gain", "kl_hier",
@@ -94,7 +94,7 @@ def build_parser() -> argparse.ArgumentParser:
                                 epilog="Every flag can also be set in the environment: the world's and the run's "
                                        "as EIGENHRL_<FLAG> (EIGENHRL_SIZE), the learner's own as "
                                        "EIGENHRL_LEARNER_<FLAG> (EIGENHRL_LEARNER_MAX_LAG=1).")
-    add_train_arguments(p, defaults={"threads": 0})
+    add_train_arguments(p, defaults={"threads": 0}, skip=IN_PROCESS)
     add_config_arguments(p, ServiceConfig, "service")
     add_process_arguments(p, scope="learner")
     return p

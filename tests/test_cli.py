@@ -14,7 +14,7 @@ pytestmark = pytest.mark.timeout(120)
     ("actors.demo", ["--num-envs", "--size", "--mode", "--obs", "--layout", "--seconds"]),
     ("actors", ["--num-envs", "--chunk-steps", "--actor-id", "--connect", "--rerun", "EIGENHRL_"]),
     ("learner", ["--batch-steps", "--max-lag", "--total-updates", "--connect", "--rerun", "EIGENHRL_"]),
-    ("learner.local", ["--algo", "--options", "--mi-weight"]),
+    ("learner.local", ["--algo", "--options", "--mi-weight", "--num-envs", "--actors"]),
     ("plumbing.router", ["--listen", "--connect", "--run-id", "--allow-remote"]),
     ("plumbing.probe", ["name", "--timeout", "--wait"]),
     ("spectral_worker", ["--method", "--max-states", "--eval-every", "--connect", "--rerun", "EIGENHRL_"]),
@@ -26,6 +26,8 @@ def test_help(module, words):
     out = run_python("-m", module, "--help")
     assert out.returncode == 0
     assert all(w in out.stdout for w in words)
+    if module == "learner":  # its envs are its actors': the in-process trainer's env flags are not its own
+        assert "--num-envs" not in out.stdout and "--actors" not in out.stdout
 
 
 @pytest.mark.parametrize("script", ["eigenhrl-actor", "eigenhrl-demo", "eigenhrl-learner", "eigenhrl-local",
