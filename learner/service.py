@@ -5,7 +5,11 @@ TRPO) update on them, and broadcasts the new weights with a version number
 (latest wins; ``weights/policy/now`` serves the current version to late
 joiners). TRPO is on-policy: a chunk is used only if its policy version is
 within ``--max-lag`` of the current one (default 0, the current version
-only); any other chunk is dropped and counted, with its reason. Missing
+only); any other chunk is dropped and counted, with its reason. A batch's
+chunks go into the update in actor order (then incarnation, sequence
+number), whatever order they arrived in, so with no chunk lost or stale
+the service learns what ``learner.local --actors N`` learns with the same
+seed, bit for bit (learner/trainer.py). Missing
 sequence numbers are counted per actor incarnation. Actors joining and
 leaving are noticed through their liveliness tokens; the learner never waits
 for a particular actor.
