@@ -6,9 +6,12 @@ Runs ``python -m spectral_worker.pvf`` with the same flags (and writes the same 
 - the full exact bases (L_sym and L) recover V* to a relative error ≤ 1e-6 and succeed from
   every cell, with the model's LSTD and with the random walk's samples;
 - each learned basis, at each size it has, is within 1.1× the value error of the exact basis it
-  learns (``learned``: the combinatorial L's eigenvectors; ``learned_lsym``: L_sym's) with the same
-  success share (model LSTD). Errors below ``EXACT`` (the full-basis tolerance) count as equal:
-  both bases then recover V*, and their ratio is one of round-off;
+  learns (``learned`` and its Ritz-rotated ``learned_ritz``: the combinatorial L's eigenvectors;
+  ``learned_lsym`` and ``learned_lsym_ritz``: L_sym's) with the same success share (model LSTD).
+  Errors below ``EXACT`` (the full-basis tolerance) count as equal: both bases then recover V*,
+  and their ratio is one of round-off. With each verdict goes, as a figure, the subspace similarity
+  of the learned columns to the exact ones (``<basis>_<size>_subspace``), the measure that
+  ``bench.pvf_sensitivity`` tilts the exact basis by;
 
 and reports, as figures without targets, the smallest size that succeeds from every cell for each
 basis, and the geodesic kernels' error over L_sym's at the small sizes.
@@ -49,6 +52,7 @@ def figures_of(result: dict) -> tuple[dict, list[dict]]:
             figures[f"{key}_rel_error_ratio"] = max(r["rel_error"], EXACT) / max(exact["rel_error"], EXACT)
             figures[f"{key}_success_gap"] = abs(r["success"] - exact["success"])
             figures[f"{key}_exact_success"] = exact["success"]
+            figures[f"{key}_subspace"] = r["subspace"]
             targets += [target(f"{key}_rel_error_ratio", "<=", 1.1), target(f"{key}_success_gap", "<=", 0.0)]
     for size in SMALL:
         ggk, lsym = rows.get(("ggk", "model", size)), rows.get(("lsym", "model", size))
@@ -72,9 +76,9 @@ def main(argv=None) -> int:
         result = pvf.run(args)
     print(pvf.report(result))
     figures, targets = figures_of(result)
-    header = ["basis", "LSTD", "size", "rel error", "success", "false absorbing"]
-    rows = [[r["basis"], r["source"], r["size"], r["rel_error"], r["success"], r["false_absorbing"]]
-            for r in result["rows"]]
+    header = ["basis", "LSTD", "size", "rel error", "success", "false absorbing", "subspace"]
+    rows = [[r["basis"], r["source"], r["size"], r["rel_error"], r["success"], r["false_absorbing"],
+             "-" if r["subspace"] is None else f"{r['subspace']:.6f}"] for r in result["rows"]]
     write("pvf", figures, targets, rows, header)
     return 0
 

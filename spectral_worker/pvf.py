@@ -66,7 +66,10 @@ last iterate is reported) or after ``max_iterations``.
 **Figures.** For each basis and size: the relative error ‖V̂ − V*‖ / ‖V*‖ over the non-goal
 cells, with V̂(s) = Q̂(s, π(s)) for the greedy π; the share of non-goal cells from which π
 reaches the goal; whether the fixed start does; and the false absorbing states, non-goal cells
-whose greedy move runs into a wall, so that π never leaves them.
+whose greedy move runs into a wall, so that π never leaves them. For the learned bases also the
+subspace similarity of the size's columns to the exact first eigenvectors of the Laplacian the
+basis learns (mean squared cosine of the principal angles, over every cell): the measure
+``bench.pvf_sensitivity`` tilts the exact basis by, so the two can be read side by side.
 
     python -m spectral_worker.pvf --out runs/pvf
 
@@ -366,6 +369,9 @@ class Row:
     success: float
     start_success: bool
     false_absorbing: int
+    # learned bases: the subspace similarity of these columns to the first ``size`` exact eigenvectors of the
+    # Laplacian they learn (the measure bench.pvf_sensitivity tilts by), None for the others
+    subspace: float | None = None
 
 
 def parse_sizes(text: str, full: int) -> list[int]:
@@ -396,6 +402,8 @@ def sweep(task: GoalTask, bases: dict, sizes, sources: dict[str, Transitions],
     each run's (Q̂, policy)."""
     q_star = value_iteration(task)
     v_star = q_star.max(axis=1)
+    learns = {LEARNS[n] for n in bases if n in LEARNS}
+    exact = {lap: laplacian_basis(task.room, normalized=lap == "lsym") for lap in learns}
     rows, runs = [], {}
     for name, basis in bases.items():
         for size in sizes:
@@ -403,10 +411,11 @@ def sweep(task: GoalTask, bases: dict, sizes, sources: dict[str, Transitions],
             if columns is None:
                 continue  # e.g. a network with fewer outputs
             f = orthonormal_features(task, columns)
+            subspace = subspace_similarity(columns, exact[LEARNS[name]][:, :size]) if name in LEARNS else None
             for source, data in sources.items():
                 res = lspi(task, f, data, max_iterations)
                 rows.append(Row(name, source, size, f.shape[1], res.iterations, res.outcome,
-                                **assess(task, res.q, res.policy, v_star)))
+                                **assess(task, res.q, res.policy, v_star), subspace=subspace))
                 runs[name, source, size] = res
     return rows, runs
 
@@ -423,9 +432,11 @@ def smallest_succeeding(rows: list[Row]) -> dict[str, int | None]:
 
 
 def format_table(rows: list[Row]) -> str:
-    header = ["basis", "LSTD", "size", "rank", "PI iters", "rel error", "success", "start", "false absorbing"]
+    header = ["basis", "LSTD", "size", "rank", "PI iters", "rel error", "success", "start", "false absorbing",
+              "subspace"]
     body = [[r.basis, r.source, r.size, r.rank, f"{r.iterations} {r.outcome}", f"{r.rel_error:.3g}",
-             f"{r.success:.3f}", "yes" if r.start_success else "no", r.false_absorbing] for r in rows]
+             f"{r.success:.3f}", "yes" if r.start_success else "no", r.false_absorbing,
+             "-" if r.subspace is None else f"{r.subspace:.6f}"] for r in rows]
     widths = [max(len(str(h)), *(len(str(b[i])) for b in body)) for i, h in enumerate(header)]
     lines = ["| " + " | ".join(str(h).ljust(w) for h, w in zip(header, widths)) + " |",
              "| " + " | ".join("-" * w for w in widths) + " |"]

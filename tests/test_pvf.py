@@ -292,6 +292,21 @@ def test_cli_tiny_run(tmp_path, capsys):
     for r in rows:
         if r["size"] == 32:
             assert r["rel_error"] <= 1e-6 and r["success"] == 1.0 and r["false_absorbing"] == 0
+        # the learned bases carry their columns' similarity to the exact eigenvectors they learn
+        assert (r["subspace"] is None) == (r["basis"] not in pvf.LEARNS)
+    room8 = make_layout("thesis", 8)
+    for r in rows:
+        if r["basis"] not in pvf.LEARNS:
+            continue
+        net = result["bases"][r["basis"]]["networks"][0]
+        laplacian = pvf.LEARNS[r["basis"]]
+        y = learned_basis.read_file(net["source"], room8)[0]
+        if r["basis"] in pvf.RITZ:  # the Ritz vectors' first columns, against the Laplacian the network learns
+            y = learned_basis.ritz_basis(y, room8, laplacian)
+        exact = pvf.laplacian_basis(room8, normalized=laplacian == "lsym")
+        assert r["subspace"] == pytest.approx(pvf.subspace_similarity(y[:, :3], exact[:, :3]), abs=1e-6)
+        if r["basis"] not in pvf.RITZ:  # what --learn-curve measured at the network's last iteration
+            assert r["subspace"] == pytest.approx(net["curve"][-1]["sizes"]["3"]["subspace"], abs=1e-6)
     assert result["smallest_succeeding"]["lsym/model"] in (3, 32)
     for name in ("values_lsym.png", "values_learned.png", "values_all.png"):
         assert (out / name).read_bytes()[:8] == PNG_MAGIC
