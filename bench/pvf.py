@@ -31,7 +31,7 @@ EXACT = 1e-6  # the full-basis target: errors below it are V* recovered, whateve
 
 def figures_of(result: dict) -> tuple[dict, list[dict]]:
     rows = {(r["basis"], r["source"], r["size"]): r for r in result["rows"]}
-    full = max(result["sizes"])
+    full = result["cells"] - 1  # every non-goal cell: the full basis, checked only where the run has that size
     figures, targets = {}, []
     for basis in ("lsym", "comb", "ggk"):
         for source in pvf.SOURCES:
