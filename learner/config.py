@@ -21,7 +21,8 @@ UNUSED_BY_TRPO = ("mi_weight", "mi_over", "gate_max_kl", "usage_weight", "usage_
 # runs trained with: a saved config that lacks one means this.
 PREDATING = {"usage_weight": 0.0,  # the gate had no usage term
              "eigenoptions": "none", "eigenfunctions": 2, "spectral_weights": None,  # nor eigenoptions
-             "usage_over": "all"}
+             "usage_over": "all",
+             "eigen_gamma": None, "eigen_entropy_weight": None}  # the eigenoptions' returns were discounted by gamma
 
 
 @dataclass
@@ -55,6 +56,8 @@ class TrainConfig:
                                                  "(runs/<run-id>/spectral/weights.bin); the learner service "
                                                  "without it follows weights/spectral live")
     entropy_weight: float = setting(0.0, "beta, weight of the mean entropy of each option's actions over its states")
+    eigen_entropy_weight: float = setting(0.01, "beta of the eigenoptions (in place of --entropy-weight): it keeps "
+                                                "them trying the step that climbs where their field bumps a wall")
     mi_over: str = setting("state_action", "X of the mutual information: (s, a) as in the thesis, or s alone "
                                            "(the gate's I(O; S))", choices=("state_action", "state"))
     max_kl: float = setting(0.01, "delta, KL bound of each option (and of TRPO's policy)")
@@ -68,6 +71,8 @@ class TrainConfig:
     fisher_subsample: int = setting(5, "Fisher-vector products use every n-th sample (as OpenAI baselines' TRPO)")
     max_backtracks: int = setting(10, "line-search halvings before a step is refused")
     gamma: float = setting(0.95, "discount")
+    eigen_gamma: float = setting(0.8, "discount of the eigenoptions' intrinsic returns (learner/eigenoptions.py): "
+                                      "below gamma, so that climbing phi sooner is worth more than later")
     gae_lambda: float = setting(0.95, "GAE lambda")
     value_lr: float = setting(1e-3, "Adam's learning rate of the value heads")
     value_epochs: int = setting(5, "passes over the batch when fitting the values")
@@ -107,9 +112,12 @@ class TrainConfig:
         checks = {
             "options": self.options >= 1, "option_duration": self.option_duration >= 1,
             "mi_weight": self.mi_weight >= 0, "usage_weight": self.usage_weight >= 0,
-            "entropy_weight": self.entropy_weight >= 0, "max_kl": self.max_kl > 0,
+            "entropy_weight": self.entropy_weight >= 0,
+            "eigen_entropy_weight": self.eigen_entropy_weight is None or self.eigen_entropy_weight >= 0,
+            "max_kl": self.max_kl > 0,
             "gate_max_kl": self.gate_max_kl is None or self.gate_max_kl > 0,
-            "gamma": 0 < self.gamma <= 1, "gae_lambda": 0 <= self.gae_lambda <= 1,
+            "gamma": 0 < self.gamma <= 1, "eigen_gamma": self.eigen_gamma is None or 0 < self.eigen_gamma <= 1,
+            "gae_lambda": 0 <= self.gae_lambda <= 1,
             "num_envs": self.num_envs >= 1, "fisher_subsample": self.fisher_subsample >= 1,
             "threads": self.threads >= 1, "eval_every": self.eval_every >= 1,
             "checkpoint_every": self.checkpoint_every >= 1, "eigenfunctions": self.eigenfunctions >= 1,
@@ -135,6 +143,16 @@ class TrainConfig:
     def num_eigenoptions(self) -> int:
         """2m with eigenoptions, else 0; they follow the task options in the gate's choice."""
         return 0 if self.eigenoptions == "none" else 2 * self.eigenfunctions
+
+    @property
+    def eigenoption_gamma(self) -> float:
+        """The eigenoptions' discount: ``eigen_gamma``, or ``gamma`` for a run saved before it existed."""
+        return self.gamma if self.eigen_gamma is None else self.eigen_gamma
+
+    @property
+    def eigenoption_entropy_weight(self) -> float:
+        """The eigenoptions' β: ``eigen_entropy_weight``, or ``entropy_weight`` for a run saved before it."""
+        return self.entropy_weight if self.eigen_entropy_weight is None else self.eigen_entropy_weight
 
     @property
     def delta_gate(self) -> float:

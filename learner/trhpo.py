@@ -84,7 +84,7 @@ def _with_eigenoptions(model, rollout, cfg, phi, v, vb, adv_o, ret_o):
     column = np.where(rollout.options >= k, rollout.options - k, -1)
     adv_e, ret_e = eigenoptions.on_option_gae(r, v[..., 1 + k:], vb[:, 1 + k:], column, rollout.decisions,
                                               rollout.bootstrap_decision, rollout.terminated | rollout.truncated,
-                                              cfg.gamma, cfg.gae_lambda)
+                                              cfg.eigenoption_gamma, cfg.gae_lambda)
     eigen = column >= 0
     return np.where(eigen, adv_e, adv_o), np.where(eigen, ret_e, ret_o)
 
@@ -159,6 +159,7 @@ def option_step(model, o: int, batch: Batch, gate_now: torch.Tensor, opt_old: to
     x_mine, old_mine = batch.x[mine], opt_old[mine, o]
     # Î(O; S) ignores the options; an eigenoption's reward makes it distinct already (learner/eigenoptions.py)
     use_mi = cfg.mi_weight > 0 and model.k > 1 and cfg.mi_over == "state_action" and o < cfg.options
+    beta = cfg.entropy_weight if o < cfg.options else cfg.eigenoption_entropy_weight
 
     def surrogate():
         if use_mi:
@@ -172,8 +173,8 @@ def option_step(model, o: int, batch: Batch, gate_now: torch.Tensor, opt_old: to
             lp_mine = full_mine.gather(1, acts[mine][:, None]).squeeze(1)
         ratio = torch.exp(lp_mine - batch.logp_action[mine])
         out = (ratio * adv).mean() + cfg.mi_weight * mi
-        if cfg.entropy_weight > 0:  # mean entropy of π(· | s, o) over o's states
-            out = out - cfg.entropy_weight * (full_mine.exp() * full_mine).sum(-1).mean()
+        if beta > 0:  # mean entropy of π(· | s, o) over o's states
+            out = out - beta * (full_mine.exp() * full_mine).sum(-1).mean()
         return out
 
     every = slice(None, None, cfg.fisher_subsample)
