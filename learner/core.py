@@ -30,7 +30,7 @@ from nets.policy import build_model
 from protocol.models import policy_spec
 
 from .config import PREDATING, TrainConfig
-from .eigenoptions import exact_table, learned_table
+from .eigenoptions import exact_table, learned_table, peaks
 from .evaluate import eigenoption_quality, evaluate
 from .stopping import Target
 from .trhpo import advantage_part, fit_values, join_parts, policy_update
@@ -66,9 +66,10 @@ class Learner:
         self.value_optimiser = Adam(self.model.values.parameters(), lr=cfg.value_lr)
         self.generator = torch.Generator().manual_seed(cfg.seed)
         self.room = probe.room
-        self.phi, self.phi_version = None, None
+        self.phi, self.phi_version, self.peaks = None, None, None
         if cfg.eigenoptions == "exact":
             self.phi = exact_table(probe.room, cfg.eigenfunctions)
+            self.peaks = peaks(self.phi, probe.room)
         elif cfg.eigenoptions == "learned" and cfg.spectral_weights is not None:
             path = Path(cfg.spectral_weights)
             if not path.is_file():
@@ -88,13 +89,14 @@ class Learner:
         """Eigenfunctions from a spectral worker's weights frame (learner/eigenoptions.py); opens the
         eigenoptions. Returns the frame's version."""
         self.phi, self.phi_version = learned_table(frame, self.room, self.cfg.obs, self.cfg.eigenfunctions)
+        self.peaks = peaks(self.phi, self.room)
         self.model.close_eigenoptions(False)
         return self.phi_version
 
     # learning ---------------------------------------------------------------------------
     def prepare(self, rollout) -> dict:
         """The rollout's advantages under the current values (trhpo.advantage_part)."""
-        return advantage_part(self.model, rollout, self.cfg, self.phi)
+        return advantage_part(self.model, rollout, self.cfg, self.phi, self.peaks)
 
     def update(self, parts: list[dict], on_policy=None) -> dict:
         """One update on prepared parts of the current policy's data; returns its figures."""

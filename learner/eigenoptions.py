@@ -121,6 +121,12 @@ def cells(obs: np.ndarray, kind: str, size: int, which: str = "agent") -> np.nda
     return hit.argmax(axis=1).astype(np.int64)
 
 
+def agent_cells(rollout, kind: str, size: int) -> np.ndarray:
+    """(T, B) the agent's flat cell at every step of a rollout."""
+    t_len, b = rollout.actions.shape
+    return cells(rollout.obs.reshape(t_len * b, *rollout.obs.shape[2:]), kind, size).reshape(t_len, b)
+
+
 def intrinsic_rewards(rollout, table: np.ndarray, kind: str, size: int) -> np.ndarray:
     """(T, B, m) φ(s') − φ(s) of every step of a rollout.
 
@@ -129,7 +135,7 @@ def intrinsic_rewards(rollout, table: np.ndarray, kind: str, size: int) -> np.nd
     last cell is not in the rollout: the next observation is already the new episode's)."""
     t_len, b = rollout.actions.shape
     flat = rollout.obs.reshape(t_len * b, *rollout.obs.shape[2:])
-    now = cells(flat, kind, size).reshape(t_len, b)
+    now = agent_cells(rollout, kind, size)
     after = np.concatenate([now[1:], cells(rollout.bootstrap_obs, kind, size)[None]], axis=0)
     goal = cells(flat, kind, size, which="goal").reshape(t_len, b)
     after = np.where(rollout.terminated, goal, after)
@@ -223,6 +229,18 @@ def optimal_shares(greedy: np.ndarray, phi: np.ndarray, room: Layout, gamma: flo
     return np.array(shares)
 
 
+def peaks(phi: np.ndarray, room: Layout) -> np.ndarray:
+    """(n*n, 2m) bool: the free cells where no step raises each eigenoption's signed φ (phi (n*n, m)), its local
+    maxima; walls are False. There an eigenoption has reached what its reward asks for: Machado et al. end it
+    there, and learning leaves its steps there out (module docstring)."""
+    signed = signed_rewards(phi)
+    nxt, free = _moves(room), room.free_flat
+    scale = 1e-6 * max(float(np.abs(signed).max()), 1e-12)
+    out = np.zeros(signed.shape, dtype=bool)
+    out[free] = (signed[nxt] - signed[free][:, None]).max(axis=1) <= scale  # (C, 4, 2m) rewards of each step
+    return out
+
+
 def raising_shares(greedy: np.ndarray, phi: np.ndarray, room: Layout) -> np.ndarray:
     """Per eigenoption, the share of its cells where its greedy step raises its intrinsic return: the cell the
     greedy action leads to (its intended move; a wall leaves the agent in place, which raises nothing) has a
@@ -235,10 +253,11 @@ def raising_shares(greedy: np.ndarray, phi: np.ndarray, room: Layout) -> np.ndar
     signed = signed_rewards(phi)
     nxt, free = _moves(room), room.free_flat
     scale = 1e-6 * max(float(np.abs(signed).max()), 1e-12)
+    top = peaks(phi, room)[free]
     shares = []
     for e in range(greedy.shape[0]):
         gain = signed[nxt, e] - signed[free, e][:, None]  # (C, 4): each action's reward
-        live = gain.max(axis=1) > scale
+        live = ~top[:, e]
         taken = np.take_along_axis(gain[None].repeat(greedy.shape[1], 0), greedy[e][..., None], axis=2)[..., 0]
         shares.append(float((taken[:, live] > scale).mean()) if live.any() else float("nan"))
     return np.array(shares)

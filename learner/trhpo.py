@@ -43,16 +43,19 @@ class Batch:
     ret_option: torch.Tensor  # (N,)
     adv_gate: torch.Tensor  # (N,), meaningful at decisions
     ret_gate: torch.Tensor  # (N,)
+    learn: torch.Tensor  # (N,) bool: the step counts in its option's step (not an eigenoption's at its peak)
 
 
-def advantage_part(model, rollout, cfg: TrainConfig, phi: np.ndarray | None = None) -> dict[str, np.ndarray]:
+def advantage_part(model, rollout, cfg: TrainConfig, phi: np.ndarray | None = None,
+                   peaks: np.ndarray | None = None) -> dict[str, np.ndarray]:
     """GAE of one rollout (T, B) under the current values, flattened to T·B steps.
 
     Parts of several rollouts of the same policy version can be computed as
     they arrive and joined by :func:`join_parts` into the update's batch.
     ``phi`` (n*n, m): the eigenfunctions of the eigenoptions, which follow the
     task options; their steps get on-option advantages of their intrinsic
-    rewards (learner/eigenoptions.py).
+    rewards (learner/eigenoptions.py); ``peaks`` (n*n, 2m), where each of them
+    has nothing left to climb: its steps there are left out of its step.
     """
     t_len, b = rollout.actions.shape
     x = model.preprocess(rollout.obs.reshape(t_len * b, *rollout.obs.shape[2:]))
@@ -69,16 +72,20 @@ def advantage_part(model, rollout, cfg: TrainConfig, phi: np.ndarray | None = No
                               boot_gate if hier else boot_opt, cfg.gamma, cfg.gae_lambda)
     adv_g, ret_g = gate_gae(rollout.rewards, rollout.terminated, rollout.truncated, rollout.decisions, v_gate,
                             boot_gate, cfg.gamma, cfg.gae_lambda)
+    learn = np.ones(rollout.options.shape, dtype=bool)
     if phi is not None:
-        adv_o, ret_o = _with_eigenoptions(model, rollout, cfg, phi, v, vb, adv_o, ret_o)
+        adv_o, ret_o, learn = _with_eigenoptions(model, rollout, cfg, phi, peaks, v, vb, adv_o, ret_o)
     flat = lambda a: np.ascontiguousarray(a).reshape(-1)
     return {"x": x, "actions": flat(rollout.actions), "options": flat(opts), "decisions": flat(rollout.decisions),
             "logp_action": flat(rollout.logp_action), "logp_option": flat(rollout.logp_option),
-            "adv_option": flat(adv_o), "ret_option": flat(ret_o), "adv_gate": flat(adv_g), "ret_gate": flat(ret_g)}
+            "adv_option": flat(adv_o), "ret_option": flat(ret_o), "adv_gate": flat(adv_g), "ret_gate": flat(ret_g),
+            "learn": flat(learn)}
 
 
-def _with_eigenoptions(model, rollout, cfg, phi, v, vb, adv_o, ret_o):
-    """The option advantages and returns with the eigenoptions' steps replaced by their intrinsic ones."""
+def _with_eigenoptions(model, rollout, cfg, phi, peaks, v, vb, adv_o, ret_o):
+    """The option advantages and returns with the eigenoptions' steps replaced by their intrinsic ones, and
+    which steps their option's step learns from: not an eigenoption's at a peak of its φ, where any action
+    that stays is as good as another and would teach the neighbouring cells to stay too."""
     k = cfg.options
     r = eigenoptions.signed_rewards(eigenoptions.intrinsic_rewards(rollout, phi, model.obs_kind, model.size))
     column = np.where(rollout.options >= k, rollout.options - k, -1)
@@ -86,7 +93,11 @@ def _with_eigenoptions(model, rollout, cfg, phi, v, vb, adv_o, ret_o):
                                               rollout.bootstrap_decision, rollout.terminated | rollout.truncated,
                                               cfg.eigenoption_gamma, cfg.gae_lambda)
     eigen = column >= 0
-    return np.where(eigen, adv_e, adv_o), np.where(eigen, ret_e, ret_o)
+    learn = np.ones(column.shape, dtype=bool)
+    if peaks is not None:
+        learn = ~(eigen & peaks[eigenoptions.agent_cells(rollout, model.obs_kind, model.size),
+                                np.maximum(column, 0)])
+    return np.where(eigen, adv_e, adv_o), np.where(eigen, ret_e, ret_o), learn
 
 
 def join_parts(parts: list[dict]) -> Batch:
@@ -96,7 +107,7 @@ def join_parts(parts: list[dict]) -> Batch:
     return Batch(x=cat["x"], actions=t("actions", torch.long), options=t("options", torch.long),
                  decisions=t("decisions", torch.bool), logp_action=t("logp_action"), logp_option=t("logp_option"),
                  adv_option=t("adv_option"), ret_option=t("ret_option"), adv_gate=t("adv_gate"),
-                 ret_gate=t("ret_gate"))
+                 ret_gate=t("ret_gate"), learn=t("learn", torch.bool))
 
 
 def _taken(logp: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
@@ -148,7 +159,7 @@ def option_step(model, o: int, batch: Batch, gate_now: torch.Tensor, opt_old: to
                 cfg, tr) -> dict:
     """Trust-region step of option ``o``; ``taken`` (N, k), log π(a_t | s_t, o') under the current
     options, is read for the MI term and its column ``o`` refreshed after the step."""
-    mine = batch.options == o
+    mine = (batch.options == o) & batch.learn
     n = int(mine.sum())
     if n == 0:
         return _step_stats(f"option{o}", StepResult(False, 0.0, 0.0, 0.0, 0, 0.0), 0)
