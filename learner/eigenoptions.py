@@ -12,7 +12,13 @@ The choices this module makes, and why:
 - **Termination: a fixed duration.** An eigenoption runs for τ steps, like
   every option of TRHPO: the gate decides again every τ steps. Machado et
   al. end an eigenoption where no action raises its return; with a gate that
-  re-decides anyway, τ is the simpler rule and needs no learned values.
+  re-decides anyway, τ is the simpler rule and needs no learned values. But
+  its steps on a peak of its φ (:func:`peaks`: no step raises it; Machado et
+  al.'s end) are left out of its trust-region step: an option that got there
+  early spends the rest of its τ steps there, where every action that stays
+  is as good as another, and those many arbitrary steps taught the cells
+  beside the peak to stay too (on n=8, "up" at the top-left maximum spread
+  to the cell to its right, whose only climbing step is "left").
 - **On-option learning, over one execution.** An eigenoption learns from
   the steps on which it was active, with the same trust-region step as the
   task options and its own value head (regressed on intrinsic returns). Its
@@ -23,6 +29,19 @@ The choices this module makes, and why:
   return makes the telescoping rewards cancel: an action's advantage is
   then about (1 − γ) times the φ it reaches, and on n=8 greedy walks of
   such options oscillated between two cells short of the maximum.
+- **Its own discount, γ_e = ``eigen_gamma`` (0.8).** Within an execution the
+  rewards telescope too: a step that waits (bumps a wall) and climbs later
+  loses only (1 − γ_e) times the rise it puts off. φ is flattest next to its
+  maximum, so there the last climbing step is the smallest of the room, and
+  with γ_e = γ its edge over waiting was lost in the noise of the
+  advantages. A lower γ_e widens it, down to where the eigenpurpose's
+  optimal policy turns myopic and stops on local maxima; 0.8 is the lowest
+  tried at which that policy still reaches the maximum from every cell of
+  the n=8, 16 and 36 rooms (docs/results.md, "Eigenoptions").
+- **Its own entropy weight, ``eigen_entropy_weight`` (0.01).** Where an
+  option's field, learned smooth over the room, bumps a wall (on n=8 "left"
+  into the small room's west wall), a deterministic option never tries the
+  step that climbs; the entropy term keeps trying it.
 - **No Î term in an eigenoption's step.** The intrinsic reward already makes
   each eigenoption act differently from the others; the gate's objective
   (task reward, Î, usage) covers all k + 2m options.

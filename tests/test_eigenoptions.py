@@ -1,6 +1,8 @@
 """Eigenoptions (learner/eigenoptions.py): exact eigenfunctions, intrinsic rewards, on-option advantages, and
 options that learn to climb them."""
 
+import functools
+
 import numpy as np
 import pytest
 import torch
@@ -156,28 +158,57 @@ def test_a_greedy_step_raises_its_return_where_it_climbs_its_signed_phi():
     assert eo.raising_shares(climb, exact, ROOM).tolist() == [1.0] * 4
 
 
-@pytest.fixture(scope="module")
-def trained():
+def test_peaks_are_the_cells_where_no_step_raises_the_signed_phi():
+    """φ = the cell's column: +φ peaks where a wall is to the right, −φ where one is to the left."""
+    n, free = ROOM.size, ROOM.free_flat
+    phi = (np.arange(n * n) % n).astype(np.float32)[:, None]
+    top = eo.peaks(phi, ROOM)
+    walls = ROOM.walls.ravel()
+    assert top.shape == (n * n, 2) and not top[walls].any()
+    assert (top[free, 0] == walls[free + 1]).all() and (top[free, 1] == walls[free - 1]).all()
+    exact = eo.exact_table(ROOM, 1)  # each signed φ_2 peaks at its argmax
+    signed = eo.signed_rewards(exact)
+    assert all(eo.peaks(exact, ROOM)[free[np.argmax(signed[free, e])], e] for e in range(2))
+
+
+def test_an_eigenoption_learns_from_its_steps_off_its_peaks_only():
+    cfg = TrainConfig(size=8, mode="stochastic", obs="coords", num_envs=32, batch_steps=2048, options=2,
+                      eigenoptions="exact", eigenfunctions=1, seed=0)
+    t = Trainer(cfg)
+    rollout = t.actor.collect(cfg.rollout_length)
+    part = t.learner.prepare(rollout)
+    at = eo.cells(rollout.obs.reshape(-1, 4), "coords", 8)
+    opts = rollout.options.reshape(-1)
+    eigen = opts >= 2
+    at_peak = eigen & t.learner.peaks[at, np.maximum(opts - 2, 0)]
+    assert at_peak.any() and (eigen & ~at_peak).any()  # the batch has both kinds of eigenoption step
+    assert (part["learn"] == ~at_peak).all()  # every task-option step counts, and eigenoption steps off a peak
+    plain = Trainer(TrainConfig(**{**cfg.to_dict(), "eigenoptions": "none"}))
+    assert plain.learner.prepare(plain.actor.collect(8))["learn"].all()
+
+
+@functools.cache
+def trained(seed: int):
     """n=8 stochastic coords, m=1: options 0-1 are the task's, 2 climbs φ_2 (the first non-constant
-    eigenvector) and 3 descends it; 90 updates."""
+    eigenvector) and 3 descends it; 60 updates, once per seed for the module's tests."""
     cfg = TrainConfig(size=8, mode="stochastic", obs="coords", num_envs=32, batch_steps=1024, total_steps=200_000,
-                      eval_episodes=32, options=2, eigenoptions="exact", eigenfunctions=1, max_kl=0.02, seed=0)
+                      eval_episodes=32, options=2, eigenoptions="exact", eigenfunctions=1, max_kl=0.02, seed=seed)
     t = Trainer(cfg)
     before = t.evaluate()
-    for _ in range(90):
+    for _ in range(60):
         stats = t.train_update()
     return t, before, stats
 
 
 @pytest.mark.slow
-def test_eigenoptions_join_the_gate_and_learn_to_climb_their_eigenfunction(trained):
-    t, before, stats = trained
+def test_eigenoptions_join_the_gate_and_learn_to_climb_their_eigenfunction():
+    t, before, stats = trained(0)
     assert t.model.k == 4 and t.model.spec.params["options"] == 4
     assert min(stats[f"usage{o}"] for o in range(4)) > 0.02  # the gate keeps picking every option
     after = t.evaluate()
     shares = [(before[f"eigen{j}.optimal"], after[f"eigen{j}.optimal"]) for j in range(2)]
     raises = [(before[f"eigen{j}.raises"], after[f"eigen{j}.raises"]) for j in range(2)]
-    # the share of cells where the greedy action is optimal for the eigenpurpose: +φ_2 learns it in these 90
+    # the share of cells where the greedy action is optimal for the eigenpurpose: +φ_2 learns it in these 60
     # updates; −φ_2, which the gate picks less here, gets better but slower
     assert shares[0][1] >= 0.9 > shares[0][0] and shares[1][1] > shares[1][0] + 0.1, shares
     # the issue's measure, the share of cells whose greedy step climbs: at its target (0.9) for +φ_2
@@ -187,10 +218,11 @@ def test_eigenoptions_join_the_gate_and_learn_to_climb_their_eigenfunction(train
 
 
 @pytest.mark.slow
-def test_the_plus_phi2_eigenoption_walks_to_the_argmax_of_phi2_from_every_cell(trained):
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_the_plus_phi2_eigenoption_walks_to_the_argmax_of_phi2_from_every_cell(seed):
     """Greedily, from every cell, whatever the goal in the observation (the exact optimal policy of the
-    eigenpurpose does reach it from every cell of this room)."""
-    t, option = trained[0], 2
+    eigenpurpose does reach it from every cell of this room), on each of 3 seeds."""
+    t, option = trained(seed)[0], 2
     room, phi = t.env.room, t.learner.phi[:, 0]
     top = room.free_flat[np.argmax(phi[room.free_flat])]
     reached = []
@@ -255,3 +287,15 @@ def test_usage_over_the_task_options_leaves_the_eigenoptions_share_free():
     assert _usage_columns(trainer.model, TrainConfig(**{**cfg.to_dict(), "usage_over": "all"})).all()
     stats = trainer.train_update()
     assert np.isfinite(stats["usage_shortfall"]) and stats["gate.accepted"] in (0.0, 1.0)
+
+
+def test_eigenoptions_have_their_own_discount_and_entropy_weight_and_older_runs_keep_the_task_s():
+    from learner.config import PREDATING
+
+    cfg = TrainConfig(eigenoptions="exact", gamma=0.95, entropy_weight=0.02)
+    assert (cfg.eigenoption_gamma, cfg.eigenoption_entropy_weight) == (0.8, 0.01)
+    older = TrainConfig(**{**cfg.to_dict(), **{k: PREDATING[k] for k in ("eigen_gamma", "eigen_entropy_weight")}})
+    assert (older.eigenoption_gamma, older.eigenoption_entropy_weight) == (0.95, 0.02)  # as they trained then
+    for bad in ({"eigen_gamma": 0.0}, {"eigen_gamma": 1.5}, {"eigen_entropy_weight": -0.1}):
+        with pytest.raises(ValueError, match=next(iter(bad))):
+            TrainConfig(**bad)
