@@ -30,6 +30,7 @@ differently compare).
 
     python -m bench.eigenoptions [--seeds 3] [--methods trhpo,exact] [--steps 30000000] [--workers 2]
     python -m bench.eigenoptions --reuse ...   # read back finished runs, resume unfinished ones
+    python -m bench.eigenoptions --only-sparse --methods trhpo,exact   # the sparse task alone
     python -m bench.eigenoptions --methods exact --tag task --extra=--usage-over --extra=task   # a variant
 
 The whole comparison is many hours here: ``--reuse`` continues where it
@@ -72,7 +73,7 @@ def plan(args) -> dict[str, list[str]]:
     extra, tag = args.extra or [], f"-{args.tag}" if args.tag else ""
     out = {}
     for s in range(args.seeds):
-        for m in args.methods:
+        for m in [] if args.only_sparse else args.methods:
             out[f"{m}{tag}-s{s}"] = dense + method_flags(m, args) + extra + ["--seed", str(s)]
         if args.sparse:
             for m in args.methods:
@@ -175,6 +176,8 @@ def main() -> None:
     p.add_argument("--spectral-weights", type=Path, default=None,
                    help="the learned method's φ: a spectral worker's weights.bin for the n=36 goal-free room")
     p.add_argument("--no-sparse", dest="sparse", action="store_false", help="leave out the corner-to-corner task")
+    p.add_argument("--only-sparse", action="store_true",
+                   help="the corner-to-corner task alone, without the n=36 stochastic runs")
     p.add_argument("--workers", type=int, default=2)
     p.add_argument("--only", default=None, help="comma-separated run names (e.g. sparse-exact-s0,trhpo-s1)")
     p.add_argument("--extra", action="append", default=None, metavar="ARG",
@@ -182,6 +185,8 @@ def main() -> None:
     p.add_argument("--tag", default="", help="a suffix of the run names, for runs with --extra (<method>-<tag>-s<S>)")
     p.add_argument("--reuse", action="store_true", help="read back finished runs, resume unfinished ones")
     args = p.parse_args()
+    if args.only_sparse and not args.sparse:
+        p.error("--only-sparse and --no-sparse leave nothing to run")
     args.methods = [m for m in args.methods.split(",") if m]
     unknown = set(args.methods) - set(METHODS)
     if unknown:
