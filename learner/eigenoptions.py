@@ -12,7 +12,13 @@ The choices this module makes, and why:
 - **Termination: a fixed duration.** An eigenoption runs for τ steps, like
   every option of TRHPO: the gate decides again every τ steps. Machado et
   al. end an eigenoption where no action raises its return; with a gate that
-  re-decides anyway, τ is the simpler rule and needs no learned values.
+  re-decides anyway, τ is the simpler rule and needs no learned values. But
+  its steps on a peak of its φ (:func:`peaks`: no step raises it; Machado et
+  al.'s end) are left out of its trust-region step: an option that got there
+  early spends the rest of its τ steps there, where every action that stays
+  is as good as another, and those many arbitrary steps taught the cells
+  beside the peak to stay too (on n=8, "up" at the top-left maximum spread
+  to the cell to its right, whose only climbing step is "left").
 - **On-option learning, over one execution.** An eigenoption learns from
   the steps on which it was active, with the same trust-region step as the
   task options and its own value head (regressed on intrinsic returns). Its
@@ -23,6 +29,19 @@ The choices this module makes, and why:
   return makes the telescoping rewards cancel: an action's advantage is
   then about (1 − γ) times the φ it reaches, and on n=8 greedy walks of
   such options oscillated between two cells short of the maximum.
+- **Its own discount, γ_e = ``eigen_gamma`` (0.8).** Within an execution the
+  rewards telescope too: a step that waits (bumps a wall) and climbs later
+  loses only (1 − γ_e) times the rise it puts off. φ is flattest next to its
+  maximum, so there the last climbing step is the smallest of the room, and
+  with γ_e = γ its edge over waiting was lost in the noise of the
+  advantages. A lower γ_e widens it, down to where the eigenpurpose's
+  optimal policy turns myopic and stops on local maxima; 0.8 is the lowest
+  tried at which that policy still reaches the maximum from every cell of
+  the n=8, 16 and 36 rooms (docs/results.md, "Eigenoptions").
+- **Its own entropy weight, ``eigen_entropy_weight`` (0.01).** Where an
+  option's field, learned smooth over the room, bumps a wall (on n=8 "left"
+  into the small room's west wall), a deterministic option never tries the
+  step that climbs; the entropy term keeps trying it.
 - **No Î term in an eigenoption's step.** The intrinsic reward already makes
   each eigenoption act differently from the others; the gate's objective
   (task reward, Î, usage) covers all k + 2m options.
@@ -121,6 +140,12 @@ def cells(obs: np.ndarray, kind: str, size: int, which: str = "agent") -> np.nda
     return hit.argmax(axis=1).astype(np.int64)
 
 
+def agent_cells(rollout, kind: str, size: int) -> np.ndarray:
+    """(T, B) the agent's flat cell at every step of a rollout."""
+    t_len, b = rollout.actions.shape
+    return cells(rollout.obs.reshape(t_len * b, *rollout.obs.shape[2:]), kind, size).reshape(t_len, b)
+
+
 def intrinsic_rewards(rollout, table: np.ndarray, kind: str, size: int) -> np.ndarray:
     """(T, B, m) φ(s') − φ(s) of every step of a rollout.
 
@@ -129,7 +154,7 @@ def intrinsic_rewards(rollout, table: np.ndarray, kind: str, size: int) -> np.nd
     last cell is not in the rollout: the next observation is already the new episode's)."""
     t_len, b = rollout.actions.shape
     flat = rollout.obs.reshape(t_len * b, *rollout.obs.shape[2:])
-    now = cells(flat, kind, size).reshape(t_len, b)
+    now = agent_cells(rollout, kind, size)
     after = np.concatenate([now[1:], cells(rollout.bootstrap_obs, kind, size)[None]], axis=0)
     goal = cells(flat, kind, size, which="goal").reshape(t_len, b)
     after = np.where(rollout.terminated, goal, after)
@@ -223,6 +248,18 @@ def optimal_shares(greedy: np.ndarray, phi: np.ndarray, room: Layout, gamma: flo
     return np.array(shares)
 
 
+def peaks(phi: np.ndarray, room: Layout) -> np.ndarray:
+    """(n*n, 2m) bool: the free cells where no step raises each eigenoption's signed φ (phi (n*n, m)), its local
+    maxima; walls are False. There an eigenoption has reached what its reward asks for: Machado et al. end it
+    there, and learning leaves its steps there out (module docstring)."""
+    signed = signed_rewards(phi)
+    nxt, free = _moves(room), room.free_flat
+    scale = 1e-6 * max(float(np.abs(signed).max()), 1e-12)
+    out = np.zeros(signed.shape, dtype=bool)
+    out[free] = (signed[nxt] - signed[free][:, None]).max(axis=1) <= scale  # (C, 4, 2m) rewards of each step
+    return out
+
+
 def raising_shares(greedy: np.ndarray, phi: np.ndarray, room: Layout) -> np.ndarray:
     """Per eigenoption, the share of its cells where its greedy step raises its intrinsic return: the cell the
     greedy action leads to (its intended move; a wall leaves the agent in place, which raises nothing) has a
@@ -235,10 +272,11 @@ def raising_shares(greedy: np.ndarray, phi: np.ndarray, room: Layout) -> np.ndar
     signed = signed_rewards(phi)
     nxt, free = _moves(room), room.free_flat
     scale = 1e-6 * max(float(np.abs(signed).max()), 1e-12)
+    top = peaks(phi, room)[free]
     shares = []
     for e in range(greedy.shape[0]):
         gain = signed[nxt, e] - signed[free, e][:, None]  # (C, 4): each action's reward
-        live = gain.max(axis=1) > scale
+        live = ~top[:, e]
         taken = np.take_along_axis(gain[None].repeat(greedy.shape[1], 0), greedy[e][..., None], axis=2)[..., 0]
         shares.append(float((taken[:, live] > scale).mean()) if live.any() else float("nan"))
     return np.array(shares)
