@@ -6,6 +6,7 @@ import pytest
 
 from actors.fourrooms import WorldConfig
 from actors.service import build_parser as actor_parser
+from learner.cli import IN_PROCESS
 from learner.config import TrainConfig
 from learner.local import build_parser as local_parser
 from learner.service import build_parser as learner_parser
@@ -26,6 +27,9 @@ def test_every_training_setting_is_a_flag_of_both_trainers_with_the_dataclass_de
     for f in dataclasses.fields(TrainConfig):
         want = list(f.default) if isinstance(f.default, tuple) else f.default
         assert getattr(local, f.name) == want, f.name
+        if f.name in IN_PROCESS:  # the in-process trainer's envs: the service's are its actors'
+            assert not hasattr(service, f.name), f.name
+            continue
         assert getattr(service, f.name) == (0 if f.name == "threads" else want), f.name  # 0: fitted to the host
 
 
