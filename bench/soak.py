@@ -20,6 +20,7 @@ received, every chunk received trained on or dropped with a reason, no sequence 
 from __future__ import annotations
 
 import argparse
+import bisect
 import json
 import os
 import statistics
@@ -29,7 +30,7 @@ from pathlib import Path
 
 from bench.report import RESULTS, target, write
 from deploy.faults import SHIPPED, Deployment, chunk_accounts, crashes
-from deploy.procfs import group_members, sample, slope
+from deploy.procfs import group_members, opened, sample, slope
 
 # never reached in an hour: the learner trains all the time, as it does before the main job's target
 ENDLESS = {"EIGENHRL_LEARNER_TOTAL_STEPS": str(10 ** 12), "EIGENHRL_LEARNER_TOTAL_UPDATES": str(10 ** 9),
@@ -57,27 +58,42 @@ def take(dep: Deployment, t0: float) -> dict:
     return row
 
 
+def stamp_updates(samples: list[dict], updates: list[dict]) -> None:
+    """Give each sample ``updates``: the learner's update count by its time (its last ``update`` event before)."""
+    times = [e["ts"] for e in updates]
+    for s in samples:
+        i = bisect.bisect_right(times, s["ts"])
+        s["updates"] = updates[i - 1]["updates"] if i else 0
+
+
 def growth(samples: list[dict], warmup: float) -> dict[str, dict]:
-    """Per process, over the samples after ``warmup`` minutes of one pid: RSS slope (MB per 10 min), RSS first
-    and last, descriptors' slope (per 10 min), range and median growth (last five against first five)."""
+    """Per process, over the samples after ``warmup`` minutes of one pid: RSS slope (MB per 10 min, and KB per
+    learner update when the samples carry ``updates``: a slower service on a busy host makes fewer updates a
+    minute, which the per-time slope hides), RSS first and last, descriptors' slope (per 10 min), range and
+    median growth (last five against first five)."""
     out = {}
     names = sorted({n for s in samples for n in s["procs"]})
     for name in names:
-        series = [(s["t_min"], s["procs"][name]) for s in samples if name in s["procs"] and s["t_min"] >= warmup]
+        series = [(s["t_min"], s["procs"][name], s.get("updates")) for s in samples
+                  if name in s["procs"] and s["t_min"] >= warmup]
         if len(series) < 2:
             continue
-        pids = {p["pid"] for _, p in series}
-        series = [(t, p) for t, p in series if p["pid"] == series[-1][1]["pid"]]  # the last incarnation's
-        ts = [t for t, _ in series]
-        rss = [p["rss_kb"] / 1024 for _, p in series]
-        fds = [p["fds"] for _, p in series]
+        pids = {p["pid"] for _, p, _ in series}
+        series = [row for row in series if row[1]["pid"] == series[-1][1]["pid"]]  # the last incarnation's
+        ts = [t for t, _, _ in series]
+        rss = [p["rss_kb"] / 1024 for _, p, _ in series]
+        fds = [p["fds"] for _, p, _ in series]
+        done = [float(u) for _, _, u in series if u is not None]
+        per_update = 1024 * slope(done, rss) if len(done) == len(rss) else float("nan")
         head, tail = fds[:5], fds[-5:]
         out[name] = {"samples": len(series), "pids": len(pids), "rss_mb_first": rss[0], "rss_mb_last": rss[-1],
                      "rss_mb_max": max(rss), "rss_mb_per_10min": 10 * slope(ts, rss),
+                     "rss_kb_per_update": per_update,
                      "fds_first": fds[0], "fds_last": fds[-1], "fds_min": min(fds), "fds_max": max(fds),
                      "fds_per_10min": 10 * slope(ts, [float(f) for f in fds]),
                      "fd_growth": statistics.median(tail) - statistics.median(head),
-                     "threads_last": series[-1][1]["threads"]}
+                     "threads_last": series[-1][1]["threads"],
+                     "fds_opened": opened(series[0][1]["fd_kinds"], series[-1][1]["fd_kinds"])}
     return out
 
 
@@ -113,6 +129,7 @@ def main(argv: list[str] | None = None) -> int:
                     break  # an early end shows in the figures: minutes, exit code, restarts
                 time.sleep(args.every)
             updates = dep.events("learner", "update")
+            stamp_updates(samples, updates)
             exit_code = dep.stop()
         (folder / "runner.log").write_text(dep.runner_text())  # kept with --keep, for what went wrong
         chunks = chunk_accounts(dep)
@@ -131,13 +148,20 @@ def main(argv: list[str] | None = None) -> int:
                target("chunks.not_received", "<=", 0),
                target("chunks.unaccounted", "<=", 0), target("chunks.missing_seq", "<=", 0)]
     for name, fit in fits.items():
-        figures.update({f"{k}.{name}": v for k, v in fit.items()})
+        figures.update({f"{k}.{name}": v for k, v in fit.items() if k != "fds_opened"})
+        figures.update({f"fds_opened.{name}.{kind}": n for kind, n in fit["fds_opened"].items()})
         targets += [target(f"rss_mb_per_10min.{name}", "<=", 1.0), target(f"fd_growth.{name}", "<=", 0)]
-    table = [[n, f["samples"], f["rss_mb_first"], f["rss_mb_last"], f["rss_mb_per_10min"], f["fds_min"],
+    table = [[n, f["samples"], f["rss_mb_first"], f["rss_mb_last"], f["rss_mb_per_10min"],
+              f["rss_kb_per_update"], f["fds_min"],
               f["fds_max"], f["fd_growth"], f["fds_per_10min"], f["threads_last"]] for n, f in fits.items()]
     write("soak", figures, targets, table, ["process", "samples", "RSS MB first", "RSS MB last", "MB/10 min",
+                                             "KB/update",
                                              "fds min", "fds max", "fd growth", "fds/10 min", "threads"])
     (RESULTS / "soak-samples.json").write_text(json.dumps(samples) + "\n")  # the raw series, for a plot
+    for name, fit in fits.items():
+        if fit["fds_opened"]:  # what the descriptors that came or went after the warm-up point at
+            changes = ", ".join(f"{k} {n:+d}" for k, n in fit["fds_opened"].items())
+            print(f"{name}: descriptors opened (+) or closed (-) after the warm-up: {changes}")
     if early:
         print(f"exited before the stop: {', '.join(early)} (a restart, or a signal from outside the service)")
     print(f"chunks: {', '.join(f'{k} {v}' for k, v in chunks.items())}; {figures['updates']} updates; "

@@ -2,7 +2,7 @@
 
 import os
 
-from deploy.procfs import group_members, sample, slope
+from deploy.procfs import group_members, opened, sample, slope
 
 
 def test_descriptors_and_memory_follow_what_the_process_holds(tmp_path):
@@ -14,6 +14,8 @@ def test_descriptors_and_memory_follow_what_the_process_holds(tmp_path):
         f.close()
     after = sample(os.getpid())
     assert during["fds"] == before["fds"] + 7 and after["fds"] == before["fds"]
+    assert opened(before["fd_kinds"], during["fd_kinds"]) == {str(tmp_path / f"f{i}"): 1 for i in range(7)}
+    assert opened(during["fd_kinds"], after["fd_kinds"]) == {str(tmp_path / f"f{i}"): -1 for i in range(7)}
     assert during["rss_kb"] - before["rss_kb"] >= 60 * 1024
     assert len(block) and during["threads"] >= 1
 
@@ -27,3 +29,18 @@ def test_the_slope_is_least_squares():
     assert slope([0, 1, 2, 3], [1.0, 3.0, 5.0, 7.0]) == 2.0
     assert slope([0, 1, 2], [0.0, 1.0, 0.0]) == 0.0  # a bump, no trend
     assert slope([1], [1.0]) != slope([1], [1.0])  # nan: no line through one point
+
+
+def test_sockets_and_pipes_are_counted_by_kind_not_by_inode():
+    import socket
+
+    before = sample(os.getpid())["fd_kinds"]
+    r, w = os.pipe()
+    pair = socket.socketpair()
+    try:
+        assert opened(before, sample(os.getpid())["fd_kinds"]) == {"pipe": 2, "socket": 2}
+    finally:
+        os.close(r)
+        os.close(w)
+        for s in pair:
+            s.close()
