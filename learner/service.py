@@ -50,6 +50,7 @@ import numpy as np
 
 from plumbing.flags import add_config_arguments, config_of, require, setting
 from plumbing.intake import Intake, Newest, Tally
+from plumbing.memory import release_freed
 from plumbing.responder import Latest, Responder, ask_latest, close_service, health_responder
 from plumbing.runtime import EventLog, StopSignal, add_process_arguments, fit_threads, incarnation, run_service
 from plumbing.telemetry import Telemetry
@@ -123,7 +124,8 @@ class LearnerService:
         self.ckpt = self.run_dir / "learner" / "checkpoint.pt"
         self.mark = VersionMark(self.run_dir / "learner" / "version")
         self.version_offset = 0  # version - updates: above 0 once a restart skipped the versions a crash lost
-        self.timers = {"accept_s": 0.0, "waiting_s": 0.0, "updating_s": 0.0, "evaluating_s": 0.0, "pictures_s": 0.0}
+        self.timers = {"accept_s": 0.0, "waiting_s": 0.0, "updating_s": 0.0, "evaluating_s": 0.0, "pictures_s": 0.0,
+                       "release_s": 0.0}
         self.intake = Intake(TrajectoryChunk, self.svc.queue_size)
         self.spectral_in = Newest(Weights, Tally("spectral_"))  # spectral weights, newest wins (follows_spectral)
 
@@ -335,6 +337,9 @@ class LearnerService:
 
         self.timers["pictures_s"] += log_pictures(self.tele, self.learner, len(self.learner.curve) - 1,
                                                   self.svc.episode_every)
+        t0 = time.perf_counter()
+        release_freed()  # the evaluation's and the pictures' temporaries, else the RSS grows (plumbing/memory.py)
+        self.timers["release_s"] += time.perf_counter() - t0
 
     def train(self) -> None:
         pending, self.pending, self.pending_steps = self.pending, [], 0
