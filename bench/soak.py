@@ -7,8 +7,11 @@ cannot spend and a target that must hold over more evaluations than it makes (``
 ``EIGENHRL_LEARNER_TOTAL_UPDATES``, ``EIGENHRL_LEARNER_TARGET_HOLD``; the file itself is not changed). Once the
 learner trains, every ``--every`` seconds for ``--minutes`` it reads each process' VmRSS, open descriptors and
 threads from /proc (the runner too). After ``--warmup`` minutes of that, a least-squares line through each
-series gives its growth. Then the service is stopped and the chunks are counted: what the actors sent against
-what the learner received, trained on and dropped, by reason.
+series gives its growth, per 10 minutes and per learner update (the samples' update counts, from the
+learner's ``update`` events: a loaded host makes fewer updates a minute, so the per-time slope alone reads
+smaller there). Each sample also records what every descriptor points at, so that the descriptors that
+came or went after the warm-up are named (``fds_opened``). Then the service is stopped and the chunks are
+counted: what the actors sent against what the learner received, trained on and dropped, by reason.
 
 Targets: RSS grows at most 1 MB per 10 minutes per process, descriptors do not grow (the median of the last
 five samples is not above that of the first five after the warm-up), no process restarted, every chunk sent
