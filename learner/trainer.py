@@ -33,6 +33,13 @@ class Trainer:
         self.env = self.actors[0].env  # the room, spaces and options of every group
 
     @property
+    def actor(self) -> HierarchicalActor:
+        """The one actor of a single-group trainer."""
+        if len(self.actors) != 1:
+            raise RuntimeError(f"this trainer has {len(self.actors)} actors: use .actors")
+        return self.actors[0]
+
+    @property
     def cfg(self) -> TrainConfig:
         return self.learner.cfg
 
@@ -60,13 +67,6 @@ class Trainer:
         return stats
 
     # checkpoint state: the learner's and the actor's (env and sampler) ------------------
-    @property
-    def actor(self) -> HierarchicalActor:
-        """The one actor of a single-group trainer."""
-        if len(self.actors) != 1:
-            raise RuntimeError(f"this trainer has {len(self.actors)} actors: use .actors")
-        return self.actors[0]
-
     def state_dict(self) -> dict:
         return {**self.learner.state_dict(), "actors": [actor.state() for actor in self.actors]}
 

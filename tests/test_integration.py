@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 import yaml
 
+from plumbing.flags import env_name
 from plumbing.runtime import free_port
 from plumbing.recordings import read_images, read_scalars, read_texts, read_views
 from tests.conftest import ROOT
@@ -19,6 +20,10 @@ from tests.conftest import ROOT
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(420)]
 
 UPDATES = 8
+# the run's world and the learner's settings: the service's environment, and the in-process trainer's config
+SMALL_RUN = {"size": 8, "obs": "coords", "max_steps": 60, "batch_steps": 1024, "eval_every": 4, "eval_episodes": 64,
+             "max_kl": 0.05}
+ACTOR_ENVS = 8  # each of the two actors' (64-step chunks: 2 x 8 x 64 = one 1,024-step batch)
 # learned: 8 updates of this small room take the learner a few seconds, about what the spectral worker needs
 # from the actors' first edges to weights that score 0.3; more updates, so that the learner meets those
 LEARNED_UPDATES = 20
@@ -65,8 +70,7 @@ def _same_as_in_process(checkpoint: Path, mode: str, n_updates: int, threads: in
     from learner.config import TrainConfig
     from learner.trainer import Trainer
 
-    cfg = TrainConfig(size=8, mode=mode, obs="coords", max_steps=60, batch_steps=1024, num_envs=16, actors=2,
-                      eval_every=4, eval_episodes=64, max_kl=0.05, threads=threads, seed=0)
+    cfg = TrainConfig(**SMALL_RUN, mode=mode, num_envs=2 * ACTOR_ENVS, actors=2, threads=threads, seed=0)
     trainer = Trainer(cfg)
     trainer.start()
     for _ in range(n_updates):
@@ -103,11 +107,10 @@ def test_full_topology_trains_and_shuts_down_cleanly(tmp_path, case):
     run_id, port = f"itest-{case}-{os.getpid()}", free_port()  # unique: another run may share the host
     env = {**os.environ, "EIGENHRL_RUN_ID": run_id,
            "EIGENHRL_ZENOH_CONNECT": f"tcp/127.0.0.1:{port}", "EIGENHRL_ZENOH_LISTEN": f"tcp/127.0.0.1:{port}",
-           "EIGENHRL_SIZE": "8", "EIGENHRL_MODE": mode, "EIGENHRL_OBS": "coords",
-           "EIGENHRL_MAX_STEPS": "60", "EIGENHRL_LEARNER_BATCH_STEPS": "1024",
-           "EIGENHRL_LEARNER_TOTAL_UPDATES": str(n_updates), "EIGENHRL_LEARNER_EVAL_EVERY": "4",
-           "EIGENHRL_LEARNER_EVAL_EPISODES": "64", "EIGENHRL_ACTOR_NUM_ENVS": "8", "EIGENHRL_ACTOR_CHUNK_STEPS": "64",
-           "EIGENHRL_LEARNER_MAX_KL": "0.05", "EIGENHRL_ACTOR_METRICS_EVERY": "0.5",
+           **{env_name("learner", k): str(v) for k, v in {**SMALL_RUN, "mode": mode}.items()},
+           "EIGENHRL_LEARNER_TOTAL_UPDATES": str(n_updates),
+           "EIGENHRL_ACTOR_NUM_ENVS": str(ACTOR_ENVS), "EIGENHRL_ACTOR_CHUNK_STEPS": "64",
+           "EIGENHRL_ACTOR_METRICS_EVERY": "0.5",
            **(LEARNED_ENV if case == "learned" else {})}
     runner = subprocess.Popen([sys.executable, "-m", "deploy", "up", "-f", str(compose)], cwd=tmp_path, env=env,
                               stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True)
