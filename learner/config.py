@@ -11,6 +11,7 @@ from protocol.models import check_encoder
 ALGOS = ("trpo", "trhpo")
 EIGEN_SOURCES = ("none", "exact", "learned")
 KL_BOUNDS = ("plain", "adaptive")
+EIGEN_USES = ("options", "inputs", "both")
 
 
 # Settings that plain TRPO never reads (its one option has no gate and no Î term), so two TRPO
@@ -22,7 +23,9 @@ UNUSED_BY_TRPO = ("mi_weight", "mi_over", "gate_max_kl", "usage_weight", "usage_
 PREDATING = {"usage_weight": 0.0,  # the gate had no usage term
              "eigenoptions": "none", "eigenfunctions": 2, "spectral_weights": None,  # nor eigenoptions
              "usage_over": "all", "actors": 1,
-             "eigen_gamma": None, "eigen_entropy_weight": None}  # the eigenoptions' returns were discounted by gamma
+             "eigen_gamma": None, "eigen_entropy_weight": None,  # the eigenoptions' returns were discounted by gamma
+             "shaping_weight": 0.0,  # no Laplacian shaping
+             "eigen_uses": "options"}  # φ drove eigenoptions only
 
 
 @dataclass
@@ -52,9 +55,16 @@ class TrainConfig:
                                         "(a spectral worker's network, --spectral-weights)",
                                 choices=EIGEN_SOURCES)
     eigenfunctions: int = setting(2, "m: eigenfunctions used, two eigenoptions each (+phi_i and -phi_i)")
+    eigen_uses: str = setting("options", "what the eigenfunctions of --eigenoptions drive: options (2m eigenoptions "
+                                         "join the gate's choice), inputs (every network also reads phi of the "
+                                         "agent's and the goal's cell; no eigenoptions), or both",
+                              choices=EIGEN_USES)
     spectral_weights: str | None = setting(None, "learned: a spectral worker's published weights file "
                                                  "(runs/<run-id>/spectral/weights.bin); the learner service "
                                                  "without it follows weights/spectral live")
+    shaping_weight: float = setting(0.0, "kappa: potential-based shaping of the task reward by the eigenfunctions, "
+                                         "Phi(s, g) = -kappa ||phi(s) - phi(g)|| over the --eigenfunctions "
+                                         "of --eigenoptions (learner/eigenoptions.py); 0: off")
     entropy_weight: float = setting(0.0, "beta, weight of the mean entropy of each option's actions over its states")
     eigen_entropy_weight: float = setting(0.01, "beta of the eigenoptions (in place of --entropy-weight): it keeps "
                                                 "them trying the step that climbs where their field bumps a wall")
@@ -111,12 +121,20 @@ class TrainConfig:
             self.options = 1
             if self.eigenoptions != "none":
                 raise ValueError("eigenoptions need a gate to pick them: use algo=trhpo")
+        if self.eigen_uses not in EIGEN_USES:
+            raise ValueError(f"eigen_uses must be one of {', '.join(EIGEN_USES)}; got {self.eigen_uses!r}")
+        if self.eigen_uses != "options" and self.eigenoptions == "none":
+            raise ValueError(f"eigen_uses={self.eigen_uses} needs eigenfunctions: set eigenoptions to exact or learned")
+        if self.eigen_uses != "options" and self.obs == "rgb":
+            raise ValueError("eigen_uses=inputs/both reads the agent's and the goal's cell: use obs coords or onehot")
+        if self.shaping_weight and self.eigenoptions == "none":
+            raise ValueError("shaping_weight needs eigenfunctions: set eigenoptions to exact or learned")
         if self.spectral_weights is not None and self.eigenoptions != "learned":
             raise ValueError("spectral_weights is read by eigenoptions=learned only")
         checks = {
             "options": self.options >= 1, "option_duration": self.option_duration >= 1,
             "mi_weight": self.mi_weight >= 0, "usage_weight": self.usage_weight >= 0,
-            "entropy_weight": self.entropy_weight >= 0,
+            "entropy_weight": self.entropy_weight >= 0, "shaping_weight": self.shaping_weight >= 0,
             "eigen_entropy_weight": self.eigen_entropy_weight is None or self.eigen_entropy_weight >= 0,
             "max_kl": self.max_kl > 0,
             "gate_max_kl": self.gate_max_kl is None or self.gate_max_kl > 0,
@@ -148,7 +166,12 @@ class TrainConfig:
     @property
     def num_eigenoptions(self) -> int:
         """2m with eigenoptions, else 0; they follow the task options in the gate's choice."""
-        return 0 if self.eigenoptions == "none" else 2 * self.eigenfunctions
+        return 0 if self.eigenoptions == "none" or self.eigen_uses == "inputs" else 2 * self.eigenfunctions
+
+    @property
+    def eigen_inputs(self) -> int:
+        """m when the networks read φ of the agent's and the goal's cell, else 0."""
+        return 0 if self.eigenoptions == "none" or self.eigen_uses == "options" else self.eigenfunctions
 
     @property
     def eigenoption_gamma(self) -> float:

@@ -44,7 +44,7 @@ RESUMABLE = ("total_steps", "eval_every", "eval_greedy", "threads", "checkpoint_
 def spec_for(cfg: TrainConfig, obs_shape, size: int):
     """The policy's ModelSpec for a run's settings."""
     return policy_spec(cfg.obs, obs_shape, size, cfg.options + cfg.num_eigenoptions, cfg.hidden, cfg.channels,
-                       cfg.encoder, cfg.option_duration, cfg.num_eigenoptions)
+                       cfg.encoder, cfg.option_duration, cfg.num_eigenoptions, cfg.eigen_inputs)
 
 
 @dataclass
@@ -70,6 +70,8 @@ class Learner:
         if cfg.eigenoptions == "exact":
             self.phi = exact_table(probe.room, cfg.eigenfunctions)
             self.peaks = peaks(self.phi, probe.room)
+            if cfg.eigen_inputs:
+                self.model.set_phi_inputs(self.phi)
         elif cfg.eigenoptions == "learned" and cfg.spectral_weights is not None:
             path = Path(cfg.spectral_weights)
             if not path.is_file():
@@ -90,7 +92,10 @@ class Learner:
         eigenoptions. Returns the frame's version."""
         self.phi, self.phi_version = learned_table(frame, self.room, self.cfg.obs, self.cfg.eigenfunctions)
         self.peaks = peaks(self.phi, self.room)
-        self.model.close_eigenoptions(False)
+        if self.cfg.num_eigenoptions:
+            self.model.close_eigenoptions(False)
+        if self.cfg.eigen_inputs:
+            self.model.set_phi_inputs(self.phi)
         return self.phi_version
 
     # learning ---------------------------------------------------------------------------
@@ -154,7 +159,7 @@ class Learner:
             greedy = evaluate(self.model, self.env_options, self.cfg.eval_episodes, self.cfg.option_duration,
                               seed=seed, greedy=True)
             result.update({f"greedy_{k}": v for k, v in greedy.items()})
-        if self.phi is not None:
+        if self.phi is not None and self.cfg.num_eigenoptions:
             result.update(eigenoption_quality(self.model, self.env_options, self.phi, self.cfg.gamma))
         self.timers.evaluating += time.perf_counter() - t0
         return result

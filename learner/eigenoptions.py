@@ -162,6 +162,25 @@ def intrinsic_rewards(rollout, table: np.ndarray, kind: str, size: int) -> np.nd
     return np.where(rollout.truncated[..., None], 0.0, r).astype(np.float32)
 
 
+def shaping_rewards(rollout, table: np.ndarray, kind: str, size: int, gamma: float, weight: float) -> np.ndarray:
+    """(T, B) potential-based shaping F = γ Φ(s') − Φ(s) of every step, Φ(s, g) = −weight · ‖φ(s) − φ(g)‖.
+
+    Ng, Harada and Russell (1999): a shaping term of this form leaves the optimal policies unchanged. Φ is 0
+    on the goal's cell, so the step that ends an episode there gets −Φ(s) and the telescoping sum of an
+    episode is −Φ(s_0). A step cut by the step limit gets 0 (its next cell is the new episode's)."""
+    t_len, b = rollout.actions.shape
+    flat = rollout.obs.reshape(t_len * b, *rollout.obs.shape[2:])
+    now = agent_cells(rollout, kind, size)
+    goal = cells(flat, kind, size, which="goal").reshape(t_len, b)
+    after = np.concatenate([now[1:], cells(rollout.bootstrap_obs, kind, size)[None]], axis=0)
+    after = np.where(rollout.terminated, goal, after)
+    # the bootstrap observation can belong to a new episode with another goal only where the last step
+    # ended one, which terminated or truncated already cover
+    potential = lambda at: -weight * np.linalg.norm(table[at] - table[goal], axis=-1)
+    f = gamma * potential(after) - potential(now)
+    return np.where(rollout.truncated, 0.0, f).astype(np.float32)
+
+
 def signed_rewards(r: np.ndarray) -> np.ndarray:
     """(…, m) rewards of the m eigenfunctions → (…, 2m): +φ_i's then −φ_i's, the eigenoptions' order."""
     return np.concatenate([r, -r], axis=-1)

@@ -68,12 +68,16 @@ def advantage_part(model, rollout, cfg: TrainConfig, phi: np.ndarray | None = No
     boot_gate = np.where(rollout.bootstrap_decision, vb[:, 0], boot_opt)
     hier = cfg.algo == "trhpo"
     decisions = rollout.decisions if hier else np.zeros_like(rollout.decisions)
-    adv_o, ret_o = option_gae(rollout.rewards, rollout.terminated, rollout.truncated, decisions, v_opt, v_gate,
+    rewards = rollout.rewards
+    if cfg.shaping_weight and phi is not None:
+        rewards = rewards + eigenoptions.shaping_rewards(rollout, phi, model.obs_kind, model.size, cfg.gamma,
+                                                         cfg.shaping_weight)
+    adv_o, ret_o = option_gae(rewards, rollout.terminated, rollout.truncated, decisions, v_opt, v_gate,
                               boot_gate if hier else boot_opt, cfg.gamma, cfg.gae_lambda)
-    adv_g, ret_g = gate_gae(rollout.rewards, rollout.terminated, rollout.truncated, rollout.decisions, v_gate,
+    adv_g, ret_g = gate_gae(rewards, rollout.terminated, rollout.truncated, rollout.decisions, v_gate,
                             boot_gate, cfg.gamma, cfg.gae_lambda)
     learn = np.ones(rollout.options.shape, dtype=bool)
-    if phi is not None:
+    if phi is not None and cfg.num_eigenoptions:
         adv_o, ret_o, learn = _with_eigenoptions(model, rollout, cfg, phi, peaks, v, vb, adv_o, ret_o)
     flat = lambda a: np.ascontiguousarray(a).reshape(-1)
     return {"x": x, "actions": flat(rollout.actions), "options": flat(opts), "decisions": flat(rollout.decisions),

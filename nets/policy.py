@@ -65,7 +65,7 @@ class EnsembleNet(nn.Module):
     alone, (B, out). ``member_slices(j)`` names member j's parameters.
     """
 
-    def __init__(self, spec: dict, members: int, d_out: int, out_gain: float):
+    def __init__(self, spec: dict, members: int, d_out: int, out_gain: float, extra: int = 0):
         super().__init__()
         self.members = members
         encoder = spec.get("encoder", legacy_encoder(spec["obs"]))
@@ -85,7 +85,7 @@ class EnsembleNet(nn.Module):
             d_in = c * math.ceil(n / 2) ** 2
         else:
             d_in = int(np.prod(spec["obs_shape"]))
-        dims = [d_in, *hidden]
+        dims = [d_in + extra, *hidden]  # extra: features the caller appends to the encoder's (forward's extra)
         self.hidden = nn.ModuleList(EnsembleLinear(members, a, b, gain=math.sqrt(2)) for a, b in zip(dims, dims[1:]))
         self.out = EnsembleLinear(members, dims[-1], d_out, gain=out_gain)
 
@@ -113,8 +113,11 @@ class EnsembleNet(nn.Module):
         h = torch.relu(nn.functional.conv2d(h, self.conv2.weight[sl], self.conv2.bias[sl], stride=2, padding=1))
         return h.reshape(b, -1)
 
-    def forward(self, x: torch.Tensor, member: int | None = None) -> torch.Tensor:
+    def forward(self, x: torch.Tensor, member: int | None = None, extra: torch.Tensor | None = None) -> torch.Tensor:
+        """``extra`` (B, e): features appended to every member's encoder output (the policy's cell features)."""
         h = self._features(x, member)
+        if extra is not None:
+            h = torch.cat([h, extra if h.dim() == 2 else extra[:, None].expand(-1, h.shape[1], -1)], dim=-1)
         for layer in self.hidden:
             h = torch.tanh(layer(h, member))
         return self.out(h, member)
@@ -154,9 +157,18 @@ class HierarchicalPolicy(nn.Module):
         check_encoder(p["obs"], self.encoder)
         self.spec = spec
         self.k, self.obs_kind, self.size = int(p["options"]), p["obs"], int(p["size"])
-        self.gate = EnsembleNet(p, 1, self.k, out_gain=0.01)
-        self.options = EnsembleNet(p, self.k, int(p["actions"]), out_gain=0.01)
-        self.values = EnsembleNet(p, 1, self.k + 1, out_gain=1.0)
+        self.eigen_inputs = int(p.get("eigen_inputs", 0))  # m: φ_1..φ_m of the agent's and the goal's cell
+        if self.eigen_inputs and self.obs_kind == "rgb":
+            raise ValueError("eigen_inputs read the agent's and the goal's cell from coords or onehot observations, "
+                             "not rgb")
+        extra = 2 * self.eigen_inputs
+        self.gate = EnsembleNet(p, 1, self.k, out_gain=0.01, extra=extra)
+        self.options = EnsembleNet(p, self.k, int(p["actions"]), out_gain=0.01, extra=extra)
+        self.values = EnsembleNet(p, 1, self.k + 1, out_gain=1.0, extra=extra)
+        if self.eigen_inputs:
+            # (n*n, m) φ at every flat cell, from the learner (exact, or the spectral worker's); a buffer, so
+            # it travels with the weights to the actors. Zeros until the learner has a φ.
+            self.register_buffer("phi_inputs", torch.zeros(self.size ** 2, self.eigen_inputs))
         self.eigenoptions = int(p.get("eigenoptions", 0))  # the last of the k options (learner/eigenoptions.py)
         if self.eigenoptions:
             # 1 where the gate may not choose: eigenoptions stay closed until the learner has their φ. A
@@ -189,20 +201,44 @@ class HierarchicalPolicy(nn.Module):
         for net in (self.gate, self.options, self.values):
             net.calibrate(x)
 
+    def set_phi_inputs(self, table: np.ndarray) -> None:
+        """φ (n*n, m) at every flat cell, as the networks' cell features."""
+        self.phi_inputs.copy_(torch.as_tensor(np.asarray(table), dtype=torch.float32))
+
+    def _cells(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """The agent's and the goal's flat cells (B,) in a preprocessed batch (coords or onehot)."""
+        n = self.size
+        if self.obs_kind == "coords":  # scaled to [0, 1] by preprocess
+            rc = (x[:, :4] * (n - 1)).round().long()
+            return rc[:, 0] * n + rc[:, 1], rc[:, 2] * n + rc[:, 3]
+        if self.encoder == "keypoints":  # (B, W + H, planes): column sums, then row sums; one agent, one goal
+            cols, rows = x[:, :n].argmax(1), x[:, n:].argmax(1)  # (B, planes)
+            flat = rows * n + cols
+            return flat[:, 0], flat[:, 1]
+        planes = x.reshape(x.shape[0], 2, -1).argmax(2)  # (B, 2, n, n) planes
+        return planes[:, 0], planes[:, 1]
+
+    def _extra(self, x: torch.Tensor) -> torch.Tensor | None:
+        """(B, 2m) φ of the agent's cell, then of the goal's, or None without eigen_inputs."""
+        if not self.eigen_inputs:
+            return None
+        agent, goal = self._cells(x)
+        return torch.cat([self.phi_inputs[agent], self.phi_inputs[goal]], dim=1)
+
     def gate_logp(self, x: torch.Tensor) -> torch.Tensor:
         """(B, k) log π_g(o | s); a closed option's probability is 0 (its log about -1e4, so p log p stays 0)."""
-        logits = self.gate(x)[:, 0]
+        logits = self.gate(x, extra=self._extra(x))[:, 0]
         if self.eigenoptions:
             logits = logits - CLOSED_LOGIT * self.closed
         return torch.log_softmax(logits, dim=-1)
 
     def option_logp(self, x: torch.Tensor, option: int | None = None) -> torch.Tensor:
         """(B, k, A) log π(a | s, o) for all options, or (B, A) for one."""
-        return torch.log_softmax(self.options(x, option), dim=-1)
+        return torch.log_softmax(self.options(x, option, self._extra(x)), dim=-1)
 
     def value(self, x: torch.Tensor) -> torch.Tensor:
         """(B, k + 1): V_g(s), then V(s, o) for o = 0..k-1."""
-        return self.values(x)[:, 0]
+        return self.values(x, extra=self._extra(x))[:, 0]
 
 
 def build_model(spec: ModelSpec) -> HierarchicalPolicy:

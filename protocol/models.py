@@ -45,7 +45,8 @@ def legacy_encoder(obs: str) -> str:
 
 
 def policy_spec(obs: str, obs_shape, size: int, options: int = 4, hidden=(64, 64), channels: int = 16,
-                encoder: str | None = None, option_duration: int | None = None, eigenoptions: int = 0) -> ModelSpec:
+                encoder: str | None = None, option_duration: int | None = None, eigenoptions: int = 0,
+                eigen_inputs: int = 0) -> ModelSpec:
     """``encoder``: mlp (coords, onehot), cnn or keypoints (rgb, onehot); default by ``obs``
     (``default_encoder``). ``option_duration``: the gate's τ, which the actors act with; it travels
     in the spec so that they cannot act with another than the learner's."""
@@ -56,6 +57,8 @@ def policy_spec(obs: str, obs_shape, size: int, options: int = 4, hidden=(64, 64
         params["option_duration"] = int(option_duration)
     if eigenoptions:  # the last of the options; the gate keeps them closed until they have their φ
         params["eigenoptions"] = int(eigenoptions)
+    if eigen_inputs:  # m: the networks also read φ_1..φ_m of the agent's and the goal's cell
+        params["eigen_inputs"] = int(eigen_inputs)
     return ModelSpec(arch="hierarchical", params=params)
 
 

@@ -299,3 +299,89 @@ def test_eigenoptions_have_their_own_discount_and_entropy_weight_and_older_runs_
     for bad in ({"eigen_gamma": 0.0}, {"eigen_gamma": 1.5}, {"eigen_entropy_weight": -0.1}):
         with pytest.raises(ValueError, match=next(iter(bad))):
             TrainConfig(**bad)
+
+
+def test_shaping_is_the_discounted_change_of_the_laplacian_potential_and_zero_where_an_episode_is_cut():
+    rollout, arrays = _walk("onehot")
+    table = eo.exact_table(ROOM, 2)
+    goal = eo.cells(rollout.obs.reshape(-1, *rollout.obs.shape[2:]), "onehot", 8, "goal").reshape(arrays["agent"].shape)
+    potential = lambda at: -0.5 * np.linalg.norm(table[at] - table[goal], axis=-1)
+    f = eo.shaping_rewards(rollout, table, "onehot", 8, 0.9, 0.5)
+    want = 0.9 * potential(arrays["next_agent"]) - potential(arrays["agent"])
+    cut, done = arrays["truncated"], arrays["terminated"]
+    assert done.any() and cut.any()
+    assert np.allclose(f[~cut], want[~cut], atol=1e-6) and np.allclose(f[cut], 0)
+    # on the goal's cell the potential is 0: the step that reaches it gets back what the start cost
+    assert np.allclose(f[done], -potential(arrays["agent"])[done], atol=1e-6) and (f[done] > 0).all()
+
+
+def test_shaping_needs_eigenfunctions_and_a_non_negative_weight():
+    with pytest.raises(ValueError, match="shaping_weight needs eigenfunctions"):
+        TrainConfig(shaping_weight=0.5)
+    with pytest.raises(ValueError, match="shaping_weight=-1"):
+        TrainConfig(eigenoptions="exact", shaping_weight=-1.0)
+
+
+@pytest.mark.parametrize("obs,encoder", [("coords", None), ("onehot", None), ("onehot", "mlp"), ("onehot", "cnn")])
+def test_eigen_inputs_read_the_agent_s_and_the_goal_s_cell_from_the_network_input(obs, encoder):
+    from learner.core import spec_for
+    from nets.policy import build_model
+
+    env = FourRoomsVectorEnv(num_envs=40, size=8, obs=obs)
+    o, _ = env.reset(seed=3)
+    cfg = TrainConfig(size=8, obs=obs, encoder=encoder, eigenoptions="exact", eigen_uses="inputs")
+    model = build_model(spec_for(cfg, o.shape[1:], 8))
+    table = eo.exact_table(ROOM, 2)
+    model.set_phi_inputs(table)
+    x = model.preprocess(o)
+    features = model._extra(x).numpy()
+    agent, goal = eo.cells(o, obs, 8), eo.cells(o, obs, 8, "goal")
+    assert np.allclose(features, np.concatenate([table[agent], table[goal]], axis=1))
+
+
+def test_with_eigen_inputs_the_networks_read_phi_and_the_actors_copy_carries_it():
+    from protocol.models import load_weights, to_weights
+
+    trainer = Trainer(TrainConfig(size=8, obs="onehot", num_envs=16, batch_steps=256, total_steps=1024,
+                                  eigenoptions="exact", eigen_uses="inputs", seed=0))
+    model = trainer.learner.model
+    assert model.k == 4 and not model.eigenoptions  # inputs only: no eigenoptions join the gate
+    assert np.allclose(model.phi_inputs.numpy(), eo.exact_table(ROOM, 2))
+    trainer.train_update()
+    o, _ = FourRoomsVectorEnv(num_envs=32, size=8, obs="onehot").reset(seed=1)
+    x = model.preprocess(o)
+    with torch.no_grad():
+        before = model.gate_logp(x), model.option_logp(x), model.value(x)
+        copy = type(model)(model.spec)  # an actor's model, built from the spec and loaded from the wire
+        load_weights(copy, to_weights(model, model.spec, 1))
+        assert all(torch.equal(a, b) for a, b in zip(before, (copy.gate_logp(x), copy.option_logp(x), copy.value(x))))
+        model.set_phi_inputs(np.zeros_like(model.phi_inputs.numpy()))
+        assert not torch.allclose(model.option_logp(x), before[1])  # φ is an input the options read
+
+
+def test_eigen_uses_is_checked():
+    with pytest.raises(ValueError, match="eigen_uses must be one of"):
+        TrainConfig(eigenoptions="exact", eigen_uses="everything")
+    with pytest.raises(ValueError, match="use obs coords or onehot"):
+        TrainConfig(obs="rgb", eigenoptions="exact", eigen_uses="both")
+    assert TrainConfig(eigenoptions="exact", eigen_uses="both").num_eigenoptions == 4
+    assert TrainConfig(eigenoptions="exact", eigen_uses="inputs").num_eigenoptions == 0
+    with pytest.raises(ValueError, match="eigen_uses=inputs needs eigenfunctions"):
+        TrainConfig(eigen_uses="inputs")
+
+
+def test_the_offline_spectral_network_is_a_frame_the_learned_eigenoptions_read(tmp_path):
+    import json
+
+    from spectral_worker import offline
+
+    out = tmp_path / "w.bin"
+    assert offline.main(["--size", "8", "--obs", "onehot", "--iterations", "4", "--report-every", "2",
+                         "--out", str(out)]) == 0
+    table, version = eo.learned_table(out.read_bytes(), ROOM, "onehot", 2)
+    assert version == 4 and table.shape == (64, 2) and np.isfinite(table).all()
+    assert np.allclose(table[ROOM.free_flat].std(axis=0), 1, atol=1e-5)  # normalised as the exact ones
+    curve = json.loads(out.with_suffix(".json").read_text())["curve"]
+    assert [row["iteration"] for row in curve] == [2, 4] and all(0 <= row["ritz_strict"] <= 1 for row in curve)
+    with pytest.raises(SystemExit):
+        offline.main(["--size", "8", "--iterations", "0", "--out", str(out)])
