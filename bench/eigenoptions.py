@@ -7,9 +7,13 @@ evaluating 256 episodes every 5 updates. Methods:
 
     trpo       the flat baseline
     trhpo      k=4 task options
-    exact      k=4 task options + 2m eigenoptions of the room's exact eigenvectors (--eigenfunctions m)
+    exact      k=4 task options + 2m eigenoptions of the room's exact eigenvectors (--eigenfunctions m),
+               and every network also reads φ of the agent's and the goal's cell (--eigen-uses both)
     learned    the same with φ from a spectral worker's published weights file (--spectral-weights;
-               the learner service follows the live worker, tests/test_services.py; one process reads a file)
+               the learner service follows the live worker, tests/test_services.py; one process reads a file;
+               python -m spectral_worker.offline writes one without a service)
+    exact-options  ablation: the eigenoptions alone (--eigen-uses options, the runs of stop 24)
+    exact-inputs   ablation: φ as inputs alone, no eigenoptions (--eigen-uses inputs)
 
 Runs are ``<method>-s<seed>``, up to ``--steps`` env steps (30M), stopping
 once success ≥ 0.95 at ≤ 1.5× the optimal steps has held over 5
@@ -49,6 +53,7 @@ from bench.report import RESULTS, target, write
 from learner.curves import plot_curves
 
 METHODS = ("trpo", "trhpo", "exact", "learned")
+ABLATIONS = {"exact-options": "options", "exact-inputs": "inputs"}  # method: --eigen-uses, with exact φ
 SUCCESS, RATIO, HOLD = 0.95, 1.5, 5  # the target, held over its last 5 evaluations
 SPARSE_SUCCESS = 0.95
 
@@ -57,8 +62,10 @@ def method_flags(method: str, args) -> list[str]:
     if method == "trpo":
         return ["--algo", "trpo"]
     flags = ["--algo", "trhpo"]
-    if method in ("exact", "learned"):
-        flags += ["--eigenoptions", method, "--eigenfunctions", str(args.eigenfunctions)]
+    if method in ("exact", "learned", *ABLATIONS):
+        source = "exact" if method in ABLATIONS else method
+        flags += ["--eigenoptions", source, "--eigenfunctions", str(args.eigenfunctions),
+                  "--eigen-uses", ABLATIONS.get(method, "both")]
     if method == "learned":
         flags += ["--spectral-weights", str(args.spectral_weights)]
     return flags
@@ -170,7 +177,8 @@ def main() -> None:
     p = argparse.ArgumentParser(prog="python -m bench.eigenoptions", description=__doc__.split("\n\n")[0],
                                 formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     p.add_argument("--seeds", type=int, default=3)
-    p.add_argument("--methods", default=",".join(METHODS), help=f"comma-separated, of {', '.join(METHODS)}")
+    p.add_argument("--methods", default=",".join(METHODS),
+                   help=f"comma-separated, of {', '.join(METHODS)} and the ablations {', '.join(ABLATIONS)}")
     p.add_argument("--steps", type=int, default=30_000_000, help="env steps per run at most")
     p.add_argument("--eigenfunctions", type=int, default=2, help="m: eigenfunctions, two eigenoptions each")
     p.add_argument("--spectral-weights", type=Path, default=None,
@@ -188,9 +196,9 @@ def main() -> None:
     if args.only_sparse and not args.sparse:
         p.error("--only-sparse and --no-sparse leave nothing to run")
     args.methods = [m for m in args.methods.split(",") if m]
-    unknown = set(args.methods) - set(METHODS)
+    unknown = set(args.methods) - set(METHODS) - set(ABLATIONS)
     if unknown:
-        p.error(f"unknown method(s) {', '.join(sorted(unknown))}; known: {', '.join(METHODS)}")
+        p.error(f"unknown method(s) {', '.join(sorted(unknown))}; known: {', '.join([*METHODS, *ABLATIONS])}")
     if "learned" in args.methods and (args.spectral_weights is None or not args.spectral_weights.is_file()):
         p.error("the learned method needs --spectral-weights FILE: a spectral worker's weights.bin "
                 "(runs/<run-id>/spectral/weights.bin of a service run on the n=36 room)")

@@ -51,6 +51,16 @@ The choices this module makes, and why:
   top-left corner), or the first after it where it is clearly non-zero; a
   flipped sign would swap two eigenoptions.
 
+Two more uses of the same φ (``--eigen-uses``, ``--shaping-weight``):
+
+- **As inputs** (``inputs``, or ``both`` with the eigenoptions): every network (gate, options, values) also
+  reads φ_1..φ_m of the agent's cell and of the goal's, beside its encoder's features
+  (``nets/policy.py``, ``phi_inputs``). φ_2 and φ_3 tell the rooms apart, which coordinates do only through
+  sharp, learned boundaries; which doorway leads to the goal is then a simple function of the input. The
+  table is a buffer of the model, so it travels with the weights to the actors.
+- **As a shaping potential** (:func:`shaping_rewards`): Φ(s, g) = −κ‖φ(s) − φ(g)‖ added to the task reward
+  as γΦ(s') − Φ(s), which leaves the optimal policies as they are (Ng et al. 1999).
+
 Option quality, at every evaluation (``learner.evaluate.eigenoption_quality``,
 over 4 fixed goals): ``eigen<j>.raises``, the share of an eigenoption's cells
 where its greedy step raises its intrinsic return (:func:`raising_shares`;

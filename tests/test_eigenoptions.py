@@ -385,3 +385,10 @@ def test_the_offline_spectral_network_is_a_frame_the_learned_eigenoptions_read(t
     assert [row["iteration"] for row in curve] == [2, 4] and all(0 <= row["ritz_strict"] <= 1 for row in curve)
     with pytest.raises(SystemExit):
         offline.main(["--size", "8", "--iterations", "0", "--out", str(out)])
+    # a learner that follows the worker live reads nothing until a frame arrives, then both uses open
+    from learner.core import Learner
+
+    live = Learner(TrainConfig(size=8, obs="onehot", eigenoptions="learned", eigen_uses="both"))
+    assert not live.model.phi_inputs.any() and not live.model.open_options[4:].any()
+    assert live.set_phi(out.read_bytes()) == 4
+    assert np.allclose(live.model.phi_inputs.numpy(), table) and live.model.open_options.all()
