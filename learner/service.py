@@ -181,14 +181,15 @@ class LearnerService:
         try:
             score = float(w.model.params.get("score", float("nan")))
             if not score >= self.svc.eigen_score:  # nan: a worker that has not evaluated yet
-                self.log("eigenoptions_closed", phi_version=w.version, score=score, needs=self.svc.eigen_score)
+                self.log("eigenoptions_closed", phi_version=w.version, score=score, needs=self.svc.eigen_score,
+                         uses=self.cfg.eigen_uses)
                 return
             version = self.learner.set_phi(frame)
         except (ProtocolError, ValueError) as exc:
             self.counts["spectral_rejected"] += 1
             self.log("bad_spectral_weights", error=str(exc))
             return
-        self.log("eigenoptions_open", phi_version=version, score=score)
+        self.log("eigenoptions_open", phi_version=version, score=score, uses=self.cfg.eigen_uses)
 
     # weights and checkpoints ------------------------------------------------------------
     def broadcast(self) -> None:

@@ -106,6 +106,12 @@ def test_actor_applies_only_newer_fitting_weights(actor):
     assert not actor.apply_new_weights() and actor.counts["weights_rejected"] == 2 and actor.version == 2
     assert "option_duration" in actor.log._stream.lines[-1]
     assert actor.inbox.take() is None
+    reading = policy_spec("coords", (4,), 8, 4, option_duration=3, eigen_inputs=1)  # φ as inputs travels too
+    model = build_model(reading)
+    model.set_phi_inputs(np.arange(64, dtype=np.float32)[:, None])
+    actor.inbox.put(encode(to_weights(model, reading, 5)))
+    assert actor.apply_new_weights() and actor.version == 5
+    assert np.array_equal(actor.actor.model.phi_inputs.numpy()[:, 0], np.arange(64))
 
 
 def test_garbage_or_an_older_frame_after_the_newest_weights_cannot_push_them_out(actor):
@@ -267,14 +273,16 @@ def _spectral_frame(version, score):
     return encode(to_weights(nn.ModuleDict(dict(modules)), scored, version))
 
 
-def test_learner_opens_learned_eigenoptions_once_the_spectral_worker_scores_them_high_enough(tmp_path):
+@pytest.mark.parametrize("uses", ["options", "both"])
+def test_learner_opens_learned_eigenoptions_once_the_spectral_worker_scores_them_high_enough(tmp_path, uses):
     args = learner_parser().parse_args(SMALL + ["--batch-steps", "64", "--options", "2", "--eigenoptions", "learned",
                                                 "--eigenfunctions", "1", "--eigen-score", "0.9",
-                                                "--run-dir", str(tmp_path)])
+                                                "--eigen-uses", uses, "--run-dir", str(tmp_path)])
     svc = LearnerService(args, EventLog("learner", Lines()), StopSignal())
     svc.tele, svc.inbox = Telemetry("t", "learner", "learner", "off"), queue.Queue()  # not opened
     svc.weights_pub = type("NoPub", (), {"put": lambda *a, **kw: None})()
     assert svc.follows_spectral and svc.learner.model.open_options.tolist() == [True, True, False, False]
+    assert uses == "options" or not svc.learner.model.phi_inputs.any()  # zeros until a φ is taken
     svc.spectral_in.put(_spectral_frame(50, 0.5))  # not good enough yet
     svc.receive(_chunk(0, seq=0))
     events = [json.loads(line) for line in svc.log._stream.lines]
@@ -288,6 +296,8 @@ def test_learner_opens_learned_eigenoptions_once_the_spectral_worker_scores_them
     svc.spectral_in.put(_spectral_frame(100, 0.95))
     svc.receive(_chunk(2, seq=2))
     assert svc.learner.phi_version == 100 and all(svc.learner.model.open_options)
+    if uses == "both":  # the networks read the same φ, and it goes out with the weights
+        assert np.allclose(svc.learner.model.phi_inputs.numpy(), svc.learner.phi)
     assert any(json.loads(line)["event"] == "eigenoptions_open" for line in svc.log._stream.lines)
     svc.train()
     update = [json.loads(line) for line in svc.log._stream.lines if '"update"' in line][-1]
