@@ -34,6 +34,7 @@ differently compare).
 
     python -m bench.eigenoptions [--seeds 3] [--methods trhpo,exact] [--steps 30000000] [--workers 2]
     python -m bench.eigenoptions --reuse ...   # read back finished runs, resume unfinished ones
+    python -m bench.eigenoptions --report-only ...   # the table of the runs as far as they got, training nothing
     python -m bench.eigenoptions --only-sparse --methods trhpo,exact   # the sparse task alone
     python -m bench.eigenoptions --methods exact --tag task --extra=--usage-over --extra=task   # a variant
 
@@ -192,6 +193,8 @@ def main() -> None:
                    help="one more learner.local argument for every run, repeatable: --extra=--usage-over --extra=task")
     p.add_argument("--tag", default="", help="a suffix of the run names, for runs with --extra (<method>-<tag>-s<S>)")
     p.add_argument("--reuse", action="store_true", help="read back finished runs, resume unfinished ones")
+    p.add_argument("--report-only", action="store_true",
+                   help="train nothing: the table and results file of the selected runs as far as they got")
     args = p.parse_args()
     if args.only_sparse and not args.sparse:
         p.error("--only-sparse and --no-sparse leave nothing to run")
@@ -203,7 +206,14 @@ def main() -> None:
         p.error("the learned method needs --spectral-weights FILE: a spectral worker's weights.bin "
                 "(runs/<run-id>/spectral/weights.bin of a service run on the n=36 room)")
     folder = RESULTS / "eigenoptions"
-    curves = run_all(selected(plan(args), args.only, p), folder, args.workers, args.reuse)
+    chosen = selected(plan(args), args.only, p)
+    if args.report_only:
+        curves = {name: json.loads((folder / name / "curve.json").read_text()) for name in chosen
+                  if (folder / name / "curve.json").is_file()}
+        if not curves:
+            p.error(f"--report-only: none of {', '.join(chosen)} has a curve under {folder}")
+    else:
+        curves = run_all(chosen, folder, args.workers, args.reuse)
     batch = int(N36_FLAGS[N36_FLAGS.index("--batch-steps") + 1])
     figures, rows = {}, []
     for name, curve in curves.items():
