@@ -84,7 +84,7 @@ def run_one(room, kind: str, hidden: tuple[int, ...], iterations: int, seed: int
             done |= at == g
             if done.all():
                 break
-    return {"loss": float(loss), "accuracy": accuracy, "success": float(done.mean()),
+    return {"loss": loss.item(), "accuracy": accuracy, "success": float(done.mean()),
             "ratio": float(steps[done].sum() / dist[s, g][done].sum()), "train_s": train_s}
 
 
