@@ -156,18 +156,24 @@ def agent_cells(rollout, kind: str, size: int) -> np.ndarray:
     return cells(rollout.obs.reshape(t_len * b, *rollout.obs.shape[2:]), kind, size).reshape(t_len, b)
 
 
-def intrinsic_rewards(rollout, table: np.ndarray, kind: str, size: int) -> np.ndarray:
-    """(T, B, m) φ(s') − φ(s) of every step of a rollout.
+def step_cells(rollout, kind: str, size: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(T, B) flat cells of every step of a rollout: the agent's, the one it moved to, and the goal's.
 
-    s' is the next step's observation, or the bootstrap observation after the last step; an episode that
-    ended at the goal moved onto the goal's cell; one cut by the step limit gets 0 on its last step (its
-    last cell is not in the rollout: the next observation is already the new episode's)."""
+    The cell moved to is the next step's, or the bootstrap observation's after the last step; an episode that
+    ended at the goal moved onto the goal's cell. Where the step limit cut an episode the cell moved to is the
+    new episode's (its own last cell is not in the rollout): callers give those steps 0."""
     t_len, b = rollout.actions.shape
     flat = rollout.obs.reshape(t_len * b, *rollout.obs.shape[2:])
     now = agent_cells(rollout, kind, size)
     after = np.concatenate([now[1:], cells(rollout.bootstrap_obs, kind, size)[None]], axis=0)
     goal = cells(flat, kind, size, which="goal").reshape(t_len, b)
-    after = np.where(rollout.terminated, goal, after)
+    return now, np.where(rollout.terminated, goal, after), goal
+
+
+def intrinsic_rewards(rollout, table: np.ndarray, kind: str, size: int) -> np.ndarray:
+    """(T, B, m) φ(s') − φ(s) of every step of a rollout (:func:`step_cells`); 0 where the step limit cut an
+    episode."""
+    now, after, _ = step_cells(rollout, kind, size)
     r = table[after] - table[now]
     return np.where(rollout.truncated[..., None], 0.0, r).astype(np.float32)
 
@@ -177,15 +183,8 @@ def shaping_rewards(rollout, table: np.ndarray, kind: str, size: int, gamma: flo
 
     Ng, Harada and Russell (1999): a shaping term of this form leaves the optimal policies unchanged. Φ is 0
     on the goal's cell, so the step that ends an episode there gets −Φ(s) and the telescoping sum of an
-    episode is −Φ(s_0). A step cut by the step limit gets 0 (its next cell is the new episode's)."""
-    t_len, b = rollout.actions.shape
-    flat = rollout.obs.reshape(t_len * b, *rollout.obs.shape[2:])
-    now = agent_cells(rollout, kind, size)
-    goal = cells(flat, kind, size, which="goal").reshape(t_len, b)
-    after = np.concatenate([now[1:], cells(rollout.bootstrap_obs, kind, size)[None]], axis=0)
-    after = np.where(rollout.terminated, goal, after)
-    # the bootstrap observation can belong to a new episode with another goal only where the last step
-    # ended one, which terminated or truncated already cover
+    episode is −Φ(s_0). A step cut by the step limit gets 0 (:func:`step_cells`)."""
+    now, after, goal = step_cells(rollout, kind, size)
     potential = lambda at: -weight * np.linalg.norm(table[at] - table[goal], axis=-1)
     f = gamma * potential(after) - potential(now)
     return np.where(rollout.truncated, 0.0, f).astype(np.float32)
