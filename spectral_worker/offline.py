@@ -25,6 +25,7 @@ from pathlib import Path
 import torch
 
 from actors.fourrooms import WorldConfig
+from plumbing import checkpoint
 from plumbing.flags import add_config_arguments, config_of
 
 from .train import ExactSampler, SpectralConfig, SpectralTrainer
@@ -86,9 +87,11 @@ def main(argv=None) -> int:
                           whitened=trainer.method.whitens)
     spec = spectral_spec(world.obs, sampler.obs.shape[1:], room.size, cfg.k, cfg.hidden,
                          whiten=bool(trainer.method.whitens), encoder=cfg.encoder)
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_bytes(encode(to_weights(torch.nn.ModuleDict({"net": net, "chol": chol}), spec, args.iterations)))
-    args.out.with_suffix(".json").write_text(json.dumps({"command": " ".join(sys.argv), "curve": curve}, indent=1))
+    # atomic, as the worker writes its frames: a learner reading the file never sees half of one
+    checkpoint.write_bytes(args.out, encode(to_weights(torch.nn.ModuleDict({"net": net, "chol": chol}), spec,
+                                                       args.iterations)))
+    checkpoint.write_bytes(args.out.with_suffix(".json"),
+                           json.dumps({"command": " ".join(sys.argv), "curve": curve}, indent=1).encode())
     print(f"wrote {args.out} (version {args.iterations})", file=sys.stderr)
     return 0
 
