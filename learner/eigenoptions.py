@@ -321,3 +321,17 @@ def greedy_walk(greedy: np.ndarray, room: Layout, steps: int) -> np.ndarray:
         at = row[nxt[at, greedy[at]]]
         path.append(at)
     return room.free_flat[np.stack(path)]
+
+
+def hitting_steps(probs: np.ndarray, room: Layout, target: int) -> np.ndarray:
+    """(C,) the expected number of steps from each free cell to the flat cell ``target``, each action drawn
+    from probs (C, A), the policy at each free cell, as an actor draws them. Exact, from the absorbing
+    chain's linear system; a softmax policy gives every action some probability, so every cell reaches it."""
+    nxt, row = _moves(room), room.cell_id
+    c = room.free_flat.size
+    moves = np.zeros((c, c))
+    np.add.at(moves, (np.repeat(np.arange(c), nxt.shape[1]), row[nxt].ravel()), probs.ravel())
+    keep = np.arange(c) != row[target]
+    out = np.zeros(c)
+    out[keep] = np.linalg.solve(np.eye(keep.sum()) - moves[np.ix_(keep, keep)], np.ones(keep.sum()))
+    return out

@@ -8,6 +8,7 @@ import pytest
 import torch
 
 from actors.fourrooms import FourRoomsVectorEnv, laplacian, make_layout
+from actors.fourrooms.graph import distances
 from actors.fourrooms.observe import Observer
 from actors.rollout import Rollout
 from learner import eigenoptions as eo
@@ -220,19 +221,40 @@ def test_eigenoptions_join_the_gate_and_learn_to_climb_their_eigenfunction():
 @pytest.mark.slow
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_the_plus_phi2_eigenoption_walks_to_the_argmax_of_phi2_from_every_cell(seed):
-    """Greedily, from every cell, whatever the goal in the observation (the exact optimal policy of the
-    eigenpurpose does reach it from every cell of this room), on each of 3 seeds."""
+    """From every cell, whatever the goal in the observation, acting as the actors do (drawing its actions),
+    the +φ_2 eigenoption reaches the argmax of φ_2 in a few times the shortest path's steps, on each of 3
+    seeds: exact expected steps (eo.hitting_steps). The untrained option takes about 28× the shortest steps
+    on average and 64× from the worst cell; its greedy argmax is no measure, as one near tie beside the
+    argmax makes a loop that the drawn actions leave."""
     t, option = trained(seed)[0], 2
     room, phi = t.env.room, t.learner.phi[:, 0]
     top = room.free_flat[np.argmax(phi[room.free_flat])]
-    reached = []
+    shortest = distances(room)[room.cell_id[top]].astype(float)
+    away = shortest > 0
+    untrained = Trainer(t.cfg).model
     for goal in eo.fixed_goals(room):
         x = t.model.preprocess(Observer("coords", room)(room.free_flat, np.full((room.free_flat.size, 1), goal)))
-        with torch.no_grad():
-            greedy = t.model.option_logp(x, option).argmax(-1).numpy()
-        path = eo.greedy_walk(greedy, room, 4 * room.size)
-        reached.append(float((path == top).any(axis=0).mean()))
-    assert min(reached) >= 0.9 and np.mean(reached) >= 0.95, reached
+        ratios = []
+        for model in (t.model, untrained):
+            with torch.no_grad():
+                probs = model.option_logp(x, option).exp().double().numpy()
+            steps = eo.hitting_steps(probs, room, top)
+            ratios.append((steps[away].sum() / shortest[away].sum(), (steps[away] / shortest[away]).max()))
+        (mean, worst), (mean0, worst0) = ratios
+        assert mean <= 2.5 and worst <= 10 and mean0 > 10, (goal, ratios)
+
+
+def test_hitting_steps_are_the_shortest_path_for_a_policy_that_follows_it_and_grow_for_a_random_one():
+    room = make_layout("thesis", 8)
+    top = room.free_flat[0]
+    shortest = distances(room)[room.cell_id[top]].astype(float)
+    nxt = eo._moves(room)
+    closer = shortest[room.cell_id[nxt]] < shortest[:, None]  # (C, 4): the actions that shorten the path
+    closer[room.cell_id[top]] = True
+    follow = closer / closer.sum(1, keepdims=True)
+    assert np.allclose(eo.hitting_steps(follow, room, top), shortest)
+    uniform = eo.hitting_steps(np.full((room.free_flat.size, 4), 0.25), room, top)
+    assert uniform[room.cell_id[top]] == 0 and (uniform[shortest > 0] > shortest[shortest > 0]).all()
 
 
 @pytest.mark.slow
@@ -334,7 +356,7 @@ def test_eigen_inputs_read_the_agent_s_and_the_goal_s_cell_from_the_network_inpu
     table = eo.exact_table(ROOM, 2)
     model.set_phi_inputs(table)
     x = model.preprocess(o)
-    features = model._extra(x).numpy()
+    features = model._inputs(x)["extra"].numpy()
     agent, goal = eo.cells(o, obs, 8), eo.cells(o, obs, 8, "goal")
     assert np.allclose(features, np.concatenate([table[agent], table[goal]], axis=1))
 
