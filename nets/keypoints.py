@@ -34,6 +34,14 @@ calls ``calibrate`` on each update's batch before it takes the old
 log-probabilities, so the inputs stay fixed within an update and move
 between updates, as running observation normalisation does in other
 policy-gradient implementations.
+
+Two one-hot planes (the ``onehot`` observation: agent, goal) have, on each
+axis, a profile fixed by the two objects' coordinates on that axis alone: n²
+possible profiles per axis on an n×n grid. Given those coordinate pairs
+(``forward``'s ``pairs``), the encoder computes the positions once for every
+pair and gathers them, so a batch of any size costs one n²-row softmax. It is
+the same function, value and gradient, as the direct path; on an n=36 update
+the direct softmax over every step's profiles was most of the update's time.
 """
 
 from __future__ import annotations
@@ -44,6 +52,15 @@ from torch import nn
 # Detectors per network: the agent needs one, the goal (when drawn) another. More scored no
 # better in the spectral network and made an n=36 step far longer (docs/results.md, "Spectral defaults").
 KEYPOINTS = 4
+
+
+def pair_profiles(n: int) -> torch.Tensor:
+    """(n², 2n, 2): the profiles of two one-hot n×n planes, for every pair q = i·n + j of coordinates, with
+    the first plane's object at i and the second's at j on both axes (only one axis of a row is read)."""
+    eye = torch.eye(n)
+    first, second = torch.arange(n).repeat_interleave(n), torch.arange(n).repeat(n)
+    axis = torch.stack([eye[first], eye[second]], dim=-1)  # (n², n, 2)
+    return torch.cat([axis, axis], dim=1)
 
 
 def profiles(images: torch.Tensor) -> torch.Tensor:
@@ -68,17 +85,20 @@ class AxisSoftArgmax(nn.Module):
         self.register_buffer("calibrated", torch.zeros(1))  # 1 once centred (a 1-vector: the wire carries no scalars)
         self.register_buffer("mean", torch.zeros(2 * channels))
         self.register_buffer("scale", torch.ones(2 * channels))
+        if planes == 2 and width == height:  # one-hot planes: positions per coordinate pair (module doc)
+            self.register_buffer("pair_table", pair_profiles(width), persistent=False)
 
     @torch.no_grad()
-    def calibrate(self, profile: torch.Tensor) -> None:
+    def calibrate(self, profile: torch.Tensor, pairs: torch.Tensor | None = None) -> None:
         """Centre on these profiles' mean, once (later calls and a restored state keep it); with ``rate``,
-        set the positions' mean and spread from this batch, then move them at ``rate`` on each later call."""
+        set the positions' mean and spread from this batch, then move them at ``rate`` on each later call.
+        ``pairs`` as in ``forward``."""
         first = not self.calibrated.item()
         if first:
             self.centre.copy_(profile.mean(0))
             self.calibrated.fill_(1.0)
         if self.rate > 0:
-            f = self._positions(profile)
+            f = self._positions(profile) if pairs is None else self._pair_positions(pairs)
             a = 1.0 if first else self.rate
             self.mean.mul_(1 - a).add_(a * f.mean(0))
             self.scale.mul_(1 - a).add_(a * f.std(0).clamp_min(1e-6))
@@ -96,6 +116,15 @@ class AxisSoftArgmax(nn.Module):
         ys = torch.softmax(logits[..., w:], dim=-1) @ self.ys
         return torch.cat([xs, ys], dim=1)
 
-    def forward(self, profile: torch.Tensor) -> torch.Tensor:
-        f = self._positions(profile)
+    def _pair_positions(self, pairs: torch.Tensor) -> torch.Tensor:
+        table = self._positions(self.pair_table)  # (n², 2C): every pair's x positions, then its y positions
+        c = table.shape[1] // 2
+        return torch.cat([table[pairs[:, 0], :c], table[pairs[:, 1], c:]], dim=1)
+
+    def forward(self, profile: torch.Tensor, pairs: torch.Tensor | None = None) -> torch.Tensor:
+        """``pairs`` (B, 2) long, for profiles of two one-hot planes only: per axis (columns, then rows), the
+        first plane's coordinate · n + the second's. Either way the same positions (module doc)."""
+        if pairs is not None and not hasattr(self, "pair_table"):
+            raise ValueError("coordinate pairs need profiles of two one-hot planes on a square grid")
+        f = self._positions(profile) if pairs is None else self._pair_positions(pairs)
         return (f - self.mean) / self.scale if self.rate > 0 else f

@@ -89,17 +89,18 @@ class EnsembleNet(nn.Module):
         self.hidden = nn.ModuleList(EnsembleLinear(members, a, b, gain=math.sqrt(2)) for a, b in zip(dims, dims[1:]))
         self.out = EnsembleLinear(members, dims[-1], d_out, gain=out_gain)
 
-    def calibrate(self, x: torch.Tensor) -> None:
-        """The keypoints encoders' centre (from the first batch) and running statistics; a no-op for other encoders."""
+    def calibrate(self, x: torch.Tensor, pairs: torch.Tensor | None = None) -> None:
+        """The keypoints encoders' centre (from the first batch) and running statistics; a no-op for other encoders.
+        ``pairs``: the one-hot planes' coordinate pairs, for the keypoints encoders (nets/keypoints.py)."""
         for enc in self.keypoints or ():
-            enc.calibrate(x)
+            enc.calibrate(x, pairs)
 
-    def _features(self, x: torch.Tensor, member: int | None) -> torch.Tensor:
+    def _features(self, x: torch.Tensor, member: int | None, pairs: torch.Tensor | None) -> torch.Tensor:
         b = x.shape[0]
         if self.keypoints is not None:
             if member is not None:
-                return self.keypoints[member](x)
-            return torch.stack([enc(x) for enc in self.keypoints], dim=1)
+                return self.keypoints[member](x, pairs)
+            return torch.stack([enc(x, pairs) for enc in self.keypoints], dim=1)
         if not self.conv:
             return x.reshape(b, -1)
         m = self.members
@@ -113,9 +114,11 @@ class EnsembleNet(nn.Module):
         h = torch.relu(nn.functional.conv2d(h, self.conv2.weight[sl], self.conv2.bias[sl], stride=2, padding=1))
         return h.reshape(b, -1)
 
-    def forward(self, x: torch.Tensor, member: int | None = None, extra: torch.Tensor | None = None) -> torch.Tensor:
-        """``extra`` (B, e): features appended to every member's encoder output (the policy's cell features)."""
-        h = self._features(x, member)
+    def forward(self, x: torch.Tensor, member: int | None = None, extra: torch.Tensor | None = None,
+                pairs: torch.Tensor | None = None) -> torch.Tensor:
+        """``extra`` (B, e): features appended to every member's encoder output (the policy's cell features);
+        ``pairs``: as in ``calibrate``."""
+        h = self._features(x, member, pairs)
         if extra is not None:
             h = torch.cat([h, extra if h.dim() == 2 else extra[:, None].expand(-1, h.shape[1], -1)], dim=-1)
         for layer in self.hidden:
@@ -169,6 +172,9 @@ class HierarchicalPolicy(nn.Module):
             # (n*n, m) φ at every flat cell, from the learner (exact, or the spectral worker's); a buffer, so
             # it travels with the weights to the actors. Zeros until the learner has a φ.
             self.register_buffer("phi_inputs", torch.zeros(self.size ** 2, self.eigen_inputs))
+        # keypoints over onehot planes compute their positions per coordinate pair (nets/keypoints.py); False
+        # forces the direct path, the same function, for bench/update_time.py's baseline and the tests
+        self.keypoint_pairs = True
         self.eigenoptions = int(p.get("eigenoptions", 0))  # the last of the k options (learner/eigenoptions.py)
         if self.eigenoptions:
             # 1 where the gate may not choose: eigenoptions stay closed until the learner has their φ. A
@@ -198,47 +204,57 @@ class HierarchicalPolicy(nn.Module):
 
     def calibrate(self, x: torch.Tensor) -> None:
         """Data-dependent initialisation from a preprocessed batch: the keypoints encoders' statistics."""
+        _, pairs = self._layout(x)
         for net in (self.gate, self.options, self.values):
-            net.calibrate(x)
+            net.calibrate(x, pairs)
 
     def set_phi_inputs(self, table: np.ndarray) -> None:
         """φ (n*n, m) at every flat cell, as the networks' cell features."""
         self.phi_inputs.copy_(torch.as_tensor(np.asarray(table), dtype=torch.float32))
 
-    def _cells(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """The agent's and the goal's flat cells (B,) in a preprocessed batch (coords or onehot)."""
+    def _layout(self, x: torch.Tensor) -> tuple[tuple[torch.Tensor, torch.Tensor] | None, torch.Tensor | None]:
+        """The agent's and the goal's flat cells (B,) in a preprocessed batch, where eigen_inputs need them,
+        and, for keypoints over onehot planes, the planes' coordinate pairs (nets/keypoints.py), or None.
+
+        Profiles that are not exactly those of two one-hot planes take the keypoints' direct path."""
         n = self.size
+        if self.encoder == "keypoints" and self.obs_kind == "onehot":  # (B, W + H, planes): columns, then rows
+            axes = x.reshape(x.shape[0], 2, n, 2)  # (B, axis, coordinate, plane)
+            top, at = axes.max(dim=2)  # (B, axis, plane)
+            onehot = (self.keypoint_pairs and bool((top == 1).all()) and bool((axes.sum(2) == 1).all())
+                      and bool((x >= 0).all()))
+            flat = at[:, 1] * n + at[:, 0]  # rows · n + columns: (B, plane)
+            cells = (flat[:, 0], flat[:, 1]) if self.eigen_inputs else None
+            return cells, at[..., 0] * n + at[..., 1] if onehot else None  # per axis: agent's · n + goal's
+        if not self.eigen_inputs:
+            return None, None
         if self.obs_kind == "coords":  # scaled to [0, 1] by preprocess
             rc = (x[:, :4] * (n - 1)).round().long()
-            return rc[:, 0] * n + rc[:, 1], rc[:, 2] * n + rc[:, 3]
-        if self.encoder == "keypoints":  # (B, W + H, planes): column sums, then row sums; one agent, one goal
-            cols, rows = x[:, :n].argmax(1), x[:, n:].argmax(1)  # (B, planes)
-            flat = rows * n + cols
-            return flat[:, 0], flat[:, 1]
+            return (rc[:, 0] * n + rc[:, 1], rc[:, 2] * n + rc[:, 3]), None
         planes = x.reshape(x.shape[0], 2, -1).argmax(2)  # (B, 2, n, n) planes
-        return planes[:, 0], planes[:, 1]
+        return (planes[:, 0], planes[:, 1]), None
 
-    def _extra(self, x: torch.Tensor) -> torch.Tensor | None:
-        """(B, 2m) φ of the agent's cell, then of the goal's, or None without eigen_inputs."""
-        if not self.eigen_inputs:
-            return None
-        agent, goal = self._cells(x)
-        return torch.cat([self.phi_inputs[agent], self.phi_inputs[goal]], dim=1)
+    def _inputs(self, x: torch.Tensor) -> dict:
+        """The networks' keyword inputs beside x: ``extra``, (B, 2m) φ of the agent's cell, then of the
+        goal's (eigen_inputs), and the keypoints' ``pairs``."""
+        cells, pairs = self._layout(x)
+        extra = None if cells is None else torch.cat([self.phi_inputs[cells[0]], self.phi_inputs[cells[1]]], dim=1)
+        return {"extra": extra, "pairs": pairs}
 
     def gate_logp(self, x: torch.Tensor) -> torch.Tensor:
         """(B, k) log π_g(o | s); a closed option's probability is 0 (its log about -1e4, so p log p stays 0)."""
-        logits = self.gate(x, extra=self._extra(x))[:, 0]
+        logits = self.gate(x, **self._inputs(x))[:, 0]
         if self.eigenoptions:
             logits = logits - CLOSED_LOGIT * self.closed
         return torch.log_softmax(logits, dim=-1)
 
     def option_logp(self, x: torch.Tensor, option: int | None = None) -> torch.Tensor:
         """(B, k, A) log π(a | s, o) for all options, or (B, A) for one."""
-        return torch.log_softmax(self.options(x, option, self._extra(x)), dim=-1)
+        return torch.log_softmax(self.options(x, option, **self._inputs(x)), dim=-1)
 
     def value(self, x: torch.Tensor) -> torch.Tensor:
         """(B, k + 1): V_g(s), then V(s, o) for o = 0..k-1."""
-        return self.values(x, extra=self._extra(x))[:, 0]
+        return self.values(x, **self._inputs(x))[:, 0]
 
 
 def build_model(spec: ModelSpec) -> HierarchicalPolicy:

@@ -118,6 +118,54 @@ def test_onehot_keypoints_find_the_agent_and_the_goal():
     assert xy[[0, 1, 4, 5]].tolist() == pytest.approx([grid[12], grid[0], grid[3], grid[15]], abs=1e-3)
 
 
+def _one_hot_planes(n=16, b=50, seed=0):
+    rng = np.random.default_rng(seed)
+    planes = np.zeros((b, 2, n, n), np.uint8)
+    for i, (ra, ca, rg, cg) in enumerate(rng.integers(0, n, (b, 4))):
+        planes[i, 0, ra, ca] = planes[i, 1, rg, cg] = 1
+    return planes
+
+
+def test_onehot_keypoints_by_coordinate_pairs_match_the_direct_path_in_value_and_gradient():
+    m = build_model(policy_spec("onehot", SHAPES["onehot"], 16, options=3, encoder="keypoints", eigen_inputs=2))
+    m.set_phi_inputs(np.random.default_rng(1).normal(size=(256, 2)))
+    torch.manual_seed(0)
+    with torch.no_grad():  # detectors that tell the planes apart, as trained ones do
+        for p in m.parameters():
+            p.add_(0.5 * torch.randn_like(p))
+    x = m.preprocess(_one_hot_planes())
+    cells, pairs = m._layout(x)
+    assert pairs is not None and pairs.shape == (50, 2)
+    m.calibrate(x)
+    results = []
+    for m.keypoint_pairs in (True, False):  # the pairs path, then the direct one
+        assert (m._layout(x)[1] is None) != m.keypoint_pairs
+        out = m.option_logp(x)
+        grads = torch.autograd.grad(out[:, 1].sum() + m.gate_logp(x)[:, 0].sum(), list(m.parameters()),
+                                    allow_unused=True)
+        results.append((out.detach(), [g for g in grads if g is not None]))
+    (fast, fast_grads), (slow, slow_grads) = results
+    assert torch.allclose(fast, slow, atol=1e-6)
+    assert len(fast_grads) == len(slow_grads) > 0
+    for a, b in zip(fast_grads, slow_grads):
+        assert torch.allclose(a, b, atol=1e-5, rtol=1e-4)
+
+
+def test_profiles_that_are_not_two_one_hot_planes_take_the_direct_path():
+    m = build_model(policy_spec("onehot", SHAPES["onehot"], 16, options=2, encoder="keypoints"))
+    planes = _one_hot_planes(b=4)
+    assert m._layout(m.preprocess(planes))[1] is not None
+    two_agents = planes.copy()
+    two_agents[0, 0, 0, 0] = two_agents[0, 0, 0, 1] = 1
+    half = m.preprocess(planes) * torch.tensor([1.0, 0.5])  # a goal plane of 0.5: sums to 0.5, not 1
+    for x in (m.preprocess(two_agents), half, m.preprocess(_obs("onehot"))):
+        assert m._layout(x)[1] is None
+        assert torch.isfinite(m.option_logp(x)).all()
+    rgb = build_model(policy_spec("rgb", SHAPES["rgb"], 16, options=2, encoder="keypoints"))
+    with pytest.raises(ValueError, match="one-hot planes"):
+        rgb.options.keypoints[0](rgb.preprocess(_obs("rgb")), torch.zeros(6, 2, dtype=torch.long))
+
+
 def test_keypoints_centres_are_set_by_the_first_batch_and_travel_with_the_weights():
     m = build_model(policy_spec("rgb", SHAPES["rgb"], 16, options=2, encoder="keypoints"))
     x, later = m.preprocess(_obs("rgb", seed=0)), m.preprocess(_obs("rgb", seed=1))
