@@ -216,13 +216,15 @@ class HierarchicalPolicy(nn.Module):
         """The agent's and the goal's flat cells (B,) in a preprocessed batch, where eigen_inputs need them,
         and, for keypoints over onehot planes, the planes' coordinate pairs (nets/keypoints.py), or None.
 
-        Profiles that are not exactly those of two one-hot planes take the keypoints' direct path."""
+        Batches of at most n² rows, and profiles that are not exactly those of two one-hot planes, take the
+        keypoints' direct path."""
         n = self.size
         if self.encoder == "keypoints" and self.obs_kind == "onehot":  # (B, W + H, planes): columns, then rows
             axes = x.reshape(x.shape[0], 2, n, 2)  # (B, axis, coordinate, plane)
             top, at = axes.max(dim=2)  # (B, axis, plane)
-            onehot = (self.keypoint_pairs and bool((top == 1).all()) and bool((axes.sum(2) == 1).all())
-                      and bool((x >= 0).all()))
+            # below n² rows the pairs' table costs more than the direct path: an actor's step, say
+            onehot = (self.keypoint_pairs and x.shape[0] > n * n and bool((top == 1).all())
+                      and bool((axes.sum(2) == 1).all()) and bool((x >= 0).all()))
             flat = at[:, 1] * n + at[:, 0]  # rows · n + columns: (B, plane)
             cells = (flat[:, 0], flat[:, 1]) if self.eigen_inputs else None
             return cells, at[..., 0] * n + at[..., 1] if onehot else None  # per axis: agent's · n + goal's

@@ -118,7 +118,7 @@ def test_onehot_keypoints_find_the_agent_and_the_goal():
     assert xy[[0, 1, 4, 5]].tolist() == pytest.approx([grid[12], grid[0], grid[3], grid[15]], abs=1e-3)
 
 
-def _one_hot_planes(n=16, b=50, seed=0):
+def _one_hot_planes(n=16, b=300, seed=0):
     rng = np.random.default_rng(seed)
     planes = np.zeros((b, 2, n, n), np.uint8)
     for i, (ra, ca, rg, cg) in enumerate(rng.integers(0, n, (b, 4))):
@@ -133,9 +133,10 @@ def test_onehot_keypoints_by_coordinate_pairs_match_the_direct_path_in_value_and
     with torch.no_grad():  # detectors that tell the planes apart, as trained ones do
         for p in m.parameters():
             p.add_(0.5 * torch.randn_like(p))
-    x = m.preprocess(_one_hot_planes())
+    x = m.preprocess(_one_hot_planes(b=300))  # more rows than the 256 pairs of a 16×16 grid
     cells, pairs = m._layout(x)
-    assert pairs is not None and pairs.shape == (50, 2)
+    assert pairs is not None and pairs.shape == (300, 2)
+    assert m._layout(x[:256])[1] is None  # a batch no larger than the pairs' table takes the direct path
     m.calibrate(x)
     results = []
     for m.keypoint_pairs in (True, False):  # the pairs path, then the direct one
@@ -153,12 +154,12 @@ def test_onehot_keypoints_by_coordinate_pairs_match_the_direct_path_in_value_and
 
 def test_profiles_that_are_not_two_one_hot_planes_take_the_direct_path():
     m = build_model(policy_spec("onehot", SHAPES["onehot"], 16, options=2, encoder="keypoints"))
-    planes = _one_hot_planes(b=4)
+    planes = _one_hot_planes()
     assert m._layout(m.preprocess(planes))[1] is not None
     two_agents = planes.copy()
     two_agents[0, 0, 0, 0] = two_agents[0, 0, 0, 1] = 1
     half = m.preprocess(planes) * torch.tensor([1.0, 0.5])  # a goal plane of 0.5: sums to 0.5, not 1
-    for x in (m.preprocess(two_agents), half, m.preprocess(_obs("onehot"))):
+    for x in (m.preprocess(two_agents), half, m.preprocess(_obs("onehot", n=300))):
         assert m._layout(x)[1] is None
         assert torch.isfinite(m.option_logp(x)).all()
     rgb = build_model(policy_spec("rgb", SHAPES["rgb"], 16, options=2, encoder="keypoints"))
