@@ -101,7 +101,7 @@ class ActorService:
         self.actor_id = self.cfg.actor_id or f"actor-{os.environ.get('PC_REPLICA_NUM', os.getpid())}"
         self.incarnation = incarnation()
         self.keys = Keys(run_id_from(args))
-        self.env = FourRoomsVectorEnv(num_envs=self.cfg.num_envs, **self.world.env_options)
+        self.env = FourRoomsVectorEnv(num_envs=self.cfg.num_envs, **self.world.train_env_options)
         self.seed = actor_seed(self.cfg.seed, self.actor_id)
         self._actor_cls = HierarchicalActor
         self.actor = None

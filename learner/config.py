@@ -25,7 +25,8 @@ PREDATING = {"usage_weight": 0.0,  # the gate had no usage term
              "usage_over": "all", "actors": 1,
              "eigen_gamma": None, "eigen_entropy_weight": None,  # the eigenoptions' returns were discounted by gamma
              "shaping_weight": 0.0,  # no Laplacian shaping
-             "eigen_uses": "options"}  # φ drove eigenoptions only
+             "eigen_uses": "options",  # φ drove eigenoptions only
+             "train_max_steps": None}  # the training envs had the evaluation's step limit
 
 
 @dataclass
@@ -40,6 +41,7 @@ class TrainConfig:
     obs: str = WorldConfig.obs
     layout: str = WorldConfig.layout
     max_steps: int | None = WorldConfig.max_steps
+    train_max_steps: int | None = WorldConfig.train_max_steps
     # algorithm
     algo: str = setting("trhpo", "trpo, or trhpo: a gate over options", choices=ALGOS)
     options: int = setting(4, "k, number of options (TRHPO; TRPO has one)")
@@ -161,7 +163,8 @@ class TrainConfig:
 
     @property
     def world(self) -> WorldConfig:
-        return WorldConfig(size=self.size, mode=self.mode, obs=self.obs, layout=self.layout, max_steps=self.max_steps)
+        return WorldConfig(size=self.size, mode=self.mode, obs=self.obs, layout=self.layout, max_steps=self.max_steps,
+                           train_max_steps=self.train_max_steps)
 
     @property
     def num_eigenoptions(self) -> int:

@@ -35,7 +35,7 @@ def test_every_training_setting_is_a_flag_of_both_trainers_with_the_dataclass_de
 
 def test_the_world_is_declared_once_and_every_process_has_its_flags():
     world = WorldConfig()
-    for name in ("size", "mode", "obs", "layout", "max_steps"):
+    for name in ("size", "mode", "obs", "layout", "max_steps", "train_max_steps"):
         assert getattr(TrainConfig(), name) == getattr(world, name), name
     for parser in (actor_parser, learner_parser, spectral_parser, local_parser):
         args = parser().parse_args([])

@@ -87,6 +87,15 @@ def actor():
     return ActorService(args, EventLog("a0", Lines()), StopSignal())
 
 
+def test_an_actor_s_envs_take_the_training_step_limit():
+    args = actor_parser().parse_args(SMALL + ["--actor-id", "a0", "--num-envs", "4", "--train-max-steps", "7"])
+    svc = ActorService(args, EventLog("a0", Lines()), StopSignal())
+    try:
+        assert svc.env.config.step_limit == 7 and svc.world.room_config().step_limit == 10 * svc.env.room.num_free
+    finally:
+        svc.close()
+
+
 def test_actor_applies_only_newer_fitting_weights(actor):
     spec = policy_spec("coords", (4,), 8, 4, option_duration=3)
     model = build_model(spec)

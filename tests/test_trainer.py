@@ -261,3 +261,25 @@ def test_tabulated_evaluation_draws_what_the_acting_policy_draws(obs):
     assert ev["success_rate"] == pytest.approx(success.mean())
     other = evaluate(t.model, t.env_options, 48, t.cfg.option_duration, seed=8)
     assert other["mean_steps"] != ev["mean_steps"]
+
+
+def test_training_envs_take_their_own_step_limit_and_evaluation_keeps_the_env_s():
+    from actors.fourrooms import WorldConfig
+
+    cfg = TrainConfig(size=8, mode="stochastic", obs="coords", num_envs=16, batch_steps=16 * 40, total_steps=10_000,
+                      eval_episodes=16, train_max_steps=6, seed=0)
+    t = Trainer(cfg)
+    rollout = t.actor.collect(40)
+    lengths = []
+    for b in range(16):  # episode lengths per env from the done flags: none may outlast the training limit
+        done = np.flatnonzero(rollout.terminated[:, b] | rollout.truncated[:, b])
+        lengths += np.diff(np.concatenate([[-1], done])).tolist()
+    assert max(lengths) == 6 and rollout.truncated.any()
+    assert (rollout.truncated.sum(0) > 0).sum() > 8  # the untrained policy hits the limit in most envs
+    assert t.cfg.world.env_options["max_steps"] is None and "train_max_steps" not in t.cfg.world.env_options
+    assert t.cfg.world.train_env_options["max_steps"] == 6
+    assert t.evaluate()["mean_steps"] > 6  # evaluation runs to the env's limit (10 x 33 free cells)
+    with pytest.raises(ValueError, match="train_max_steps"):
+        WorldConfig(train_max_steps=0)
+    with pytest.raises(ValueError, match="train_max_steps"):
+        Trainer(TrainConfig(size=8, train_max_steps=-3))

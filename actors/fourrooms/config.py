@@ -99,14 +99,31 @@ class WorldConfig:
     layout: str = setting("thesis", "thesis: the thesis' rooms of any even size; classic: Sutton et al.'s 13x13",
                           choices=LAYOUTS)
     max_steps: int | None = setting(None, "episode step limit (default: 10 x free cells)")
+    train_max_steps: int | None = setting(None, "step limit of the training envs' episodes, the actors' (cut "
+                                                "episodes are bootstrapped); evaluation keeps --max-steps. An env "
+                                                "whose policy is stuck holds its batch share until the limit "
+                                                "frees it (default: --max-steps)")
 
     def __post_init__(self) -> None:
         self.room_config()  # the room's own checks, with its messages
+        if self.train_max_steps is not None and (not isinstance(self.train_max_steps, int)
+                                                 or self.train_max_steps < 1):
+            raise ValueError(f"train_max_steps must be a positive int or None, got {self.train_max_steps!r}")
 
     def room_config(self) -> RoomConfig:
-        return RoomConfig(**asdict(self))
+        return RoomConfig(**self.env_options)
 
     @property
     def env_options(self) -> dict:
-        """Keyword options of the single and batched envs."""
-        return asdict(self)
+        """Keyword options of the single and batched envs, as evaluation runs them."""
+        options = asdict(self)
+        del options["train_max_steps"]
+        return options
+
+    @property
+    def train_env_options(self) -> dict:
+        """``env_options`` with the training envs' step limit."""
+        options = self.env_options
+        if self.train_max_steps is not None:
+            options["max_steps"] = self.train_max_steps
+        return options
