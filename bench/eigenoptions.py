@@ -27,7 +27,9 @@ Every run's untrained evaluation (update 0) is in its curve and in the table.
 Runs with eigenoptions add their quality at the last evaluation: the share
 of cells whose greedy step raises each eigenoption's intrinsic return (min
 and mean over the eigenoptions) and the mean share where it is optimal
-(learner/eigenoptions.py ``raising_shares``, ``optimal_shares``).
+(learner/eigenoptions.py ``raising_shares``, ``optimal_shares``), and the
+smallest share of cells from which an eigenoption's exact optimum climbs to
+its maximum (``optimum_reach``; runs saved before it have none).
 Wall time is the run's compute time, acting plus updating, summed from
 ``updates.jsonl`` (evaluations excluded, so runs that shared the machine
 differently compare).
@@ -139,8 +141,9 @@ def summarise(name: str, curve: list[dict], updates: list[dict], batch_steps: in
     seconds = compute_seconds(updates)
     last, first = curve[-1], curve[0]
     raises, optimal = eigen_quality(last, "raises"), eigen_quality(last, "optimal")
+    reach = eigen_quality(last, "optimum_reach")
     out = {"eigen_raises_min": raises[0], "eigen_raises_mean": raises[1], "eigen_optimal_min": optimal[0],
-           "eigen_optimal_mean": optimal[1],
+           "eigen_optimal_mean": optimal[1], "eigen_optimum_reach_min": reach[0],
            "untrained_success": first["success_rate"], "untrained_ratio": first["ratio_to_optimal"],
            "final_success": last["success_rate"], "final_ratio": last["ratio_to_optimal"],
            "best_ratio": min(r["ratio_to_optimal"] for r in curve[1:]) if len(curve) > 1 else math.inf,
@@ -223,7 +226,7 @@ def main() -> None:
                      summary["compute_s"], summary["final_success"], summary["final_ratio"], summary["best_ratio"],
                      summary.get("steps_to_target", math.nan), summary.get("steps_to_first_goal", math.nan),
                      summary.get("steps_to_95", math.nan), summary["eigen_raises_min"],
-                     summary["eigen_raises_mean"], summary["eigen_optimal_mean"]])
+                     summary["eigen_raises_mean"], summary["eigen_optimal_mean"], summary["eigen_optimum_reach_min"]])
     targets = targets_for(figures, curves, args)
     dense = {k: v for k, v in curves.items() if not k.startswith("sparse-")}
     if dense:
@@ -232,7 +235,7 @@ def main() -> None:
     write("eigenoptions", figures, targets, rows,
           ["run", "untrained success", "untrained steps/opt", "env steps", "compute s", "success", "steps/opt",
            "best steps/opt", "steps to target", "sparse: first goal", "sparse: 95%", "eigen raises min",
-           "eigen raises mean", "eigen optimal mean"])
+           "eigen raises mean", "eigen optimal mean", "eigen optimum reach min"])
 
 
 if __name__ == "__main__":

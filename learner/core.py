@@ -30,7 +30,7 @@ from nets.policy import build_model
 from protocol.models import policy_spec
 
 from .config import PREDATING, TrainConfig
-from .eigenoptions import exact_table, learned_table, peaks
+from .eigenoptions import exact_table, learned_table, optimum_reach, peaks
 from .evaluate import eigenoption_quality, evaluate
 from .stopping import Target
 from .trhpo import advantage_part, fit_values, join_parts, policy_update
@@ -67,9 +67,11 @@ class Learner:
         self.generator = torch.Generator().manual_seed(cfg.seed)
         self.room = probe.room
         self.phi, self.phi_version, self.peaks = None, None, None
+        self.reach = None  # optimum_reach of the eigenoptions of φ, set with it
         if cfg.eigenoptions == "exact":
             self.phi = exact_table(probe.room, cfg.eigenfunctions)
             self.peaks = peaks(self.phi, probe.room)
+            self._set_reach()
             if cfg.eigen_inputs:
                 self.model.set_phi_inputs(self.phi)
         elif cfg.eigenoptions == "learned" and cfg.spectral_weights is not None:
@@ -87,11 +89,18 @@ class Learner:
     def env_options(self) -> dict:
         return self.cfg.world.env_options
 
+    def _set_reach(self) -> None:
+        """How far the exact optimum of each eigenoption of this φ climbs (``optimum_reach``), reported by every
+        evaluation: computed once per φ, at the eigenoptions' discount."""
+        if self.cfg.num_eigenoptions:
+            self.reach = optimum_reach(self.phi, self.room, self.cfg.eigenoption_gamma)
+
     def set_phi(self, frame: bytes) -> int:
         """Eigenfunctions from a spectral worker's weights frame (learner/eigenoptions.py); opens the
         eigenoptions. Returns the frame's version."""
         self.phi, self.phi_version = learned_table(frame, self.room, self.cfg.obs, self.cfg.eigenfunctions)
         self.peaks = peaks(self.phi, self.room)
+        self._set_reach()
         if self.cfg.num_eigenoptions:
             self.model.close_eigenoptions(False)
         if self.cfg.eigen_inputs:
@@ -161,6 +170,7 @@ class Learner:
             result.update({f"greedy_{k}": v for k, v in greedy.items()})
         if self.phi is not None and self.cfg.num_eigenoptions:
             result.update(eigenoption_quality(self.model, self.env_options, self.phi, self.cfg.gamma))
+            result.update({f"eigen{j}.optimum_reach": float(r) for j, r in enumerate(self.reach)})
         self.timers.evaluating += time.perf_counter() - t0
         return result
 

@@ -257,6 +257,21 @@ def eigenpurpose_q(phi_e: np.ndarray, room: Layout, gamma: float, iters: int = 2
     return reward + gamma * v[row[nxt]]
 
 
+def optimum_reach(phi: np.ndarray, room: Layout, gamma: float) -> np.ndarray:
+    """(2m,) per eigenoption (+φ_1..+φ_m, then −φ_1..−φ_m), the share of the free cells from which the greedy
+    walk of its eigenpurpose's exact optimal policy at discount ``gamma`` reaches the eigenoption's maximum
+    within 4·C steps. Below 1 the optimum itself stops on a local maximum of the discounted climb, which no
+    training of the option can leave: an eigenfunction mixed or bent by learning can have such maxima where
+    the exact one has none (docs/results.md, "Eigenoptions")."""
+    signed = signed_rewards(phi)
+    out = np.zeros(signed.shape[1])
+    for j in range(signed.shape[1]):
+        greedy = eigenpurpose_q(signed[:, j], room, gamma).argmax(1)
+        top = room.free_flat[np.argmax(signed[room.free_flat, j])]
+        out[j] = (greedy_walk(greedy, room, 4 * room.free_flat.size) == top).any(axis=0).mean()
+    return out
+
+
 def optimal_shares(greedy: np.ndarray, phi: np.ndarray, room: Layout, gamma: float) -> np.ndarray:
     """Per eigenoption, the share of its cells where its greedy action is optimal for its eigenpurpose
     (within 1e-6 of the best value).

@@ -414,3 +414,18 @@ def test_the_offline_spectral_network_is_a_frame_the_learned_eigenoptions_read(t
     assert not live.model.phi_inputs.any() and not live.model.open_options[4:].any()
     assert live.set_phi(out.read_bytes()) == 4
     assert np.allclose(live.model.phi_inputs.numpy(), table) and live.model.open_options.all()
+
+
+def test_optimum_reach_is_full_for_the_exact_eigenvectors_and_short_where_a_function_has_a_local_maximum():
+    room = make_layout("thesis", 8)
+    assert (eo.optimum_reach(eo.exact_table(room, 2), room, 0.8) == 1).all()
+    d = distances(room).astype(float)
+    a, b = room.cell_id[room.free_flat[0]], room.cell_id[room.free_flat[-1]]  # opposite corners
+    bumps = np.zeros((room.size ** 2, 1))
+    bumps[room.free_flat, 0] = np.maximum(3 - d[a], 0) + np.maximum(2 - d[b], 0)  # a higher, b a lower maximum
+    myopic, patient = eo.optimum_reach(bumps, room, 0.3), eo.optimum_reach(bumps, room, 0.99)
+    assert myopic.shape == (2,) and myopic[0] < 1 and patient[0] == 1
+    t = Trainer(TrainConfig(size=8, obs="coords", num_envs=8, batch_steps=64, total_steps=64, eval_episodes=8,
+                            eigenoptions="exact", eigenfunctions=2, seed=0))
+    row = t.evaluate()  # every evaluation reports it, at the eigenoptions' discount
+    assert [row[f"eigen{j}.optimum_reach"] for j in range(4)] == [1.0] * 4
