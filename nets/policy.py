@@ -173,7 +173,7 @@ class HierarchicalPolicy(nn.Module):
             # it travels with the weights to the actors. Zeros until the learner has a φ.
             self.register_buffer("phi_inputs", torch.zeros(self.size ** 2, self.eigen_inputs))
         # keypoints over onehot planes compute their positions per coordinate pair (nets/keypoints.py); False
-        # forces the direct path, the same function, for bench/update_time.py's baseline and the tests
+        # forces the direct path, the same function, for bench/keypoint_pairs.py's baseline and the tests
         self.keypoint_pairs = True
         self.eigenoptions = int(p.get("eigenoptions", 0))  # the last of the k options (learner/eigenoptions.py)
         if self.eigenoptions:
@@ -220,11 +220,14 @@ class HierarchicalPolicy(nn.Module):
         keypoints' direct path."""
         n = self.size
         if self.encoder == "keypoints" and self.obs_kind == "onehot":  # (B, W + H, planes): columns, then rows
+            # below n² rows the pairs' table costs more than the direct path: an actor's step, say
+            want_pairs = self.keypoint_pairs and x.shape[0] > n * n
+            if not (want_pairs or self.eigen_inputs):
+                return None, None
             axes = x.reshape(x.shape[0], 2, n, 2)  # (B, axis, coordinate, plane)
             top, at = axes.max(dim=2)  # (B, axis, plane)
-            # below n² rows the pairs' table costs more than the direct path: an actor's step, say
-            onehot = (self.keypoint_pairs and x.shape[0] > n * n and bool((top == 1).all())
-                      and bool((axes.sum(2) == 1).all()) and bool((x >= 0).all()))
+            onehot = (want_pairs and bool((top == 1).all()) and bool((axes.sum(2) == 1).all())
+                      and bool((x >= 0).all()))
             flat = at[:, 1] * n + at[:, 0]  # rows · n + columns: (B, plane)
             cells = (flat[:, 0], flat[:, 1]) if self.eigen_inputs else None
             return cells, at[..., 0] * n + at[..., 1] if onehot else None  # per axis: agent's · n + goal's
