@@ -102,6 +102,7 @@ def train(cfg: TrainConfig, out: Path, resume: bool = False, target: Target | No
     while not learner.finished(target):
         stats = trainer.train_update()
         per_update.write(json.dumps({k: v for k, v in stats.items() if math.isfinite(v)}) + "\n")
+        per_update.flush()  # a run stopped by a signal keeps every update it finished
         stats["env_steps_run"] = learner.env_steps - start_steps
         row = learner.after_update(stats)
         if row is not None:

@@ -283,3 +283,35 @@ def test_training_envs_take_their_own_step_limit_and_evaluation_keeps_the_env_s(
         WorldConfig(train_max_steps=0)
     with pytest.raises(ValueError, match="train_max_steps"):
         Trainer(TrainConfig(size=8, train_max_steps=-3))
+
+
+def test_a_run_stopped_by_a_signal_keeps_every_update_line_up_to_its_checkpoint(tmp_path):
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    from tests.conftest import ROOT
+
+    args = ["--size", "8", "--mode", "deterministic", "--obs", "coords", "--num-envs", "8", "--batch-steps", "256",
+            "--eval-every", "50", "--eval-episodes", "8", "--threads", "1", "--max-steps", "100",
+            "--checkpoint-every", "1", "--total-steps", "10000000", "--out", str(tmp_path)]
+    proc = subprocess.Popen([sys.executable, "-m", "learner.local", *args], cwd=ROOT, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline and checkpoint_updates(tmp_path) < 12:
+            time.sleep(0.2)
+        proc.send_signal(signal.SIGTERM)
+        proc.wait(timeout=30)
+    finally:
+        proc.kill()
+    saved = checkpoint_updates(tmp_path)
+    assert saved >= 12
+    assert len((tmp_path / "updates.jsonl").read_text().splitlines()) >= saved
+
+
+def checkpoint_updates(folder) -> int:
+    """The updates in a run folder's checkpoint, 0 before the first (checkpoint.save renames atomically)."""
+    path = folder / "checkpoint.pt"
+    return int(checkpoint.load(path)["updates"]) if path.exists() else 0
