@@ -22,6 +22,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
 import torch
 
 from actors.fourrooms import FourRoomsVectorEnv
@@ -67,11 +68,10 @@ class Learner:
         self.generator = torch.Generator().manual_seed(cfg.seed)
         self.room = probe.room
         self.phi, self.phi_version, self.peaks = None, None, None
-        self.reach = None  # optimum_reach of the eigenoptions of φ, set with it
+        self._reach: tuple[np.ndarray, np.ndarray] | None = None  # (φ, its optimum_reach), computed when evaluated
         if cfg.eigenoptions == "exact":
             self.phi = exact_table(probe.room, cfg.eigenfunctions)
             self.peaks = peaks(self.phi, probe.room)
-            self._set_reach()
             if cfg.eigen_inputs:
                 self.model.set_phi_inputs(self.phi)
         elif cfg.eigenoptions == "learned" and cfg.spectral_weights is not None:
@@ -89,18 +89,18 @@ class Learner:
     def env_options(self) -> dict:
         return self.cfg.world.env_options
 
-    def _set_reach(self) -> None:
-        """How far the exact optimum of each eigenoption of this φ climbs (``optimum_reach``), reported by every
-        evaluation: computed once per φ, at the eigenoptions' discount."""
-        if self.cfg.num_eigenoptions:
-            self.reach = optimum_reach(self.phi, self.room, self.cfg.eigenoption_gamma)
+    def optimum_reach(self) -> np.ndarray:
+        """How far the exact optimum of each eigenoption of the current φ climbs (``optimum_reach``, at the
+        eigenoptions' discount): computed at the first evaluation of each φ, not when a frame arrives."""
+        if self._reach is None or self._reach[0] is not self.phi:
+            self._reach = (self.phi, optimum_reach(self.phi, self.room, self.cfg.eigenoption_gamma))
+        return self._reach[1]
 
     def set_phi(self, frame: bytes) -> int:
         """Eigenfunctions from a spectral worker's weights frame (learner/eigenoptions.py); opens the
         eigenoptions. Returns the frame's version."""
         self.phi, self.phi_version = learned_table(frame, self.room, self.cfg.obs, self.cfg.eigenfunctions)
         self.peaks = peaks(self.phi, self.room)
-        self._set_reach()
         if self.cfg.num_eigenoptions:
             self.model.close_eigenoptions(False)
         if self.cfg.eigen_inputs:
@@ -170,7 +170,7 @@ class Learner:
             result.update({f"greedy_{k}": v for k, v in greedy.items()})
         if self.phi is not None and self.cfg.num_eigenoptions:
             result.update(eigenoption_quality(self.model, self.env_options, self.phi, self.cfg.gamma))
-            result.update({f"eigen{j}.optimum_reach": float(r) for j, r in enumerate(self.reach)})
+            result.update({f"eigen{j}.optimum_reach": float(r) for j, r in enumerate(self.optimum_reach())})
         self.timers.evaluating += time.perf_counter() - t0
         return result
 

@@ -189,8 +189,7 @@ class LearnerService:
             self.counts["spectral_rejected"] += 1
             self.log("bad_spectral_weights", error=str(exc))
             return
-        reach = None if self.learner.reach is None else [round(float(r), 3) for r in self.learner.reach]
-        self.log("eigenoptions_open", phi_version=version, score=score, uses=self.cfg.eigen_uses, optimum_reach=reach)
+        self.log("eigenoptions_open", phi_version=version, score=score, uses=self.cfg.eigen_uses)
 
     # weights and checkpoints ------------------------------------------------------------
     def broadcast(self) -> None:
