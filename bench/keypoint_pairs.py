@@ -6,7 +6,7 @@ eigenoptions, φ of the agent's and the goal's cell as inputs), the same seed.
 One computes the keypoints' positions once per coordinate pair and gathers
 them (nets/keypoints.py), the other over every step's profiles. They are the
 same function: the bench reports the largest difference of their untrained
-log-probabilities on the first batch. After a warm-up update each, their
+log-probabilities on 8,192 fresh states. After a warm-up update each, their
 updates alternate, so a change in the machine's load hits both alike; the
 figures are medians.
 
