@@ -2,6 +2,8 @@
 
 The gate picks an option at the first step of every episode and every τ-th
 step after that (fixed termination); between decisions the chosen option acts.
+With the model's eigen_stop ``no-raise`` an eigenoption also ends after a step
+that does not raise its φ, and the gate decides at the next step.
 Every step records what the learner needs: the option, whether the step was a
 decision, log π_g(o | s) at decisions and log π(a | s, o), all from the
 behaviour policy. Used by the in-process trainer and by the actor process.
@@ -111,6 +113,8 @@ class HierarchicalActor:
                   "logp_action": logp_action, "logp_option": logp_option}
         self.obs, rewards, term, trunc, info = self.env.step(actions)
         self.age += 1
+        if self.model.eigen_stop != "tau":  # an eigenoption that did not climb ends: the gate decides next
+            self.age[self.model.stalled(record["obs"], self.obs, self.option)] = self.tau
         self.fresh = term | trunc
         record.update(rewards=rewards, terminated=term, truncated=trunc, info=info)
         return record

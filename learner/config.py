@@ -6,7 +6,7 @@ from dataclasses import asdict, dataclass
 
 from actors.fourrooms import WorldConfig
 from plumbing.flags import setting
-from protocol.models import check_encoder
+from protocol.models import EIGEN_STOPS, check_encoder
 
 ALGOS = ("trpo", "trhpo")
 EIGEN_SOURCES = ("none", "exact", "learned")
@@ -26,7 +26,8 @@ PREDATING = {"usage_weight": 0.0,  # the gate had no usage term
              "eigen_gamma": None, "eigen_entropy_weight": None,  # the eigenoptions' returns were discounted by gamma
              "shaping_weight": 0.0,  # no Laplacian shaping
              "eigen_uses": "options",  # φ drove eigenoptions only
-             "train_max_steps": None}  # the training envs had the evaluation's step limit
+             "train_max_steps": None,  # the training envs had the evaluation's step limit
+             "eigen_stop": "tau"}  # eigenoptions ran their τ steps
 
 
 @dataclass
@@ -68,6 +69,10 @@ class TrainConfig:
                                          "Phi(s, g) = -kappa ||phi(s) - phi(g)|| over the --eigenfunctions "
                                          "of --eigenoptions (learner/eigenoptions.py); 0: off")
     entropy_weight: float = setting(0.0, "beta, weight of the mean entropy of each option's actions over its states")
+    eigen_stop: str = setting("tau", "when an eigenoption ends (learner/eigenoptions.py): tau, at the gate's next "
+                                     "decision like a task option; no-raise, also after its first step that does "
+                                     "not raise its phi (a bump into a wall, a step down), so the gate decides at "
+                                     "the next step", choices=EIGEN_STOPS)
     eigen_entropy_weight: float = setting(0.01, "beta of the eigenoptions (in place of --entropy-weight): it keeps "
                                                 "them trying the step that climbs where their field bumps a wall")
     mi_over: str = setting("state_action", "X of the mutual information: (s, a) as in the thesis, or s alone "
@@ -129,6 +134,13 @@ class TrainConfig:
             raise ValueError(f"eigen_uses={self.eigen_uses} needs eigenfunctions: set eigenoptions to exact or learned")
         if self.eigen_uses != "options" and self.obs == "rgb":
             raise ValueError("eigen_uses=inputs/both reads the agent's and the goal's cell: use obs coords or onehot")
+        if self.eigen_stop not in EIGEN_STOPS:
+            raise ValueError(f"eigen_stop must be one of {', '.join(EIGEN_STOPS)}; got {self.eigen_stop!r}")
+        if self.eigen_stop != "tau" and (self.eigenoptions == "none" or self.eigen_uses == "inputs"):
+            raise ValueError(f"eigen_stop={self.eigen_stop} ends eigenoptions: set eigenoptions to exact or learned "
+                             "and eigen_uses to options or both")
+        if self.eigen_stop != "tau" and self.obs == "rgb":
+            raise ValueError(f"eigen_stop={self.eigen_stop} reads the agent's cell: use obs coords or onehot")
         if self.shaping_weight and self.eigenoptions == "none":
             raise ValueError("shaping_weight needs eigenfunctions: set eigenoptions to exact or learned")
         if self.spectral_weights is not None and self.eigenoptions != "learned":

@@ -45,7 +45,7 @@ RESUMABLE = ("total_steps", "eval_every", "eval_greedy", "threads", "checkpoint_
 def spec_for(cfg: TrainConfig, obs_shape, size: int):
     """The policy's ModelSpec for a run's settings."""
     return policy_spec(cfg.obs, obs_shape, size, cfg.options + cfg.num_eigenoptions, cfg.hidden, cfg.channels,
-                       cfg.encoder, cfg.option_duration, cfg.num_eigenoptions, cfg.eigen_inputs)
+                       cfg.encoder, cfg.option_duration, cfg.num_eigenoptions, cfg.eigen_inputs, cfg.eigen_stop)
 
 
 @dataclass
@@ -72,8 +72,7 @@ class Learner:
         if cfg.eigenoptions == "exact":
             self.phi = exact_table(probe.room, cfg.eigenfunctions)
             self.peaks = peaks(self.phi, probe.room)
-            if cfg.eigen_inputs:
-                self.model.set_phi_inputs(self.phi)
+            self._share_phi()
         elif cfg.eigenoptions == "learned" and cfg.spectral_weights is not None:
             path = Path(cfg.spectral_weights)
             if not path.is_file():
@@ -103,9 +102,15 @@ class Learner:
         self.peaks = peaks(self.phi, self.room)
         if self.cfg.num_eigenoptions:
             self.model.close_eigenoptions(False)
+        self._share_phi()
+        return self.phi_version
+
+    def _share_phi(self) -> None:
+        """φ into the model's buffers that read it (inputs; the eigenoptions' ends), which travel to the actors."""
         if self.cfg.eigen_inputs:
             self.model.set_phi_inputs(self.phi)
-        return self.phi_version
+        if self.model.eigen_stop != "tau":
+            self.model.set_phi_options(self.phi)
 
     # learning ---------------------------------------------------------------------------
     def prepare(self, rollout) -> dict:

@@ -19,6 +19,15 @@ The choices this module makes, and why:
   is as good as another, and those many arbitrary steps taught the cells
   beside the peak to stay too (on n=8, "up" at the top-left maximum spread
   to the cell to its right, whose only climbing step is "left").
+  ``--eigen-stop no-raise`` adds Machado et al.'s end in its sampled form:
+  the actor also ends an eigenoption after its first step that does not
+  raise its φ (a bump into a wall, a step down or along a plateau), and the
+  gate decides at the next step. Such a step's return is then its own
+  reward, with nothing after it, so a bump is worth less than a climb by the
+  whole return of the climb rather than by (1 − γ_e) of it; and an option
+  that bumps a wall hands the state back to the gate at once instead of
+  after τ steps. The actors read φ from the model's ``phi_options`` buffer,
+  which travels with the weights.
 - **On-option learning, over one execution.** An eigenoption learns from
   the steps on which it was active, with the same trust-region step as the
   task options and its own value head (regressed on intrinsic returns). Its

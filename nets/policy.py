@@ -180,6 +180,15 @@ class HierarchicalPolicy(nn.Module):
             # 1 where the gate may not choose: eigenoptions stay closed until the learner has their φ. A
             # buffer, so the actors' copies of the gate close and open with the learner's.
             self.register_buffer("closed", torch.zeros(self.k))
+        self.eigen_stop = p.get("eigen_stop", "tau")  # when an eigenoption ends (learner/eigenoptions.py)
+        if self.eigen_stop != "tau":
+            if self.eigen_stop != "no-raise" or not self.eigenoptions:
+                raise ValueError(f"eigen_stop {self.eigen_stop!r} must be tau, or no-raise with eigenoptions")
+            if self.obs_kind == "rgb":
+                raise ValueError("eigen_stop=no-raise reads the agent's cell from coords or onehot observations, "
+                                 "not rgb")
+            # (n*n, m) the eigenoptions' φ, from the learner: the actors end an eigenoption by it
+            self.register_buffer("phi_options", torch.zeros(self.size ** 2, self.eigenoptions // 2))
 
     def close_eigenoptions(self, closed: bool = True) -> None:
         self.closed[self.k - self.eigenoptions:] = float(closed)
@@ -211,6 +220,34 @@ class HierarchicalPolicy(nn.Module):
     def set_phi_inputs(self, table: np.ndarray) -> None:
         """φ (n*n, m) at every flat cell, as the networks' cell features."""
         self.phi_inputs.copy_(torch.as_tensor(np.asarray(table), dtype=torch.float32))
+
+    def set_phi_options(self, table: np.ndarray) -> None:
+        """φ (n*n, m) of the eigenoptions, which ``stalled`` reads (eigen_stop no-raise)."""
+        self.phi_options.copy_(torch.as_tensor(np.asarray(table), dtype=torch.float32))
+
+    def stalled(self, obs: np.ndarray, next_obs: np.ndarray, options: np.ndarray) -> np.ndarray:
+        """(B,) bool: where an eigenoption acted (``options`` (B,), the active option) and its step from
+        ``obs`` to ``next_obs`` (raw, (B, *obs_shape)) did not raise its signed φ by more than 1e-6 of φ's
+        largest value: a bump into a wall, a step down, or a step on a plateau. With eigen_stop no-raise the
+        eigenoption ends there. False everywhere with eigen_stop tau."""
+        options = np.asarray(options)
+        if self.eigen_stop == "tau":
+            return np.zeros(options.shape, dtype=bool)
+        table = self.phi_options.double().numpy()
+        m = table.shape[1]
+        column = options - (self.k - self.eigenoptions)  # +φ_1..+φ_m, then −φ_1..−φ_m
+        eigen = column >= 0
+        col = np.where(eigen, column, 0)
+        sign = np.where(col < m, 1.0, -1.0)
+        rise = sign * (table[self.agent_cells(next_obs), col % m] - table[self.agent_cells(obs), col % m])
+        return eigen & (rise <= 1e-6 * max(float(np.abs(table).max()), 1e-12))
+
+    def agent_cells(self, obs: np.ndarray) -> np.ndarray:
+        """(B,) the agent's flat cell in raw coords or onehot observations (B, *obs_shape)."""
+        obs = np.asarray(obs)
+        if self.obs_kind == "coords":
+            return (obs[:, 0] * self.size + obs[:, 1]).astype(np.int64)
+        return obs[:, 0].reshape(obs.shape[0], -1).argmax(axis=1)
 
     def _layout(self, x: torch.Tensor) -> tuple[tuple[torch.Tensor, torch.Tensor] | None, torch.Tensor | None]:
         """The agent's and the goal's flat cells (B,) in a preprocessed batch, where eigen_inputs need them,

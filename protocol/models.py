@@ -44,12 +44,17 @@ def legacy_encoder(obs: str) -> str:
     return "cnn" if obs == "rgb" else "mlp"
 
 
+EIGEN_STOPS = ("tau", "no-raise")  # when an eigenoption ends (learner/eigenoptions.py)
+
+
 def policy_spec(obs: str, obs_shape, size: int, options: int = 4, hidden=(64, 64), channels: int = 16,
                 encoder: str | None = None, option_duration: int | None = None, eigenoptions: int = 0,
-                eigen_inputs: int = 0) -> ModelSpec:
+                eigen_inputs: int = 0, eigen_stop: str = "tau") -> ModelSpec:
     """``encoder``: mlp (coords, onehot), cnn or keypoints (rgb, onehot); default by ``obs``
     (``default_encoder``). ``option_duration``: the gate's τ, which the actors act with; it travels
-    in the spec so that they cannot act with another than the learner's."""
+    in the spec so that they cannot act with another than the learner's. ``eigen_stop``: when an
+    eigenoption ends, ``tau`` (at the next decision, like a task option) or ``no-raise`` (also after its
+    first step that does not raise its φ; the actors then need the φ table, which the weights carry)."""
     params = {"obs": obs, "obs_shape": [int(d) for d in obs_shape], "size": int(size), "options": int(options),
               "actions": NUM_ACTIONS, "hidden": [int(h) for h in hidden], "channels": int(channels),
               "encoder": encoder or default_encoder(obs)}
@@ -59,6 +64,12 @@ def policy_spec(obs: str, obs_shape, size: int, options: int = 4, hidden=(64, 64
         params["eigenoptions"] = int(eigenoptions)
     if eigen_inputs:  # m: the networks also read φ_1..φ_m of the agent's and the goal's cell
         params["eigen_inputs"] = int(eigen_inputs)
+    if eigen_stop not in EIGEN_STOPS:
+        raise ValueError(f"eigen_stop must be one of {', '.join(EIGEN_STOPS)}; got {eigen_stop!r}")
+    if eigen_stop != "tau":  # left out at the default: specs saved before it mean tau
+        if not eigenoptions:
+            raise ValueError(f"eigen_stop={eigen_stop} needs eigenoptions")
+        params["eigen_stop"] = eigen_stop
     return ModelSpec(arch="hierarchical", params=params)
 
 

@@ -429,3 +429,68 @@ def test_optimum_reach_is_full_for_the_exact_eigenvectors_and_short_where_a_func
                             eigenoptions="exact", eigenfunctions=2, seed=0))
     row = t.evaluate()  # every evaluation reports it, at the eigenoptions' discount
     assert [row[f"eigen{j}.optimum_reach"] for j in range(4)] == [1.0] * 4
+
+
+def _eigen_steps(stop: str, obs: str = "onehot"):
+    """One rollout of an n=8 trainer with exact φ (m=1) and eigen_stop ``stop``: per step, whether an
+    eigenoption acted, whether its step raised its signed φ, whether the next step is a decision, and the
+    steps since the last decision."""
+    cfg = TrainConfig(size=8, mode="stochastic", obs=obs, num_envs=32, batch_steps=32 * 64, options=2,
+                      eigenoptions="exact", eigenfunctions=1, eigen_stop=stop, seed=0)
+    t = Trainer(cfg)
+    r = t.actor.collect(cfg.rollout_length)
+    rise = eo.signed_rewards(eo.intrinsic_rewards(r, t.learner.phi, obs, 8))  # (T, B, 2)
+    column = r.options - 2
+    eigen = column >= 0
+    raised = np.take_along_axis(rise, np.maximum(column, 0)[..., None], axis=2)[..., 0] > 1e-6
+    following = np.concatenate([r.decisions[1:], r.bootstrap_decision[None]], axis=0)
+    ended = r.terminated | r.truncated
+    age = np.zeros(r.decisions.shape, dtype=int)  # steps since the segment's decision, 0 at it
+    for s in range(1, age.shape[0]):
+        age[s] = np.where(r.decisions[s], 0, age[s - 1] + 1)
+    return eigen & ~ended, raised, following, age
+
+
+@pytest.mark.parametrize("obs", ["onehot", "coords"])
+def test_with_eigen_stop_no_raise_an_eigenoption_ends_after_each_step_that_does_not_climb(obs):
+    eigen, raised, following, age = _eigen_steps("no-raise", obs)
+    stalls = eigen & ~raised
+    assert stalls.sum() > 20 and (eigen & raised).sum() > 20  # the rollout has both kinds of eigenoption step
+    assert following[stalls].all()  # the gate decides after every step that did not climb
+    # and only then, or after τ steps, as before
+    climbing = eigen & raised & (age + 1 < 8)
+    assert climbing.any() and not following[climbing].any()
+    # fixed τ, the default, lets an eigenoption run on after such a step
+    eigen, raised, following, age = _eigen_steps("tau", obs)
+    assert not following[eigen & ~raised & (age + 1 < 8)].all()
+
+
+def test_eigen_stop_is_checked_and_the_actors_copy_carries_its_phi():
+    from nets.policy import build_model
+    from protocol.models import load_weights, policy_spec, to_weights
+
+    with pytest.raises(ValueError, match="eigen_stop must be one of"):
+        TrainConfig(eigenoptions="exact", eigen_stop="never")
+    with pytest.raises(ValueError, match="eigen_stop=no-raise ends eigenoptions"):
+        TrainConfig(eigen_stop="no-raise")
+    with pytest.raises(ValueError, match="eigen_stop=no-raise ends eigenoptions"):
+        TrainConfig(eigenoptions="exact", eigen_uses="inputs", eigen_stop="no-raise")
+    with pytest.raises(ValueError, match="use obs coords or onehot"):
+        TrainConfig(obs="rgb", eigenoptions="exact", eigen_stop="no-raise")
+    with pytest.raises(ValueError, match="needs eigenoptions"):
+        policy_spec("coords", (4,), 8, 4, eigen_stop="no-raise")
+    assert "eigen_stop" not in policy_spec("coords", (4,), 8, 6, eigenoptions=2).params  # older specs mean tau
+    t = Trainer(TrainConfig(size=8, obs="coords", num_envs=8, batch_steps=64, total_steps=64, eigenoptions="exact",
+                            eigen_stop="no-raise", seed=0))
+    model = t.learner.model
+    assert np.allclose(model.phi_options.numpy(), eo.exact_table(ROOM, 2))
+    copy = build_model(model.spec)  # an actor's model, built from the spec and loaded from the wire
+    load_weights(copy, to_weights(model, model.spec, 1))
+    assert np.array_equal(copy.phi_options.numpy(), model.phi_options.numpy())
+    # options 4..7 are +φ_1, +φ_2, −φ_1, −φ_2. From the top-left corner, +φ_1's peak, a step down climbs −φ_1
+    # and stalls +φ_1; a bump into a wall (no move) stalls both; a task option never stalls
+    phi = eo.exact_table(ROOM, 2)[:, 0]
+    here, down = [1, 1, 6, 6], [2, 1, 6, 6]
+    assert phi[2 * 8 + 1] < phi[1 * 8 + 1] - 1e-3
+    steps = np.array([here] * 5), np.array([down, down, here, here, down])
+    assert copy.stalled(*steps, np.array([4, 6, 4, 6, 0])).tolist() == [True, False, True, True, False]
