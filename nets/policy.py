@@ -230,6 +230,12 @@ class HierarchicalPolicy(nn.Module):
         ``obs`` to ``next_obs`` (raw, (B, *obs_shape)) did not raise its signed φ by more than 1e-6 of φ's
         largest value: a bump into a wall, a step down, or a step on a plateau. With eigen_stop no-raise the
         eigenoption ends there. False everywhere with eigen_stop tau."""
+        if self.eigen_stop == "tau":
+            return np.zeros(np.shape(options), dtype=bool)
+        return self.stalled_cells(self.agent_cells(obs), self.agent_cells(next_obs), options)
+
+    def stalled_cells(self, cells: np.ndarray, next_cells: np.ndarray, options: np.ndarray) -> np.ndarray:
+        """``stalled`` from the agent's flat cells before and after the step (the tabulated evaluation's)."""
         options = np.asarray(options)
         if self.eigen_stop == "tau":
             return np.zeros(options.shape, dtype=bool)
@@ -239,7 +245,7 @@ class HierarchicalPolicy(nn.Module):
         eigen = column >= 0
         col = np.where(eigen, column, 0)
         sign = np.where(col < m, 1.0, -1.0)
-        rise = sign * (table[self.agent_cells(next_obs), col % m] - table[self.agent_cells(obs), col % m])
+        rise = sign * (table[next_cells, col % m] - table[cells, col % m])
         return eigen & (rise <= 1e-6 * max(float(np.abs(table).max()), 1e-12))
 
     def agent_cells(self, obs: np.ndarray) -> np.ndarray:

@@ -315,3 +315,22 @@ def checkpoint_updates(folder) -> int:
     """The updates in a run folder's checkpoint, 0 before the first (checkpoint.save renames atomically)."""
     path = folder / "checkpoint.pt"
     return int(checkpoint.load(path)["updates"]) if path.exists() else 0
+
+
+def test_tabulated_evaluation_ends_eigenoptions_where_the_actors_do():
+    """With eigen_stop no-raise the table's episodes match acting step by step, which ends an eigenoption
+    after a step that does not raise its φ; evaluated as if it ran its τ steps, they differ."""
+    from learner.evaluate import evaluate
+
+    cfg = TrainConfig(algo="trhpo", seed=1, **{**SMALL, "mode": "stochastic", "obs": "coords"}, options=2,
+                      eigenoptions="exact", eigenfunctions=1, eigen_stop="no-raise")
+    t = Trainer(cfg)
+    for _ in range(2):
+        t.train_update()
+    length, success = _acted_evaluation(t.model, t.env_options, 48, cfg.option_duration, seed=7)
+    ev = evaluate(t.model, t.env_options, 48, cfg.option_duration, seed=7)
+    assert len(set(length.tolist())) > 5
+    assert ev["mean_steps"] == pytest.approx(length.mean())
+    assert ev["success_rate"] == pytest.approx(success.mean())
+    t.model.eigen_stop = "tau"
+    assert evaluate(t.model, t.env_options, 48, cfg.option_duration, seed=7)["mean_steps"] != ev["mean_steps"]
