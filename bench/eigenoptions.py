@@ -160,14 +160,20 @@ def summarise(name: str, curve: list[dict], updates: list[dict], batch_steps: in
 
 def targets_for(figures: dict, curves: dict, args) -> list[dict]:
     out = []
+    tag = f"-{args.tag}" if args.tag else ""
     for s in range(args.seeds):
-        learned, trhpo = f"learned-s{s}", f"trhpo-s{s}"
+        learned, trhpo = f"learned{tag}-s{s}", f"trhpo-s{s}"
         if learned in curves:
             out.append(target(f"{learned}.held_last_5", ">=", 1.0))
         if learned in curves and trhpo in curves:
             best = figures[f"{trhpo}.best_ratio"]
             mine, theirs = steps_to_ratio(curves[learned], best), steps_to_ratio(curves[trhpo], best)
             figures[f"s{s}.learned_over_trhpo_steps_to_trhpo_best"] = mine / theirs
+            # the target's verdict where the learned run stopped short of TRHPO's best: its best steps/opt within
+            # half of TRHPO's steps to it (met iff at most TRHPO's best), and how far that half was covered
+            half = [r["ratio_to_optimal"] for r in curves[learned][1:] if r["env_steps"] <= theirs / 2]
+            figures[f"s{s}.learned_best_ratio_within_half_trhpo_steps"] = min(half, default=math.inf)
+            figures[f"s{s}.learned_steps_over_half_trhpo_steps"] = curves[learned][-1]["env_steps"] / (theirs / 2)
             out.append(target(f"s{s}.learned_over_trhpo_steps_to_trhpo_best", "<=", 0.5))
         sl, st = f"sparse-learned-s{s}", f"sparse-trhpo-s{s}"
         if sl in curves and st in curves:
