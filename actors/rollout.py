@@ -111,10 +111,12 @@ class HierarchicalActor:
         logp_action[live] = act_logp[torch.arange(live.size), torch.from_numpy(actions[live])].numpy()
         record = {"obs": self.obs, "actions": actions, "options": self.option.copy(), "decisions": decision,
                   "logp_action": logp_action, "logp_option": logp_option}
+        stops = self.model.eigen_stop != "tau"
+        cells = self.env.agent if stops else None
         self.obs, rewards, term, trunc, info = self.env.step(actions)
         self.age += 1
-        if self.model.eigen_stop != "tau":  # an eigenoption that did not climb ends: the gate decides next
-            self.age[self.model.stalled(record["obs"], self.obs, self.option)] = self.tau
+        if stops:  # an eigenoption that did not climb ends: the gate decides at the next step
+            self.age[self.model.stalled_cells(cells, self.env.agent, self.option)] = self.tau
         self.fresh = term | trunc
         record.update(rewards=rewards, terminated=term, truncated=trunc, info=info)
         return record

@@ -139,8 +139,6 @@ class TrainConfig:
         if self.eigen_stop != "tau" and (self.eigenoptions == "none" or self.eigen_uses == "inputs"):
             raise ValueError(f"eigen_stop={self.eigen_stop} ends eigenoptions: set eigenoptions to exact or learned "
                              "and eigen_uses to options or both")
-        if self.eigen_stop != "tau" and self.obs == "rgb":
-            raise ValueError(f"eigen_stop={self.eigen_stop} reads the agent's cell: use obs coords or onehot")
         if self.shaping_weight and self.eigenoptions == "none":
             raise ValueError("shaping_weight needs eigenfunctions: set eigenoptions to exact or learned")
         if self.spectral_weights is not None and self.eigenoptions != "learned":

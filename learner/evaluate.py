@@ -91,12 +91,12 @@ def evaluate(model, env_options: dict, episodes: int, option_duration: int, seed
             age[live[decide]] = 0
         actions[:] = 0
         actions[live] = sample_probs(rng, table.options[rows, option[live]])
-        before = env._agent[live].copy()
+        before = env.agent[live]
         _, _, _, _, info = env.step(actions)
         age += 1
         if model.eigen_stop != "tau":  # as the actor: an eigenoption that did not climb ends (an ended episode's
             # cell is the next one's, but it is done and decides no more)
-            age[live[model.stalled_cells(before, env._agent[live], option[live])]] = option_duration
+            age[live[model.stalled_cells(before, env.agent[live], option[live])]] = option_duration
         if "episode" in info:
             new = info["_episode"] & ~done
             success[new] = info["episode"]["r"][new] > 0

@@ -184,9 +184,6 @@ class HierarchicalPolicy(nn.Module):
         if self.eigen_stop != "tau":
             if self.eigen_stop != "no-raise" or not self.eigenoptions:
                 raise ValueError(f"eigen_stop {self.eigen_stop!r} must be tau, or no-raise with eigenoptions")
-            if self.obs_kind == "rgb":
-                raise ValueError("eigen_stop=no-raise reads the agent's cell from coords or onehot observations, "
-                                 "not rgb")
             # (n*n, m) the eigenoptions' φ, from the learner: the actors end an eigenoption by it
             self.register_buffer("phi_options", torch.zeros(self.size ** 2, self.eigenoptions // 2))
 
@@ -222,20 +219,14 @@ class HierarchicalPolicy(nn.Module):
         self.phi_inputs.copy_(torch.as_tensor(np.asarray(table), dtype=torch.float32))
 
     def set_phi_options(self, table: np.ndarray) -> None:
-        """φ (n*n, m) of the eigenoptions, which ``stalled`` reads (eigen_stop no-raise)."""
+        """φ (n*n, m) of the eigenoptions, which ``stalled_cells`` reads (eigen_stop no-raise)."""
         self.phi_options.copy_(torch.as_tensor(np.asarray(table), dtype=torch.float32))
 
-    def stalled(self, obs: np.ndarray, next_obs: np.ndarray, options: np.ndarray) -> np.ndarray:
-        """(B,) bool: where an eigenoption acted (``options`` (B,), the active option) and its step from
-        ``obs`` to ``next_obs`` (raw, (B, *obs_shape)) did not raise its signed φ by more than 1e-6 of φ's
-        largest value: a bump into a wall, a step down, or a step on a plateau. With eigen_stop no-raise the
-        eigenoption ends there. False everywhere with eigen_stop tau."""
-        if self.eigen_stop == "tau":
-            return np.zeros(np.shape(options), dtype=bool)
-        return self.stalled_cells(self.agent_cells(obs), self.agent_cells(next_obs), options)
-
     def stalled_cells(self, cells: np.ndarray, next_cells: np.ndarray, options: np.ndarray) -> np.ndarray:
-        """``stalled`` from the agent's flat cells before and after the step (the tabulated evaluation's)."""
+        """(B,) bool: where an eigenoption acted (``options`` (B,), the active option) and its step from the
+        agent's flat cell ``cells`` to ``next_cells`` did not raise its signed φ by more than 1e-6 of φ's
+        largest value: a bump into a wall, a step down, or a step on a plateau. With eigen_stop no-raise the
+        eigenoption ends there (the actors and the tabulated evaluation). False everywhere with eigen_stop tau."""
         options = np.asarray(options)
         if self.eigen_stop == "tau":
             return np.zeros(options.shape, dtype=bool)
@@ -247,13 +238,6 @@ class HierarchicalPolicy(nn.Module):
         sign = np.where(col < m, 1.0, -1.0)
         rise = sign * (table[next_cells, col % m] - table[cells, col % m])
         return eigen & (rise <= 1e-6 * max(float(np.abs(table).max()), 1e-12))
-
-    def agent_cells(self, obs: np.ndarray) -> np.ndarray:
-        """(B,) the agent's flat cell in raw coords or onehot observations (B, *obs_shape)."""
-        obs = np.asarray(obs)
-        if self.obs_kind == "coords":
-            return (obs[:, 0] * self.size + obs[:, 1]).astype(np.int64)
-        return obs[:, 0].reshape(obs.shape[0], -1).argmax(axis=1)
 
     def _layout(self, x: torch.Tensor) -> tuple[tuple[torch.Tensor, torch.Tensor] | None, torch.Tensor | None]:
         """The agent's and the goal's flat cells (B,) in a preprocessed batch, where eigen_inputs need them,

@@ -451,7 +451,7 @@ def _eigen_steps(stop: str, obs: str = "onehot"):
     return eigen & ~ended, raised, following, age
 
 
-@pytest.mark.parametrize("obs", ["onehot", "coords"])
+@pytest.mark.parametrize("obs", ["onehot", "coords", "rgb"])
 def test_with_eigen_stop_no_raise_an_eigenoption_ends_after_each_step_that_does_not_climb(obs):
     eigen, raised, following, age = _eigen_steps("no-raise", obs)
     stalls = eigen & ~raised
@@ -475,8 +475,6 @@ def test_eigen_stop_is_checked_and_the_actors_copy_carries_its_phi():
         TrainConfig(eigen_stop="no-raise")
     with pytest.raises(ValueError, match="eigen_stop=no-raise ends eigenoptions"):
         TrainConfig(eigenoptions="exact", eigen_uses="inputs", eigen_stop="no-raise")
-    with pytest.raises(ValueError, match="use obs coords or onehot"):
-        TrainConfig(obs="rgb", eigenoptions="exact", eigen_stop="no-raise")
     with pytest.raises(ValueError, match="needs eigenoptions"):
         policy_spec("coords", (4,), 8, 4, eigen_stop="no-raise")
     assert "eigen_stop" not in policy_spec("coords", (4,), 8, 6, eigenoptions=2).params  # older specs mean tau
@@ -490,7 +488,7 @@ def test_eigen_stop_is_checked_and_the_actors_copy_carries_its_phi():
     # options 4..7 are +φ_1, +φ_2, −φ_1, −φ_2. From the top-left corner, +φ_1's peak, a step down climbs −φ_1
     # and stalls +φ_1; a bump into a wall (no move) stalls both; a task option never stalls
     phi = eo.exact_table(ROOM, 2)[:, 0]
-    here, down = [1, 1, 6, 6], [2, 1, 6, 6]
-    assert phi[2 * 8 + 1] < phi[1 * 8 + 1] - 1e-3
-    steps = np.array([here] * 5), np.array([down, down, here, here, down])
-    assert copy.stalled(*steps, np.array([4, 6, 4, 6, 0])).tolist() == [True, False, True, True, False]
+    here, down = 1 * 8 + 1, 2 * 8 + 1
+    assert phi[down] < phi[here] - 1e-3
+    steps = np.full(5, here), np.array([down, down, here, here, down])
+    assert copy.stalled_cells(*steps, np.array([4, 6, 4, 6, 0])).tolist() == [True, False, True, True, False]
