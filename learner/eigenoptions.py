@@ -9,25 +9,32 @@ the state, as the spectral worker learns it.
 
 The choices this module makes, and why:
 
-- **Termination: a fixed duration.** An eigenoption runs for τ steps, like
-  every option of TRHPO: the gate decides again every τ steps. Machado et
-  al. end an eigenoption where no action raises its return; with a gate that
-  re-decides anyway, τ is the simpler rule and needs no learned values. But
-  its steps on a peak of its φ (:func:`peaks`: no step raises it; Machado et
-  al.'s end) are left out of its trust-region step: an option that got there
-  early spends the rest of its τ steps there, where every action that stays
-  is as good as another, and those many arbitrary steps taught the cells
-  beside the peak to stay too (on n=8, "up" at the top-left maximum spread
-  to the cell to its right, whose only climbing step is "left").
-  ``--eigen-stop no-raise`` adds Machado et al.'s end in its sampled form:
+- **Termination: a fixed duration, by default.** An eigenoption runs for τ
+  steps, like every option of TRHPO: the gate decides again every τ steps.
+  Machado et al. end an eigenoption where no action raises its return; with
+  a gate that re-decides anyway, τ is the simpler rule and needs no learned
+  values. Its steps on a peak of its φ (:func:`peaks`: no step raises it)
+  are left out of its trust-region step: an option that got there early
+  spends the rest of its τ steps there, where every action that stays is as
+  good as another, and those arbitrary steps taught the cells beside the
+  peak to stay too (on n=8, "up" at the top-left maximum spread to the cell
+  to its right, whose only climbing step is "left").
+- **Or at the first step that does not climb** (``--eigen-stop no-raise``):
   the actor also ends an eigenoption after its first step that does not
-  raise its φ (a bump into a wall, a step down or along a plateau), and the
-  gate decides at the next step. Such a step's return is then its own
-  reward, with nothing after it, so a bump is worth less than a climb by the
-  whole return of the climb rather than by (1 − γ_e) of it; and an option
-  that bumps a wall hands the state back to the gate at once instead of
-  after τ steps. The actors read φ from the model's ``phi_options`` buffer,
-  which travels with the weights.
+  raise its φ (a bump into a wall, a step down or along a plateau: Machado et
+  al.'s end in the form a sampled step can check), and the gate decides at
+  the next step. With τ alone every learned-φ run on n=36 fell at about 3.9M
+  env steps: the gate sent agents into an eigenoption that bumped the wall
+  between two rooms for the rest of its τ steps and chose it again, and the
+  envs stuck so filled the batch. Ending at the bump hands the state back to
+  the gate at once, and gives the bump a return of its own reward with
+  nothing after it: it loses to a climb by the climb's whole return, not by
+  (1 − γ_e) of it. On n=36 no run fell with it, but on n=8 its eigenoptions
+  get fewer steps and learn less in the same updates, and the walk down to a
+  higher peak is cut at its first step (docs/results.md, "Eigenoptions").
+  The actors read φ from the model's ``phi_options`` buffer, which travels
+  with the weights, and the tabulated evaluation ends eigenoptions where
+  they do.
 - **On-option learning, over one execution.** An eigenoption learns from
   the steps on which it was active, with the same trust-region step as the
   task options and its own value head (regressed on intrinsic returns). Its

@@ -189,11 +189,12 @@ def test_an_eigenoption_learns_from_its_steps_off_its_peaks_only():
 
 
 @functools.cache
-def trained(seed: int):
+def trained(seed: int, stop: str = "tau"):
     """n=8 stochastic coords, m=1: options 0-1 are the task's, 2 climbs φ_2 (the first non-constant
     eigenvector) and 3 descends it; 60 updates, once per seed for the module's tests."""
     cfg = TrainConfig(size=8, mode="stochastic", obs="coords", num_envs=32, batch_steps=1024, total_steps=200_000,
-                      eval_episodes=32, options=2, eigenoptions="exact", eigenfunctions=1, max_kl=0.02, seed=seed)
+                      eval_episodes=32, options=2, eigenoptions="exact", eigenfunctions=1, max_kl=0.02, seed=seed,
+                      eigen_stop=stop)
     t = Trainer(cfg)
     before = t.evaluate()
     for _ in range(60):
@@ -492,3 +493,13 @@ def test_eigen_stop_is_checked_and_the_actors_copy_carries_its_phi():
     assert phi[down] < phi[here] - 1e-3
     steps = np.full(5, here), np.array([down, down, here, here, down])
     assert copy.stalled_cells(*steps, np.array([4, 6, 4, 6, 0])).tolist() == [True, False, True, True, False]
+
+
+@pytest.mark.slow
+def test_eigenoptions_that_end_where_they_stop_climbing_still_learn_to_climb():
+    t, before, _ = trained(0, "no-raise")
+    after = t.evaluate()
+    # the issue's measure for +φ_2, at its target; the gate picks −φ_2 less and it learns slower
+    assert after["eigen0.raises"] >= 0.9 > before["eigen0.raises"], (before["eigen0.raises"], after["eigen0.raises"])
+    assert after["eigen1.raises"] > before["eigen1.raises"] + 0.1
+    assert after["success_rate"] == 1.0
