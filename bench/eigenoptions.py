@@ -158,16 +158,27 @@ def summarise(name: str, curve: list[dict], updates: list[dict], batch_steps: in
     return out
 
 
-def targets_for(figures: dict, curves: dict, args) -> list[dict]:
+def trhpo_baseline(curves: dict, folder: Path, tag: str, seed: int) -> list[dict] | None:
+    """Plain TRHPO's curve for a seed: the tagged run's if it was selected, else the untagged ``trhpo-s<seed>``
+    run's from ``folder`` (the baseline of a tag whose --extra changes the eigenoptions alone)."""
+    if f"trhpo{tag}-s{seed}" in curves:
+        return curves[f"trhpo{tag}-s{seed}"]
+    path = folder / f"trhpo-s{seed}" / "curve.json"
+    return json.loads(path.read_text()) if tag and path.is_file() else None
+
+
+def targets_for(figures: dict, curves: dict, args, folder: Path = RESULTS / "eigenoptions") -> list[dict]:
     out = []
     tag = f"-{args.tag}" if args.tag else ""
     for s in range(args.seeds):
-        learned, trhpo = f"learned{tag}-s{s}", f"trhpo-s{s}"
+        learned, baseline = f"learned{tag}-s{s}", trhpo_baseline(curves, folder, tag, s)
         if learned in curves:
             out.append(target(f"{learned}.held_last_5", ">=", 1.0))
-        if learned in curves and trhpo in curves:
-            best = figures[f"{trhpo}.best_ratio"]
-            mine, theirs = steps_to_ratio(curves[learned], best), steps_to_ratio(curves[trhpo], best)
+        if learned in curves and baseline is not None:
+            best = min(r["ratio_to_optimal"] for r in baseline[1:]) if len(baseline) > 1 else math.inf
+            figures[f"s{s}.trhpo_best_ratio"] = best
+            mine, theirs = steps_to_ratio(curves[learned], best), steps_to_ratio(baseline, best)
+            figures[f"s{s}.trhpo_steps_to_its_best"] = theirs
             figures[f"s{s}.learned_over_trhpo_steps_to_trhpo_best"] = mine / theirs
             # the target's verdict where the learned run stopped short of TRHPO's best: its best steps/opt within
             # half of TRHPO's steps to it (met iff at most TRHPO's best), and how far that half was covered
@@ -233,7 +244,7 @@ def main() -> None:
                      summary.get("steps_to_target", math.nan), summary.get("steps_to_first_goal", math.nan),
                      summary.get("steps_to_95", math.nan), summary["eigen_raises_min"],
                      summary["eigen_raises_mean"], summary["eigen_optimal_mean"], summary["eigen_optimum_reach_min"]])
-    targets = targets_for(figures, curves, args)
+    targets = targets_for(figures, curves, args, folder)
     dense = {k: v for k, v in curves.items() if not k.startswith("sparse-")}
     if dense:
         plot_curves(folder / "eigenoptions.png", dense, "four rooms n=36, stochastic: eigenoptions")
