@@ -21,7 +21,8 @@ evaluations. The sparse task, ``sparse-<method>-s<seed>``: n=36
 deterministic, from the top-left corner cell to the bottom-right one, the
 env's step limit, stopping at 95% evaluation success; it reports the env
 steps until a training episode first reaches the goal (the end of the update
-whose batch held the first success) and until that 95%.
+whose batch held the first success) and until that 95%; where plain TRHPO
+never reached the goal, the steps its run took bound its first goal.
 
 Every run's untrained evaluation (update 0) is in its curve and in the table.
 Runs with eigenoptions add their quality at the last evaluation: the share
@@ -167,7 +168,8 @@ def trhpo_baseline(curves: dict, folder: Path, tag: str, seed: int) -> list[dict
     return json.loads(path.read_text()) if tag and path.is_file() else None
 
 
-def targets_for(figures: dict, curves: dict, args, folder: Path = RESULTS / "eigenoptions") -> list[dict]:
+def targets_for(figures: dict, curves: dict, args, folder: Path = RESULTS / "eigenoptions",
+                batch_steps: int = 65536) -> list[dict]:
     out = []
     tag = f"-{args.tag}" if args.tag else ""
     for s in range(args.seeds):
@@ -186,10 +188,18 @@ def targets_for(figures: dict, curves: dict, args, folder: Path = RESULTS / "eig
             figures[f"s{s}.learned_best_ratio_within_half_trhpo_steps"] = min(half, default=math.inf)
             figures[f"s{s}.learned_steps_over_half_trhpo_steps"] = curves[learned][-1]["env_steps"] / (theirs / 2)
             out.append(target(f"s{s}.learned_over_trhpo_steps_to_trhpo_best", "<=", 0.5))
-        sl, st = f"sparse-learned-s{s}", f"sparse-trhpo-s{s}"
-        if sl in curves and st in curves:
-            figures[f"s{s}.sparse_first_goal_learned_minus_trhpo"] = (
-                figures[f"{sl}.steps_to_first_goal"] - figures[f"{st}.steps_to_first_goal"])
+        sl, st = f"sparse-learned{tag}-s{s}", f"sparse-trhpo-s{s}"
+        if sl in curves and st not in curves and tag:
+            st_curve = folder / st / "curve.json"
+            if st_curve.is_file():  # the untagged baseline, as for the dense runs
+                summary = summarise(st, json.loads(st_curve.read_text()), updates_of(folder / st), batch_steps)
+                figures.update({f"{st}.{k}": v for k, v in summary.items()})
+        if sl in curves and f"{st}.steps_to_first_goal" in figures:
+            # where TRHPO never reached the goal its first goal lies past its run: the run's steps bound it
+            theirs = figures[f"{st}.steps_to_first_goal"]
+            if math.isinf(theirs):
+                theirs = figures[f"{st}.env_steps"]
+            figures[f"s{s}.sparse_first_goal_learned_minus_trhpo"] = figures[f"{sl}.steps_to_first_goal"] - theirs
             out.append(target(f"s{s}.sparse_first_goal_learned_minus_trhpo", "<", 0))
     return out
 
@@ -244,7 +254,7 @@ def main() -> None:
                      summary.get("steps_to_target", math.nan), summary.get("steps_to_first_goal", math.nan),
                      summary.get("steps_to_95", math.nan), summary["eigen_raises_min"],
                      summary["eigen_raises_mean"], summary["eigen_optimal_mean"], summary["eigen_optimum_reach_min"]])
-    targets = targets_for(figures, curves, args, folder)
+    targets = targets_for(figures, curves, args, folder, batch)
     dense = {k: v for k, v in curves.items() if not k.startswith("sparse-")}
     if dense:
         plot_curves(folder / "eigenoptions.png", dense, "four rooms n=36, stochastic: eigenoptions")
