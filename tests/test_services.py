@@ -282,11 +282,11 @@ def _spectral_frame(version, score):
     return encode(to_weights(nn.ModuleDict(dict(modules)), scored, version))
 
 
-@pytest.mark.parametrize("uses", ["options", "both"])
-def test_learner_opens_learned_eigenoptions_once_the_spectral_worker_scores_them_high_enough(tmp_path, uses):
+@pytest.mark.parametrize("uses, stop", [("options", "tau"), ("both", "tau"), ("options", "no-raise")])
+def test_learner_opens_learned_eigenoptions_once_the_spectral_worker_scores_them_high_enough(tmp_path, uses, stop):
     args = learner_parser().parse_args(SMALL + ["--batch-steps", "64", "--options", "2", "--eigenoptions", "learned",
                                                 "--eigenfunctions", "1", "--eigen-score", "0.9",
-                                                "--eigen-uses", uses, "--run-dir", str(tmp_path)])
+                                                "--eigen-uses", uses, "--eigen-stop", stop, "--run-dir", str(tmp_path)])
     svc = LearnerService(args, EventLog("learner", Lines()), StopSignal())
     svc.tele, svc.inbox = Telemetry("t", "learner", "learner", "off"), queue.Queue()  # not opened
     svc.weights_pub = type("NoPub", (), {"put": lambda *a, **kw: None})()
@@ -307,6 +307,9 @@ def test_learner_opens_learned_eigenoptions_once_the_spectral_worker_scores_them
     assert svc.learner.phi_version == 100 and all(svc.learner.model.open_options)
     if uses == "both":  # the networks read the same φ, and it goes out with the weights
         assert np.allclose(svc.learner.model.phi_inputs.numpy(), svc.learner.phi)
+    if stop == "no-raise":  # so does the φ by which the actors end an eigenoption
+        assert np.allclose(svc.learner.model.phi_options.numpy(), svc.learner.phi)
+        assert svc.learner.model.spec.params["eigen_stop"] == "no-raise"
     assert any(json.loads(line)["event"] == "eigenoptions_open" for line in svc.log._stream.lines)
     svc.train()
     update = [json.loads(line) for line in svc.log._stream.lines if '"update"' in line][-1]
