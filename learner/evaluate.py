@@ -82,6 +82,7 @@ def evaluate(model, env_options: dict, episodes: int, option_duration: int, seed
     success = np.zeros(episodes, dtype=bool)
     length = np.zeros(episodes, dtype=np.int64)
     actions = np.zeros(episodes, dtype=np.int64)
+    stops = model.eigen_stop != "tau"
     for t in range(env.config.step_limit):
         live = np.flatnonzero(~done)
         rows = table.rows(live, env._agent[live])
@@ -91,11 +92,11 @@ def evaluate(model, env_options: dict, episodes: int, option_duration: int, seed
             age[live[decide]] = 0
         actions[:] = 0
         actions[live] = sample_probs(rng, table.options[rows, option[live]])
-        before = env.agent[live]
+        before = env.agent[live] if stops else None
         _, _, _, _, info = env.step(actions)
         age += 1
-        if model.eigen_stop != "tau":  # as the actor: an eigenoption that did not climb ends (an ended episode's
-            # cell is the next one's, but it is done and decides no more)
+        if stops:  # as the actor: an eigenoption that did not climb ends (an ended episode's cell is the next
+            # one's, but it is done and decides no more)
             age[live[model.stalled_cells(before, env.agent[live], option[live])]] = option_duration
         if "episode" in info:
             new = info["_episode"] & ~done
