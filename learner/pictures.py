@@ -87,19 +87,22 @@ def episode(model, env_options: dict, option_duration: int, seed: int = EPISODE_
     table = PolicyTable(model, env)
     goals = env.goals[0].copy()
     cells, options = [int(env.agent[0])], []
-    option, success = 0, False
-    for t in range(env.config.step_limit):
+    option, age, success = 0, option_duration, False
+    for _ in range(env.config.step_limit):
         row = table.rows(np.zeros(1, dtype=np.int64), env.agent)
-        if t % option_duration == 0:
-            option = int(sample_probs(rng, table.gate[row])[0])
+        if age >= option_duration:
+            option, age = int(sample_probs(rng, table.gate[row])[0]), 0
         action = sample_probs(rng, table.options[row, [option]])
         _, reward, terminated, truncated, info = env.step(action)
         options.append(option)
+        age += 1
         if terminated[0] or truncated[0]:
             cells.append(int(info["final_agent"][0]))
             success = bool(reward[0] > 0)
             break
         cells.append(int(env.agent[0]))
+        if model.stalled_cells(np.array(cells[-2:-1]), env.agent, np.array([option]))[0]:
+            age = option_duration  # as the actor: an eigenoption that did not climb ends (eigen_stop no-raise)
     return np.array(cells), np.array(options), goals, success
 
 

@@ -147,3 +147,23 @@ def test_tile_and_palette():
         tile([a, np.zeros((3, 3, 3), np.uint8)])
     with pytest.raises(ValueError, match="at most"):
         palette(100)
+
+
+def test_the_episode_ends_an_eigenoption_where_the_actors_do():
+    """With eigen_stop no-raise the gate decides again after every eigenoption step that did not climb φ."""
+    learner = Learner(TrainConfig(**WORLD, options=2, eigenoptions="exact", eigenfunctions=1, eigen_stop="no-raise"))
+    cells, options, _, _ = episode(learner.model, learner.env_options, learner.cfg.option_duration, seed=3)
+    signed = np.concatenate([learner.phi, -learner.phi], axis=1)  # +φ_1, −φ_1: options 2 and 3
+    eigen = options[:-1] >= 2
+    climbed = signed[cells[1:-1], np.maximum(options[:-1] - 2, 0)] > signed[cells[:-2], np.maximum(options[:-1] - 2, 0)]
+    stalled = eigen & ~climbed
+    assert stalled.sum() > 3  # the untrained eigenoptions bump and step back often
+    tau, age, decisions = learner.cfg.option_duration, learner.cfg.option_duration, []
+    for t in range(options.size):  # where the gate decides: τ steps after its last decision, or after a stall
+        if age >= tau:
+            decisions.append(t)
+            age = 0
+        age = tau if t < stalled.size and stalled[t] else age + 1
+    changes = np.flatnonzero(np.diff(options)) + 1
+    assert set(changes) <= set(decisions)  # the option changes only where the gate decides
+    assert not (changes % tau == 0).all()  # and it did off the τ-grid, after a stall
