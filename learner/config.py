@@ -136,7 +136,7 @@ class TrainConfig:
             raise ValueError("eigen_uses=inputs/both reads the agent's and the goal's cell: use obs coords or onehot")
         if self.eigen_stop not in EIGEN_STOPS:
             raise ValueError(f"eigen_stop must be one of {', '.join(EIGEN_STOPS)}; got {self.eigen_stop!r}")
-        if self.eigen_stop != "tau" and (self.eigenoptions == "none" or self.eigen_uses == "inputs"):
+        if self.eigen_stop != "tau" and not self.num_eigenoptions:
             raise ValueError(f"eigen_stop={self.eigen_stop} ends eigenoptions: set eigenoptions to exact or learned "
                              "and eigen_uses to options or both")
         if self.shaping_weight and self.eigenoptions == "none":

@@ -93,6 +93,7 @@ def episode(model, env_options: dict, option_duration: int, seed: int = EPISODE_
         if age >= option_duration:
             option, age = int(sample_probs(rng, table.gate[row])[0]), 0
         action = sample_probs(rng, table.options[row, [option]])
+        before = env.agent
         _, reward, terminated, truncated, info = env.step(action)
         options.append(option)
         age += 1
@@ -101,7 +102,7 @@ def episode(model, env_options: dict, option_duration: int, seed: int = EPISODE_
             success = bool(reward[0] > 0)
             break
         cells.append(int(env.agent[0]))
-        if model.stalled_cells(np.array(cells[-2:-1]), env.agent, np.array([option]))[0]:
+        if model.stalled_cells(before, env.agent, np.array([option]))[0]:
             age = option_duration  # as the actor: an eigenoption that did not climb ends (eigen_stop no-raise)
     return np.array(cells), np.array(options), goals, success
 
