@@ -36,6 +36,7 @@ import torch
 
 from actors.fourrooms import laplacian, make_layout
 from bench.report import target, write
+from nets.spectral import RGB_ENCODERS
 from spectral_worker import ritz
 from spectral_worker.spectrum import exact_spectrum, score, whiten
 from spectral_worker.train import ExactSampler, SpectralConfig, SpectralTrainer
@@ -57,6 +58,10 @@ ROOM_THESIS = {"classic": {"decay": 0.97, "decay_test": "reference", "damping": 
 # functions (docs/results.md, "Spectral accuracy"), so 50 columns start degenerate;
 # onehot planes give every state its own direction.
 OBS_OVERRIDE = {"classic": "onehot"}
+# ... and reads them flat: the keypoints encoder reduces onehot planes to the agent's two coordinates, which
+# brings back the degenerate start (the limit froze at score 0.21 with keypoints; docs/results.md, "Spectral
+# accuracy"). An explicit --encoder overrides it.
+ENCODER_OVERRIDE = {"classic": "flatten"}
 METHODS = ("thesis", "spectralnet", "allo")
 # The thesis method trained full batch on the exact graph (every state and edge once per iteration): the
 # limit that sampled batches are measured against, as their strict score over its strict score.
@@ -71,6 +76,11 @@ def thesis_settings(room_name: str, args) -> dict:
             for name in ("decay", "decay_test", "damping")}
 
 
+def encoder(room_name: str, args) -> str:
+    """The --encoder flag where given, else the room's override, else SpectralConfig's."""
+    return args.encoder or ENCODER_OVERRIDE.get(room_name, SpectralConfig.encoder)
+
+
 def run_one(room_name: str, obs: str, method: str, seed: int, args) -> dict:
     layout, size, d, iterations, batch, _ = ROOMS[room_name]
     batch = args.batch or batch
@@ -80,8 +90,9 @@ def run_one(room_name: str, obs: str, method: str, seed: int, args) -> dict:
     sampler = ExactSampler(room, obs, shuffled=full or args.sampling == "shuffled")
     states, edges = (len(sampler.obs), sampler.src.size) if full else (batch, batch)
     cfg = SpectralConfig(method="thesis" if full else method, k=d, seed=seed, hidden=tuple(args.hidden), lr=args.lr,
-                         state_batch=states, edge_batch=edges, encoder=args.encoder, gn_subsample=args.gn_subsample,
-                         patience=args.patience, max_change=args.max_change, **thesis_settings(room_name, args))
+                         state_batch=states, edge_batch=edges, encoder=encoder(room_name, args),
+                         gn_subsample=args.gn_subsample, patience=args.patience, max_change=args.max_change,
+                         **thesis_settings(room_name, args))
     trainer = SpectralTrainer(obs, sampler.obs.shape[1:], room.size, cfg)
     iterations = args.iterations or iterations
     t0 = time.perf_counter()
@@ -152,7 +163,9 @@ def main() -> None:
     p.add_argument("--iterations", type=int, default=None, help="override every room's iteration budget")
     p.add_argument("--batch", type=int, default=None, help="override every room's states and edges per batch")
     p.add_argument("--hidden", type=int, nargs="+", default=list(SpectralConfig.hidden))
-    p.add_argument("--encoder", default=SpectralConfig.encoder, help="rgb CNN: flatten or keypoints")
+    p.add_argument("--encoder", choices=RGB_ENCODERS, default=None,
+                   help=f"rgb and onehot input: flatten or keypoints (default {SpectralConfig.encoder}, "
+                        + ", ".join(f"{r} {e}" for r, e in ENCODER_OVERRIDE.items()) + ")")
     p.add_argument("--lr", type=float, default=1e-3, help="Adam's, for the baselines")
     p.add_argument("--gn-subsample", type=int, default=1,
                    help="thesis method: Gauss-Newton products on every n-th state")
