@@ -1,7 +1,8 @@
 """Accuracy of the learned Laplacian eigenvectors against the exact ones.
 
 For each room (n=16 and n=36 thesis rooms with d=8, the 104-state classic
-four rooms with d=50), observation (coords, rgb), method (the thesis update,
+four rooms with d=50, from onehot planes read flat unless --encoder is given),
+observation (coords, rgb), method (the thesis update,
 SpectralNet, ALLO) and seed, a network is trained from uniform state and
 edge batches of the deterministic room's exact graph, every method with the
 same batches and iteration count (the same sample budget), then scored
