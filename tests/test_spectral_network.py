@@ -171,3 +171,24 @@ def test_onehot_planes_are_read_as_the_agents_cell():
     keyed = SpectralNetwork("onehot", (1, n, n), n, 4, (16,), encoder="keypoints")
     flat = SpectralNetwork("onehot", (1, n, n), n, 4, (16,), encoder="flatten")
     assert keyed.body[0].in_features == 2 and flat.body[0].in_features == n * n
+
+
+def _raw_rank_on_classic(encoder: str, k: int = 50) -> int:
+    """Numerical rank of a fresh network's k raw outputs over the classic room's centred onehot states."""
+    from actors.fourrooms import make_layout
+    from spectral_worker.train import ExactSampler
+
+    room = make_layout("classic", None)
+    sampler = ExactSampler(room, "onehot")
+    trainer = SpectralTrainer("onehot", sampler.obs.shape[1:], room.size, SpectralConfig(k=k, encoder=encoder))
+    with torch.no_grad():
+        y = trainer.net(trainer.net.preprocess(sampler.obs)).double().numpy()
+    sv = np.linalg.svd(y - y.mean(0), compute_uv=False)
+    return int((sv > 1e-3 * sv[0]).sum())
+
+
+def test_fifty_outputs_need_flat_onehot_planes():
+    # Why bench.spectral_accuracy reads the classic d=50 room flat: the keypoints encoder gives the MLP the
+    # agent's two coordinates, and 50 outputs of two inputs start nearly degenerate
+    assert _raw_rank_on_classic("flatten") >= 45
+    assert _raw_rank_on_classic("keypoints") < 25
