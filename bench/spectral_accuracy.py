@@ -49,20 +49,18 @@ ROOMS = {
     "n36": ("thesis", 36, 8, 1500, 4096, 0.97),
     "classic": ("classic", None, 50, 3000, 2048, 0.90),
 }
-# Per-room settings of the thesis method (flags override them). With d=50 the span is
-# found early and what remains is rotating the columns inside it, which is slow: at decay
-# 0.8 the rates fell too soon and the score froze, and a slower decay, the reference test
-# and damping 1e-2 each raised it (docs/results.md, "Spectral defaults").
-ROOM_THESIS = {"classic": {"decay": 0.97, "decay_test": "reference", "damping": 1e-2}}
+# Per-room settings (flags override them). With d=50 the span is found early and what
+# remains is rotating the columns inside it, which is slow: at decay 0.8 the rates fell too
+# soon and the score froze, and a slower decay, the reference test and damping 1e-2 each
+# raised it (docs/results.md, "Spectral defaults"). The classic room's onehot planes are
+# read flat: the keypoints encoder reduces them to the agent's two coordinates, which brings
+# back the degenerate start below (the limit froze at score 0.21; "Spectral accuracy").
+ROOM_SETTINGS = {"classic": {"decay": 0.97, "decay_test": "reference", "damping": 1e-2, "encoder": "flatten"}}
 # The classic room is scored with onehot inputs whatever --obs says: from two
 # coordinates a freshly initialised MLP spans only a handful of independent
 # functions (docs/results.md, "Spectral accuracy"), so 50 columns start degenerate;
 # onehot planes give every state its own direction.
 OBS_OVERRIDE = {"classic": "onehot"}
-# ... and reads them flat: the keypoints encoder reduces onehot planes to the agent's two coordinates, which
-# brings back the degenerate start (the limit froze at score 0.21 with keypoints; docs/results.md, "Spectral
-# accuracy"). An explicit --encoder overrides it.
-ENCODER_OVERRIDE = {"classic": "flatten"}
 METHODS = ("thesis", "spectralnet", "allo")
 # The thesis method trained full batch on the exact graph (every state and edge once per iteration): the
 # limit that sampled batches are measured against, as their strict score over its strict score.
@@ -70,16 +68,11 @@ LIMIT = "limit"
 STRICT_OF_LIMIT = 0.95
 
 
-def thesis_settings(room_name: str, args) -> dict:
-    """decay, decay_test and damping: the flag where given, else the room's setting, else SpectralConfig's."""
-    room = ROOM_THESIS.get(room_name, {})
+def room_settings(room_name: str, args) -> dict:
+    """decay, decay_test, damping and encoder: the flag where given, else the room's setting, else SpectralConfig's."""
+    room = ROOM_SETTINGS.get(room_name, {})
     return {name: room.get(name, getattr(SpectralConfig, name)) if getattr(args, name) is None else getattr(args, name)
-            for name in ("decay", "decay_test", "damping")}
-
-
-def encoder(room_name: str, args) -> str:
-    """The --encoder flag where given, else the room's override, else SpectralConfig's."""
-    return args.encoder or ENCODER_OVERRIDE.get(room_name, SpectralConfig.encoder)
+            for name in ("decay", "decay_test", "damping", "encoder")}
 
 
 def run_one(room_name: str, obs: str, method: str, seed: int, args) -> dict:
@@ -91,9 +84,8 @@ def run_one(room_name: str, obs: str, method: str, seed: int, args) -> dict:
     sampler = ExactSampler(room, obs, shuffled=full or args.sampling == "shuffled")
     states, edges = (len(sampler.obs), sampler.src.size) if full else (batch, batch)
     cfg = SpectralConfig(method="thesis" if full else method, k=d, seed=seed, hidden=tuple(args.hidden), lr=args.lr,
-                         state_batch=states, edge_batch=edges, encoder=encoder(room_name, args),
-                         gn_subsample=args.gn_subsample, patience=args.patience, max_change=args.max_change,
-                         **thesis_settings(room_name, args))
+                         state_batch=states, edge_batch=edges, gn_subsample=args.gn_subsample,
+                         patience=args.patience, max_change=args.max_change, **room_settings(room_name, args))
     trainer = SpectralTrainer(obs, sampler.obs.shape[1:], room.size, cfg)
     iterations = args.iterations or iterations
     t0 = time.perf_counter()
@@ -166,7 +158,7 @@ def main() -> None:
     p.add_argument("--hidden", type=int, nargs="+", default=list(SpectralConfig.hidden))
     p.add_argument("--encoder", choices=RGB_ENCODERS, default=None,
                    help=f"rgb and onehot input: flatten or keypoints (default {SpectralConfig.encoder}, "
-                        + ", ".join(f"{r} {e}" for r, e in ENCODER_OVERRIDE.items()) + ")")
+                        f"classic {ROOM_SETTINGS['classic']['encoder']})")
     p.add_argument("--lr", type=float, default=1e-3, help="Adam's, for the baselines")
     p.add_argument("--gn-subsample", type=int, default=1,
                    help="thesis method: Gauss-Newton products on every n-th state")
@@ -174,17 +166,17 @@ def main() -> None:
                    help="thesis method: window of the rate decay")
     p.add_argument("--decay", type=float, default=None,
                    help=f"thesis method: rate factor per window without improvement (default {SpectralConfig.decay}, "
-                        + ", ".join(f"{r} {d['decay']}" for r, d in ROOM_THESIS.items()) + ")")
+                        + ", ".join(f"{r} {d['decay']}" for r, d in ROOM_SETTINGS.items()) + ")")
     p.add_argument("--sampling", choices=("iid", "shuffled"), default="iid",
                    help="independent uniform draws, or shuffled passes over the room's states and edges")
     p.add_argument("--max-change", type=float, default=SpectralConfig.max_change,
                    help="thesis method: δ, the bound on one step's covariance change (its ceiling is 100 δ)")
     p.add_argument("--damping", type=float, default=None,
                    help=f"thesis method: ε of the damping metric, relative to the constraint's curvature "
-                        f"(default {SpectralConfig.damping}, classic {ROOM_THESIS['classic']['damping']})")
+                        f"(default {SpectralConfig.damping}, classic {ROOM_SETTINGS['classic']['damping']})")
     p.add_argument("--decay-test", choices=("window", "reference"), default=None,
                    help="thesis method: what decides a window without improvement: window means, or a fixed batch "
-                        f"(default {SpectralConfig.decay_test}, classic {ROOM_THESIS['classic']['decay_test']})")
+                        f"(default {SpectralConfig.decay_test}, classic {ROOM_SETTINGS['classic']['decay_test']})")
     p.add_argument("--threads", type=int, default=1, help="torch threads per run")
     p.add_argument("--workers", type=int, default=1,
                    help="runs (method, seed) at once, each in its own spawned process")

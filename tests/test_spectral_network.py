@@ -2,9 +2,10 @@ import numpy as np
 import pytest
 import torch
 
+from actors.fourrooms import make_layout
 from nets.keypoints import KEYPOINTS, AxisSoftArgmax, profiles
 from nets.spectral import CholeskyLayer, SpectralNetwork, eigenoption_reward, safe_cholesky, sequential_quotient
-from spectral_worker.train import SpectralConfig, SpectralTrainer
+from spectral_worker.train import ExactSampler, SpectralConfig, SpectralTrainer
 from tests.factories import FullPath
 
 
@@ -175,9 +176,6 @@ def test_onehot_planes_are_read_as_the_agents_cell():
 
 def _raw_rank_on_classic(encoder: str, k: int = 50) -> int:
     """Numerical rank of a fresh network's k raw outputs over the classic room's centred onehot states."""
-    from actors.fourrooms import make_layout
-    from spectral_worker.train import ExactSampler
-
     room = make_layout("classic", None)
     sampler = ExactSampler(room, "onehot")
     trainer = SpectralTrainer("onehot", sampler.obs.shape[1:], room.size, SpectralConfig(k=k, encoder=encoder))
