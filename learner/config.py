@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import asdict, dataclass
 
 from actors.fourrooms import WorldConfig
@@ -12,11 +13,12 @@ ALGOS = ("trpo", "trhpo")
 EIGEN_SOURCES = ("none", "exact", "learned")
 KL_BOUNDS = ("plain", "adaptive")
 EIGEN_USES = ("options", "inputs", "both")
+USAGE_OVER = ("all", "task", "task-pull")
 
 
 # Settings that plain TRPO never reads (its one option has no gate and no Î term), so two TRPO
 # configs that differ only in these train the same policy.
-UNUSED_BY_TRPO = ("mi_weight", "mi_over", "gate_max_kl", "usage_weight", "usage_over")
+UNUSED_BY_TRPO = ("mi_weight", "mi_over", "gate_max_kl", "usage_weight", "usage_over", "usage_after")
 
 # Settings added after configs were first saved (checkpoints, run folders), with the value those older
 # runs trained with: a saved config that lacks one means this.
@@ -27,7 +29,8 @@ PREDATING = {"usage_weight": 0.0,  # the gate had no usage term
              "shaping_weight": 0.0,  # no Laplacian shaping
              "eigen_uses": "options",  # φ drove eigenoptions only
              "train_max_steps": None,  # the training envs had the evaluation's step limit
-             "eigen_stop": "tau"}  # eigenoptions ran their τ steps
+             "eigen_stop": "tau",  # eigenoptions ran their τ steps
+             "usage_task_below": None, "usage_after": "task"}  # the usage term kept its options to the end
 
 
 @dataclass
@@ -50,9 +53,17 @@ class TrainConfig:
     mi_weight: float = setting(0.1, "lambda, weight of the mutual information I(O; X) in the objectives")
     usage_weight: float = setting(1.0, "eta, weight of KL(uniform || gate's mean option choice) subtracted from "
                                        "the gate's objective (it revives dying options)")
-    usage_over: str = setting("all", "options the usage term keeps near uniform: all open ones, or the task "
-                                     "options alone (their shares renormalised; the eigenoptions' share is free)",
-                              choices=("all", "task"))
+    usage_over: str = setting("all", "options the usage term keeps near uniform: all open ones; task: the task "
+                                     "options among themselves (their shares renormalised; the eigenoptions' share "
+                                     "is free); task-pull: uniform over the task options alone, which pulls the "
+                                     "eigenoptions' share down", choices=USAGE_OVER)
+    usage_task_below: float | None = setting(None, "with --usage-over all and eigenoptions: from the first "
+                                                   "evaluation at success >= 0.95 and steps/optimal <= this, the "
+                                                   "usage term covers the task options alone (--usage-after), so "
+                                                   "the eigenoptions' share is freed once the policy is good; "
+                                                   "default: never")
+    usage_after: str = setting("task", "what --usage-task-below switches the usage term to: task or task-pull "
+                                       "(as --usage-over)", choices=USAGE_OVER[1:])
     eigenoptions: str = setting("none", "source of the eigenfunctions whose eigenoptions join the task options "
                                         "(learner/eigenoptions.py): none, exact (the room's Laplacian) or learned "
                                         "(a spectral worker's network, --spectral-weights)",
@@ -141,6 +152,17 @@ class TrainConfig:
                              "and eigen_uses to options or both")
         if self.shaping_weight and self.eigenoptions == "none":
             raise ValueError("shaping_weight needs eigenfunctions: set eigenoptions to exact or learned")
+        if self.usage_over not in USAGE_OVER or self.usage_after not in USAGE_OVER[1:]:
+            raise ValueError(f"usage_over must be one of {', '.join(USAGE_OVER)} and usage_after task or task-pull; "
+                             f"got {self.usage_over!r}, {self.usage_after!r}")
+        if self.usage_task_below is not None:
+            if not (self.usage_task_below >= 1 and math.isfinite(self.usage_task_below)):
+                raise ValueError("usage_task_below must be a finite steps/optimal ratio >= 1; "
+                                 f"got {self.usage_task_below!r}")
+            if self.usage_over != "all" or not self.num_eigenoptions:
+                raise ValueError("usage_task_below switches the usage term from all options to the task options: "
+                                 "it needs usage_over=all and eigenoptions (exact or learned, eigen_uses options "
+                                 "or both)")
         if self.spectral_weights is not None and self.eigenoptions != "learned":
             raise ValueError("spectral_weights is read by eigenoptions=learned only")
         checks = {

@@ -19,7 +19,7 @@ learning curve. Its interface is small, after Acme's ``core.py``:
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -37,8 +37,11 @@ from .stopping import Target
 from .trhpo import advantage_part, fit_values, join_parts, policy_update
 
 # per-update figures that each curve row carries beside its evaluation
-CURVE_STATS = ("mi", "h_o", "h_o_given_x", "usage_entropy", "value_loss", "kl_hier", "kl_hier_bound", "train_success")
+CURVE_STATS = ("mi", "h_o", "h_o_given_x", "usage_entropy", "value_loss", "kl_hier", "kl_hier_bound", "train_success",
+               "usage_over_task")
 # settings a resumed run may change
+# usage_task_below frees the eigenoptions' share once an evaluation is this successful (and short enough)
+USAGE_FREE_SUCCESS = 0.95
 RESUMABLE = ("total_steps", "eval_every", "eval_greedy", "threads", "checkpoint_every")
 
 
@@ -121,7 +124,11 @@ class Learner:
         """One update on prepared parts of the current policy's data; returns its figures."""
         t0, c0 = time.perf_counter(), time.thread_time()
         batch = join_parts(parts)
-        stats = policy_update(self.model, batch, self.cfg)
+        freed = self.usage_freed
+        cfg = replace(self.cfg, usage_over=self.cfg.usage_after, usage_task_below=None) if freed else self.cfg
+        stats = policy_update(self.model, batch, cfg)
+        if self.cfg.usage_task_below is not None:
+            stats["usage_over_task"] = float(freed)
         self.updates += 1
         if on_policy is not None:
             on_policy()
@@ -134,6 +141,16 @@ class Learner:
         stats["update_cpu_s"] = time.thread_time() - c0
         self.timers.updating += stats["update_s"]
         return stats
+
+    @property
+    def usage_freed(self) -> bool:
+        """``usage_task_below``: some evaluation of the trained policy has reached it, so the usage term now
+        covers the task options alone. It reads the curve, which checkpoints keep, so a resumed run switches
+        where an uninterrupted one did."""
+        if self.cfg.usage_task_below is None:
+            return False
+        good = Target(success=USAGE_FREE_SUCCESS, ratio=self.cfg.usage_task_below, hold=1)
+        return any(row.get("update", 0) > 0 and good.met_by(row) for row in self.curve)
 
     # the run ------------------------------------------------------------------------------
     def start(self) -> dict:

@@ -127,7 +127,7 @@ def _step_stats(prefix: str, r: StepResult, n: int) -> dict:
 def _usage_columns(model, cfg) -> torch.Tensor:
     """(k,) bool: the options whose usage the gate's usage term evens out. Closed ones are never missed."""
     columns = model.open_options.clone()
-    if cfg.usage_over == "task":
+    if cfg.usage_over != "all":  # task, task-pull
         columns[cfg.options:] = False
     return columns
 

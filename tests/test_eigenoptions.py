@@ -312,6 +312,51 @@ def test_usage_over_the_task_options_leaves_the_eigenoptions_share_free():
     assert np.isfinite(stats["usage_shortfall"]) and stats["gate.accepted"] in (0.0, 1.0)
 
 
+def test_usage_task_below_frees_the_eigenoptions_share_after_the_first_good_evaluation():
+    cfg = TrainConfig(size=8, mode="stochastic", obs="coords", num_envs=8, batch_steps=256, options=2,
+                      eigenoptions="exact", eigenfunctions=1, usage_task_below=3.0, seed=0)
+    freed, kept = Trainer(cfg), Trainer(cfg)
+    freed.start(), kept.start()
+    freed.curve[0].update(success_rate=1.0, ratio_to_optimal=1.0)  # the untrained policy's row never counts
+    first = [t.train_update() for t in (freed, kept)]
+    assert first[0]["usage_over_task"] == first[1]["usage_over_task"] == 0.0
+    assert torch.equal(_params(freed.model), _params(kept.model))  # the usage term over all options until then
+    row = {"update": 1, "env_steps": 256, "success_rate": 1.0}
+    freed.curve.append({**row, "ratio_to_optimal": 2.9})
+    kept.curve.append({**row, "ratio_to_optimal": 3.1})
+    kept.curve.append({**row, "success_rate": 0.9, "ratio_to_optimal": 1.2})  # short but not successful enough
+    second = [t.train_update() for t in (freed, kept)]
+    assert (second[0]["usage_over_task"], second[1]["usage_over_task"]) == (1.0, 0.0)
+    assert not torch.equal(_params(freed.model), _params(kept.model))
+    resumed = Trainer(cfg)
+    resumed.load_state_dict(freed.state_dict())  # the switch is read from the checkpointed curve
+    assert resumed.train_update()["usage_over_task"] == 1.0
+    for bad, match in (({"usage_task_below": 0.5}, "ratio >= 1"), ({"usage_over": "task"}, "usage_over=all"),
+                       ({"eigenoptions": "none"}, "needs usage_over=all and eigenoptions"),
+                       ({"usage_after": "all"}, "usage_after task or task-pull")):
+        with pytest.raises(ValueError, match=match):
+            TrainConfig(**{**cfg.to_dict(), "hidden": (64, 64), **bad})
+
+
+def test_usage_after_task_pull_pulls_the_eigenoptions_share_down_where_task_leaves_it_free():
+    def eigen_share(after: str) -> float:
+        cfg = TrainConfig(size=8, mode="stochastic", obs="coords", num_envs=32, batch_steps=1024, options=2,
+                          eigenoptions="exact", eigenfunctions=1, usage_task_below=2.0, usage_after=after, seed=0)
+        trainer = Trainer(cfg)
+        trainer.start()
+        trainer.curve.append({"update": 1, "env_steps": 0, "success_rate": 1.0, "ratio_to_optimal": 1.5})
+        for _ in range(6):
+            stats = trainer.train_update()
+        assert stats["usage_over_task"] == 1.0
+        return stats["usage2"] + stats["usage3"]
+    free, pulled = eigen_share("task"), eigen_share("task-pull")
+    assert pulled < 0.75 * free, (pulled, free)
+
+
+def _params(model) -> torch.Tensor:
+    return torch.cat([p.detach().flatten() for p in model.parameters()])
+
+
 def test_eigenoptions_have_their_own_discount_and_entropy_weight_and_older_runs_keep_the_task_s():
     from learner.config import PREDATING
 

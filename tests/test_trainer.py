@@ -39,9 +39,9 @@ def test_trpo_trains_the_same_whatever_the_settings_it_never_reads():
         for _ in range(2):
             t.train_update()
         return _params(t.model)
-    assert set(UNUSED_BY_TRPO) == {"mi_weight", "mi_over", "gate_max_kl", "usage_weight", "usage_over"}
+    assert set(UNUSED_BY_TRPO) == {"mi_weight", "mi_over", "gate_max_kl", "usage_weight", "usage_over", "usage_after"}
     assert torch.equal(run(), run(mi_weight=0.5, mi_over="state", gate_max_kl=0.3, usage_weight=0.7,
-                                  usage_over="task"))
+                                  usage_over="task", usage_after="task-pull"))
     assert not torch.equal(run(), run(max_kl=0.05))  # a setting TRPO reads does change it
 
 
