@@ -83,8 +83,7 @@ def run_one(room_name: str, obs: str, method: str, seed: int, args) -> dict:
     full = method == LIMIT  # every state and every edge once per iteration, in shuffled passes
     sampler = ExactSampler(room, obs, shuffled=full or args.sampling == "shuffled")
     states, edges = (len(sampler.obs), sampler.src.size) if full else (batch, batch)
-    cfg = SpectralConfig(method="thesis" if full else method, k=d + args.guard, seed=seed, hidden=tuple(args.hidden),
-                         lr=args.lr,
+    cfg = SpectralConfig(method="thesis" if full else method, k=d, seed=seed, hidden=tuple(args.hidden), lr=args.lr,
                          state_batch=states, edge_batch=edges, gn_subsample=args.gn_subsample,
                          patience=args.patience, max_change=args.max_change, **room_settings(room_name, args))
     trainer = SpectralTrainer(obs, sampler.obs.shape[1:], room.size, cfg)
@@ -95,16 +94,15 @@ def run_one(room_name: str, obs: str, method: str, seed: int, args) -> dict:
         trainer.step(sampler)
         if i % max(1, iterations // 5) == 0 or i == iterations:
             f = trainer.evaluate_on(sampler.obs)
-            s, r = score(f[:, :d], spectrum), ritz_score(trainer, sampler, f, spectrum, d)
+            s, r = score(f, spectrum), ritz_score(trainer, sampler, f, spectrum)
             curve.append((i, s["mean_score"], s["strict_score"], r["strict_score"]))
             print(f"  {room_name} {obs} {method} seed {seed}: iteration {i}/{iterations} score {curve[-1][1]:.4f} "
                   f"strict {curve[-1][2]:.4f} Ritz strict {curve[-1][3]:.4f} ({time.perf_counter() - t0:.0f} s)",
                   flush=True)
     wall = time.perf_counter() - t0
-    outputs = trainer.evaluate_on(sampler.obs)
-    f = outputs[:, :d]  # the guard columns are not scored
+    f = trainer.evaluate_on(sampler.obs)
     lap = laplacian(room).toarray()
-    s, w, r = score(f, spectrum, lap), score(whiten(f), spectrum), ritz_score(trainer, sampler, outputs, spectrum, d)
+    s, w, r = score(f, spectrum, lap), score(whiten(f), spectrum), ritz_score(trainer, sampler, f, spectrum)
     return {"mean_score": s["mean_score"], "strict_score": s["strict_score"], "whitened": w["mean_score"],
             "ritz": r["mean_score"], "ritz_strict": r["strict_score"],
             "subspace": s["subspace_similarity"],
@@ -112,11 +110,10 @@ def run_one(room_name: str, obs: str, method: str, seed: int, args) -> dict:
             "wall_s": wall, "samples": trainer.samples, "iterations": iterations, "curve": curve}
 
 
-def ritz_score(trainer, sampler, f, spectrum, d: int) -> dict:
-    """The score of the first ``d`` Ritz vectors of outputs ``f`` on the sampler's graph (the step rotates all
-    of the network's outputs, guard columns too); NaN where it cannot be formed."""
+def ritz_score(trainer, sampler, f, spectrum) -> dict:
+    """The score of outputs ``f`` after the Ritz step on the sampler's graph; NaN where it cannot be formed."""
     try:
-        return score((f @ ritz.of_store(trainer, sampler).rotation)[:, :d], spectrum)
+        return score(f @ ritz.of_store(trainer, sampler).rotation, spectrum)
     except ValueError:  # e.g. outputs linearly dependent on the room's states
         return {"mean_score": float("nan"), "strict_score": float("nan")}
 
@@ -162,9 +159,6 @@ def main() -> None:
     p.add_argument("--encoder", choices=RGB_ENCODERS, default=None,
                    help=f"rgb and onehot input: flatten or keypoints (default {SpectralConfig.encoder}, "
                         f"classic {ROOM_SETTINGS['classic']['encoder']})")
-    p.add_argument("--guard", type=int, default=0,
-                   help="train d + G outputs and score the first d, raw and after the Ritz step: the guard columns "
-                        "take the top of the span, where its error is largest")
     p.add_argument("--lr", type=float, default=1e-3, help="Adam's, for the baselines")
     p.add_argument("--gn-subsample", type=int, default=1,
                    help="thesis method: Gauss-Newton products on every n-th state")
@@ -190,8 +184,6 @@ def main() -> None:
     args = p.parse_args()
     if args.workers < 1:
         p.error(f"--workers must be at least 1, got {args.workers}")
-    if args.guard < 0:
-        p.error(f"--guard must be at least 0, got {args.guard}")
     torch.set_num_threads(args.threads)
     results = run_all(args)
     figures, rows, targets = {}, [], []
