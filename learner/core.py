@@ -39,9 +39,9 @@ from .trhpo import advantage_part, fit_values, join_parts, policy_update
 # per-update figures that each curve row carries beside its evaluation
 CURVE_STATS = ("mi", "h_o", "h_o_given_x", "usage_entropy", "value_loss", "kl_hier", "kl_hier_bound", "train_success",
                "usage_over_task")
-# settings a resumed run may change
 # usage_task_below frees the eigenoptions' share once an evaluation is this successful (and short enough)
 USAGE_FREE_SUCCESS = 0.95
+# settings a resumed run may change
 RESUMABLE = ("total_steps", "eval_every", "eval_greedy", "threads", "checkpoint_every")
 
 

@@ -316,7 +316,8 @@ def test_usage_task_below_frees_the_eigenoptions_share_after_the_first_good_eval
     cfg = TrainConfig(size=8, mode="stochastic", obs="coords", num_envs=8, batch_steps=256, options=2,
                       eigenoptions="exact", eigenfunctions=1, usage_task_below=3.0, seed=0)
     freed, kept = Trainer(cfg), Trainer(cfg)
-    freed.start(), kept.start()
+    for t in (freed, kept):
+        t.start()
     freed.curve[0].update(success_rate=1.0, ratio_to_optimal=1.0)  # the untrained policy's row never counts
     first = [t.train_update() for t in (freed, kept)]
     assert first[0]["usage_over_task"] == first[1]["usage_over_task"] == 0.0
