@@ -14,6 +14,7 @@ from actors.rollout import Rollout
 from learner import eigenoptions as eo
 from learner.config import TrainConfig
 from learner.trainer import Trainer
+from tests.conftest import flat_parameters as _params
 
 ROOM = make_layout("thesis", 8)
 
@@ -352,10 +353,6 @@ def test_usage_after_task_pull_pulls_the_eigenoptions_share_down_where_task_leav
         return stats["usage2"] + stats["usage3"]
     free, pulled = eigen_share("task"), eigen_share("task-pull")
     assert pulled < 0.75 * free, (pulled, free)
-
-
-def _params(model) -> torch.Tensor:
-    return torch.cat([p.detach().flatten() for p in model.parameters()])
 
 
 def test_eigenoptions_have_their_own_discount_and_entropy_weight_and_older_runs_keep_the_task_s():

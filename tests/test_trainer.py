@@ -8,14 +8,11 @@ from learner.config import TrainConfig
 from learner.local import main as local_main
 from learner.trainer import Trainer
 from plumbing import checkpoint
+from tests.conftest import flat_parameters as _params
 from tests.conftest import run_python
 
 SMALL = dict(size=8, mode="deterministic", obs="coords", num_envs=16, batch_steps=512, total_steps=20_000,
              eval_episodes=32, threads=1, max_steps=200)
-
-
-def _params(model):
-    return torch.cat([p.detach().flatten() for p in model.parameters()])
 
 
 @pytest.mark.parametrize("algo", ["trpo", "trhpo"])
