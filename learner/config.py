@@ -7,7 +7,7 @@ from dataclasses import asdict, dataclass
 
 from actors.fourrooms import WorldConfig
 from plumbing.flags import setting
-from protocol.models import EIGEN_STOPS, check_encoder
+from protocol.models import EIGEN_STARTS, EIGEN_STOPS, check_encoder
 
 ALGOS = ("trpo", "trhpo")
 EIGEN_SOURCES = ("none", "exact", "learned")
@@ -30,6 +30,7 @@ PREDATING = {"usage_weight": 0.0,  # the gate had no usage term
              "eigen_uses": "options",  # φ drove eigenoptions only
              "train_max_steps": None,  # the training envs had the evaluation's step limit
              "eigen_stop": "tau",  # eigenoptions ran their τ steps
+             "eigen_start": "anywhere",  # the gate could start an eigenoption in any cell
              "usage_task_below": None, "usage_after": "task"}  # the usage term kept its options to the end
 
 
@@ -84,6 +85,10 @@ class TrainConfig:
                                      "decision like a task option; no-raise, also after its first step that does "
                                      "not raise its phi (a bump into a wall, a step down), so the gate decides at "
                                      "the next step", choices=EIGEN_STOPS)
+    eigen_start: str = setting("anywhere", "where the gate may choose an eigenoption (learner/eigenoptions.py): "
+                                           "anywhere; climbing, only in cells where one of its steps raises its "
+                                           "phi (Machado et al.'s initiation set), not on a peak of it",
+                               choices=EIGEN_STARTS)
     eigen_entropy_weight: float = setting(0.01, "beta of the eigenoptions (in place of --entropy-weight): it keeps "
                                                 "them trying the step that climbs where their field bumps a wall")
     mi_over: str = setting("state_action", "X of the mutual information: (s, a) as in the thesis, or s alone "
@@ -147,6 +152,12 @@ class TrainConfig:
             raise ValueError("eigen_uses=inputs/both reads the agent's and the goal's cell: use obs coords or onehot")
         if self.eigen_stop not in EIGEN_STOPS:
             raise ValueError(f"eigen_stop must be one of {', '.join(EIGEN_STOPS)}; got {self.eigen_stop!r}")
+        if self.eigen_start not in EIGEN_STARTS:
+            raise ValueError(f"eigen_start must be one of {', '.join(EIGEN_STARTS)}; got {self.eigen_start!r}")
+        if self.eigen_start != "anywhere" and (not self.num_eigenoptions or self.obs == "rgb"):
+            raise ValueError(f"eigen_start={self.eigen_start} closes eigenoptions on their peaks: it needs "
+                             "eigenoptions (exact or learned, eigen_uses options or both) and coords or onehot "
+                             "observations, which give the agent's cell")
         if self.eigen_stop != "tau" and not self.num_eigenoptions:
             raise ValueError(f"eigen_stop={self.eigen_stop} ends eigenoptions: set eigenoptions to exact or learned "
                              "and eigen_uses to options or both")

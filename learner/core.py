@@ -48,7 +48,8 @@ RESUMABLE = ("total_steps", "eval_every", "eval_greedy", "threads", "checkpoint_
 def spec_for(cfg: TrainConfig, obs_shape, size: int):
     """The policy's ModelSpec for a run's settings."""
     return policy_spec(cfg.obs, obs_shape, size, cfg.options + cfg.num_eigenoptions, cfg.hidden, cfg.channels,
-                       cfg.encoder, cfg.option_duration, cfg.num_eigenoptions, cfg.eigen_inputs, cfg.eigen_stop)
+                       cfg.encoder, cfg.option_duration, cfg.num_eigenoptions, cfg.eigen_inputs, cfg.eigen_stop,
+                       cfg.eigen_start)
 
 
 @dataclass
@@ -109,11 +110,14 @@ class Learner:
         return self.phi_version
 
     def _share_phi(self) -> None:
-        """φ into the model's buffers that read it (inputs; the eigenoptions' ends), which travel to the actors."""
+        """φ into the model's buffers that read it (inputs; the eigenoptions' ends and starts), which travel to
+        the actors."""
         if self.cfg.eigen_inputs:
             self.model.set_phi_inputs(self.phi)
         if self.model.eigen_stop != "tau":
             self.model.set_phi_options(self.phi)
+        if self.model.eigen_start != "anywhere":
+            self.model.set_peak_cells(self.peaks)
 
     # learning ---------------------------------------------------------------------------
     def prepare(self, rollout) -> dict:

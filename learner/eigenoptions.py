@@ -35,6 +35,15 @@ The choices this module makes, and why:
   The actors read φ from the model's ``phi_options`` buffer, which travels
   with the weights, and the tabulated evaluation ends eigenoptions where
   they do.
+- **Where one may start: anywhere, by default, or only where it can climb**
+  (``--eigen-start climbing``). Machado et al. start an eigenoption in every
+  state where it would not end at once: everywhere but the peaks of its
+  signed φ. With ``climbing`` the gate gives it probability 0 on its peaks
+  (:func:`peaks`; the model's ``peak_cells`` buffer, which travels with the
+  weights). Started there, it has nothing to climb: its step is one that
+  learning leaves out, it ends after it under ``no-raise``, and a gate that
+  prefers it there sends the agent round its peak until it picks another
+  option.
 - **On-option learning, over one execution.** An eigenoption learns from
   the steps on which it was active, with the same trust-region step as the
   task options and its own value head (regressed on intrinsic returns). Its

@@ -186,6 +186,15 @@ class HierarchicalPolicy(nn.Module):
                 raise ValueError(f"eigen_stop {self.eigen_stop!r} must be tau, or no-raise with eigenoptions")
             # (n*n, m) the eigenoptions' φ, from the learner: the actors end an eigenoption by it
             self.register_buffer("phi_options", torch.zeros(self.size ** 2, self.eigenoptions // 2))
+        self.eigen_start = p.get("eigen_start", "anywhere")  # where the gate may start one (learner/eigenoptions.py)
+        if self.eigen_start != "anywhere":
+            if self.eigen_start != "climbing" or not self.eigenoptions or self.obs_kind == "rgb":
+                raise ValueError(f"eigen_start {self.eigen_start!r} must be anywhere, or climbing with eigenoptions "
+                                 "over coords or onehot")
+            # (n*n, 2m) 1 where an eigenoption has nothing to climb (a peak of its signed φ), from the learner:
+            # the gate may not start it there. Zeros (open everywhere) until the learner has a φ.
+            self.register_buffer("peak_cells", torch.zeros(self.size ** 2, self.eigenoptions))
+        self._needs_cells = bool(self.eigen_inputs) or self.eigen_start != "anywhere"
 
     def close_eigenoptions(self, closed: bool = True) -> None:
         self.closed[self.k - self.eigenoptions:] = float(closed)
@@ -222,6 +231,10 @@ class HierarchicalPolicy(nn.Module):
         """φ (n*n, m) of the eigenoptions, which ``stalled_cells`` reads (eigen_stop no-raise)."""
         self.phi_options.copy_(torch.as_tensor(np.asarray(table), dtype=torch.float32))
 
+    def set_peak_cells(self, peaks: np.ndarray) -> None:
+        """(n*n, 2m) bool, where each eigenoption has nothing to climb (``learner.eigenoptions.peaks``)."""
+        self.peak_cells.copy_(torch.as_tensor(np.asarray(peaks), dtype=torch.float32))
+
     def stalled_cells(self, cells: np.ndarray, next_cells: np.ndarray, options: np.ndarray) -> np.ndarray:
         """(B,) bool: where an eigenoption acted (``options`` (B,), the active option) and its step from the
         agent's flat cell ``cells`` to ``next_cells`` did not raise its signed φ by more than 1e-6 of φ's
@@ -240,7 +253,8 @@ class HierarchicalPolicy(nn.Module):
         return eigen & (rise <= 1e-6 * max(float(np.abs(table).max()), 1e-12))
 
     def _layout(self, x: torch.Tensor) -> tuple[tuple[torch.Tensor, torch.Tensor] | None, torch.Tensor | None]:
-        """The agent's and the goal's flat cells (B,) in a preprocessed batch, where eigen_inputs need them,
+        """The agent's and the goal's flat cells (B,) in a preprocessed batch, where eigen_inputs or
+        eigen_start need them,
         and, for keypoints over onehot planes, the planes' coordinate pairs (nets/keypoints.py), or None.
 
         Batches of at most n² rows, and profiles that are not exactly those of two one-hot planes, take the
@@ -249,16 +263,16 @@ class HierarchicalPolicy(nn.Module):
         if self.encoder == "keypoints" and self.obs_kind == "onehot":  # (B, W + H, planes): columns, then rows
             # below n² rows the pairs' table costs more than the direct path: an actor's step, say
             want_pairs = self.keypoint_pairs and x.shape[0] > n * n
-            if not (want_pairs or self.eigen_inputs):
+            if not (want_pairs or self._needs_cells):
                 return None, None
             axes = x.reshape(x.shape[0], 2, n, 2)  # (B, axis, coordinate, plane)
             top, at = axes.max(dim=2)  # (B, axis, plane)
             onehot = (want_pairs and bool((top == 1).all()) and bool((axes.sum(2) == 1).all())
                       and bool((x >= 0).all()))
             flat = at[:, 1] * n + at[:, 0]  # rows · n + columns: (B, plane)
-            cells = (flat[:, 0], flat[:, 1]) if self.eigen_inputs else None
+            cells = (flat[:, 0], flat[:, 1]) if self._needs_cells else None
             return cells, at[..., 0] * n + at[..., 1] if onehot else None  # per axis: agent's · n + goal's
-        if not self.eigen_inputs:
+        if not self._needs_cells:
             return None, None
         if self.obs_kind == "coords":  # scaled to [0, 1] by preprocess
             rc = (x[:, :4] * (n - 1)).round().long()
@@ -266,18 +280,25 @@ class HierarchicalPolicy(nn.Module):
         planes = x.reshape(x.shape[0], 2, -1).argmax(2)  # (B, 2, n, n) planes
         return (planes[:, 0], planes[:, 1]), None
 
-    def _inputs(self, x: torch.Tensor) -> dict:
+    def _inputs(self, x: torch.Tensor, layout=None) -> dict:
         """The networks' keyword inputs beside x: ``extra``, (B, 2m) φ of the agent's cell, then of the
-        goal's (eigen_inputs), and the keypoints' ``pairs``."""
-        cells, pairs = self._layout(x)
-        extra = None if cells is None else torch.cat([self.phi_inputs[cells[0]], self.phi_inputs[cells[1]]], dim=1)
+        goal's (eigen_inputs), and the keypoints' ``pairs``; ``layout``: ``_layout(x)``, where known."""
+        cells, pairs = layout or self._layout(x)
+        extra = (torch.cat([self.phi_inputs[cells[0]], self.phi_inputs[cells[1]]], dim=1)
+                 if self.eigen_inputs else None)
         return {"extra": extra, "pairs": pairs}
 
     def gate_logp(self, x: torch.Tensor) -> torch.Tensor:
-        """(B, k) log π_g(o | s); a closed option's probability is 0 (its log about -1e4, so p log p stays 0)."""
-        logits = self.gate(x, **self._inputs(x))[:, 0]
+        """(B, k) log π_g(o | s); a closed option's probability is 0 (its log about -1e4, so p log p stays 0).
+        With eigen_start climbing an eigenoption is also closed in the cells where it has nothing to climb."""
+        layout = self._layout(x)
+        logits = self.gate(x, **self._inputs(x, layout))[:, 0]
         if self.eigenoptions:
             logits = logits - CLOSED_LOGIT * self.closed
+        if self.eigen_start != "anywhere":
+            logits = torch.cat([logits[:, :self.k - self.eigenoptions],
+                                logits[:, self.k - self.eigenoptions:] - CLOSED_LOGIT * self.peak_cells[layout[0][0]]],
+                               dim=1)
         return torch.log_softmax(logits, dim=-1)
 
     def option_logp(self, x: torch.Tensor, option: int | None = None) -> torch.Tensor:

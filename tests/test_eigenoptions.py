@@ -546,3 +546,54 @@ def test_eigenoptions_that_end_where_they_stop_climbing_still_learn_to_climb():
     assert after["eigen0.raises"] >= 0.9 > before["eigen0.raises"], (before["eigen0.raises"], after["eigen0.raises"])
     assert after["eigen1.raises"] > before["eigen1.raises"] + 0.1
     assert after["success_rate"] == 1.0
+
+
+@pytest.mark.parametrize("obs, encoder", [("coords", "mlp"), ("onehot", "mlp"), ("onehot", "keypoints")])
+def test_with_eigen_start_climbing_the_gate_never_starts_an_eigenoption_on_its_peak(obs, encoder):
+    from protocol.models import load_weights, to_weights
+
+    cfg = TrainConfig(size=8, mode="stochastic", obs=obs, encoder=encoder, num_envs=32, batch_steps=32 * 64,
+                      options=2, eigenoptions="exact", eigenfunctions=1, eigen_stop="no-raise",
+                      eigen_start="climbing", seed=0)
+    t = Trainer(cfg)
+    model, top = t.learner.model, eo.peaks(eo.exact_table(ROOM, 1), ROOM)  # (n*n, 2): +φ_1, −φ_1
+    assert top[ROOM.free_flat].any(axis=0).all() and np.array_equal(model.peak_cells.numpy(), top)
+    # every free cell, for one goal: the gate's probability of each eigenoption is 0 exactly on its peaks
+    from learner.evaluate import cell_inputs
+
+    _, x = cell_inputs(model, cfg.world.env_options, ROOM.free_flat[[0, -1]])  # two goals, every free cell
+    with torch.no_grad():
+        p = model.gate_logp(x).exp().numpy()
+    assert np.array_equal(p[:, 2:] == 0, np.tile(top[ROOM.free_flat], (2, 1)))
+    assert (p[:, :2] > 0).all() and np.allclose(p.sum(1), 1)
+    # the actors' copy carries the table, and a rollout starts no eigenoption on its peak
+    copy = type(model)(model.spec)
+    load_weights(copy, to_weights(model, model.spec, 1))
+    assert np.array_equal(copy.peak_cells.numpy(), top)
+    r = t.actor.collect(cfg.rollout_length)
+    agent = eo.agent_cells(r, obs, 8)
+    starts = r.decisions & (r.options >= 2)
+    assert starts.sum() > 50
+    assert not top[agent[starts], r.options[starts] - 2].any()
+    # without it the gate starts them there too
+    t = Trainer(TrainConfig(**{**cfg.__dict__, "eigen_start": "anywhere"}))
+    r = t.actor.collect(cfg.rollout_length)
+    agent = eo.agent_cells(r, obs, 8)
+    starts = r.decisions & (r.options >= 2)
+    assert top[agent[starts], r.options[starts] - 2].any()
+
+
+def test_eigen_start_is_checked_and_older_specs_start_anywhere():
+    from protocol.models import policy_spec
+
+    with pytest.raises(ValueError, match="eigen_start must be one of"):
+        TrainConfig(eigenoptions="exact", eigen_start="somewhere")
+    with pytest.raises(ValueError, match="eigen_start=climbing closes eigenoptions on their peaks"):
+        TrainConfig(eigen_start="climbing")
+    with pytest.raises(ValueError, match="eigen_start=climbing closes eigenoptions on their peaks"):
+        TrainConfig(eigenoptions="exact", obs="rgb", eigen_start="climbing")
+    with pytest.raises(ValueError, match="needs eigenoptions"):
+        policy_spec("coords", (4,), 8, 4, eigen_start="climbing")
+    with pytest.raises(ValueError, match="not rgb"):
+        policy_spec("rgb", (8, 8, 3), 8, 6, eigenoptions=2, eigen_start="climbing")
+    assert "eigen_start" not in policy_spec("coords", (4,), 8, 6, eigenoptions=2).params

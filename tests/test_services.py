@@ -282,11 +282,14 @@ def _spectral_frame(version, score):
     return encode(to_weights(nn.ModuleDict(dict(modules)), scored, version))
 
 
-@pytest.mark.parametrize("uses, stop", [("options", "tau"), ("both", "tau"), ("options", "no-raise")])
-def test_learner_opens_learned_eigenoptions_once_the_spectral_worker_scores_them_high_enough(tmp_path, uses, stop):
+@pytest.mark.parametrize("uses, stop, start", [("options", "tau", "anywhere"), ("both", "tau", "anywhere"),
+                                               ("options", "no-raise", "climbing")])
+def test_learner_opens_learned_eigenoptions_once_the_spectral_worker_scores_them_high_enough(tmp_path, uses, stop,
+                                                                                           start):
     args = learner_parser().parse_args(SMALL + ["--batch-steps", "64", "--options", "2", "--eigenoptions", "learned",
                                                 "--eigenfunctions", "1", "--eigen-score", "0.9",
-                                                "--eigen-uses", uses, "--eigen-stop", stop, "--run-dir", str(tmp_path)])
+                                                "--eigen-uses", uses, "--eigen-stop", stop, "--eigen-start", start,
+                                                "--run-dir", str(tmp_path)])
     svc = LearnerService(args, EventLog("learner", Lines()), StopSignal())
     svc.tele, svc.inbox = Telemetry("t", "learner", "learner", "off"), queue.Queue()  # not opened
     svc.weights_pub = type("NoPub", (), {"put": lambda *a, **kw: None})()
@@ -310,6 +313,9 @@ def test_learner_opens_learned_eigenoptions_once_the_spectral_worker_scores_them
     if stop == "no-raise":  # so does the φ by which the actors end an eigenoption
         assert np.allclose(svc.learner.model.phi_options.numpy(), svc.learner.phi)
         assert svc.learner.model.spec.params["eigen_stop"] == "no-raise"
+    if start == "climbing":  # and the table of the cells where the gate may not start each eigenoption
+        assert np.array_equal(svc.learner.model.peak_cells.numpy() == 1, svc.learner.peaks)
+        assert svc.learner.peaks.any()
     assert any(json.loads(line)["event"] == "eigenoptions_open" for line in svc.log._stream.lines)
     svc.train()
     update = [json.loads(line) for line in svc.log._stream.lines if '"update"' in line][-1]
