@@ -58,7 +58,8 @@ class PolicyTable:
         return self.goal_set_of_env[envs] * self.cells + self.row_of_cell[agent]
 
 
-def evaluate(model, env_options: dict, episodes: int, option_duration: int, seed: int, greedy: bool = False) -> dict:
+def evaluate(model, env_options: dict, episodes: int, option_duration: int, seed: int, greedy: bool = False,
+             trace: dict | None = None) -> dict:
     """Run ``episodes`` episodes (one per env, all in one batch) with the policy as it acts.
 
     ``greedy``: act with the argmax of the gate and of the options instead
@@ -68,6 +69,10 @@ def evaluate(model, env_options: dict, episodes: int, option_duration: int, seed
     ``ratio_to_optimal`` is mean steps / mean optimal steps, both over all
     episodes (an unfinished episode counts its step limit); the optimum is the
     BFS distance from each start to its nearest goal.
+
+    ``trace``: a dict to fill with each episode's steps (``agent``, (T, episodes) flat cells before each
+    step, and ``option``, the option acting), its ``length``, ``success`` and ``optimal`` steps; the
+    episodes are the same with it as without (learner.diagnose's trap report reads it).
     """
     if option_duration < 1:
         raise ValueError(f"option_duration must be >= 1, got {option_duration}")
@@ -93,6 +98,9 @@ def evaluate(model, env_options: dict, episodes: int, option_duration: int, seed
         actions[:] = 0
         actions[live] = sample_probs(rng, table.options[rows, option[live]])
         before = env.agent[live] if stops else None
+        if trace is not None:
+            trace.setdefault("agent", []).append(env.agent.astype(np.int32))
+            trace.setdefault("option", []).append(option.astype(np.int16))
         _, _, _, _, info = env.step(actions)
         age += 1
         if stops:  # as the actor: an eigenoption that did not climb ends (an ended episode's cell is the next
@@ -105,6 +113,9 @@ def evaluate(model, env_options: dict, episodes: int, option_duration: int, seed
             done |= new
             if done.all():
                 break
+    if trace is not None:
+        trace.update(agent=np.stack(trace["agent"]), option=np.stack(trace["option"]), length=length.copy(),
+                     success=success.copy(), optimal=first_opt.copy())
     return {
         "success_rate": float(success.mean()),
         "mean_steps": float(length.mean()),
