@@ -545,7 +545,10 @@ def test_eigenoptions_that_end_where_they_stop_climbing_still_learn_to_climb():
     # the measure for +φ_2, at its target; the gate picks −φ_2 less and it learns slower
     assert after["eigen0.raises"] >= 0.9 > before["eigen0.raises"], (before["eigen0.raises"], after["eigen0.raises"])
     assert after["eigen1.raises"] > before["eigen1.raises"] + 0.1
-    assert after["success_rate"] == 1.0
+    # and the task is learned beside them: steps/optimal falls to under a third of the untrained policy's
+    # (success alone says little here: the untrained policy already scores about 0.94 at the step limit)
+    assert after["success_rate"] >= 0.95 and after["ratio_to_optimal"] < before["ratio_to_optimal"] / 3, (
+        before["success_rate"], before["ratio_to_optimal"], after["success_rate"], after["ratio_to_optimal"])
 
 
 @pytest.mark.parametrize("obs, encoder", [("coords", "mlp"), ("onehot", "mlp"), ("onehot", "keypoints")])
