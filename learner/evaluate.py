@@ -88,6 +88,7 @@ def evaluate(model, env_options: dict, episodes: int, option_duration: int, seed
     length = np.zeros(episodes, dtype=np.int64)
     actions = np.zeros(episodes, dtype=np.int64)
     stops = model.eigen_stop != "tau"
+    steps = []  # (agent cells, options) before each step, kept for ``trace``
     for t in range(env.config.step_limit):
         live = np.flatnonzero(~done)
         rows = table.rows(live, env._agent[live])
@@ -99,8 +100,7 @@ def evaluate(model, env_options: dict, episodes: int, option_duration: int, seed
         actions[live] = sample_probs(rng, table.options[rows, option[live]])
         before = env.agent[live] if stops else None
         if trace is not None:
-            trace.setdefault("agent", []).append(env.agent.astype(np.int32))
-            trace.setdefault("option", []).append(option.astype(np.int16))
+            steps.append((env.agent.astype(np.int32), option.astype(np.int16)))
         _, _, _, _, info = env.step(actions)
         age += 1
         if stops:  # as the actor: an eigenoption that did not climb ends (an ended episode's cell is the next
@@ -114,8 +114,8 @@ def evaluate(model, env_options: dict, episodes: int, option_duration: int, seed
             if done.all():
                 break
     if trace is not None:
-        trace.update(agent=np.stack(trace["agent"]), option=np.stack(trace["option"]), length=length.copy(),
-                     success=success.copy(), optimal=first_opt.copy())
+        trace.update(agent=np.stack([a for a, _ in steps]), option=np.stack([o for _, o in steps]),
+                     length=length.copy(), success=success.copy(), optimal=first_opt.copy())
     return {
         "success_rate": float(success.mean()),
         "mean_steps": float(length.mean()),

@@ -295,10 +295,9 @@ class HierarchicalPolicy(nn.Module):
         logits = self.gate(x, **self._inputs(x, layout))[:, 0]
         if self.eigenoptions:
             logits = logits - CLOSED_LOGIT * self.closed
-        if self.eigen_start != "anywhere":
-            logits = torch.cat([logits[:, :self.k - self.eigenoptions],
-                                logits[:, self.k - self.eigenoptions:] - CLOSED_LOGIT * self.peak_cells[layout[0][0]]],
-                               dim=1)
+        if self.eigen_start != "anywhere":  # the task options' columns are never closed by a cell
+            peaks = torch.nn.functional.pad(self.peak_cells[layout[0][0]], (self.k - self.eigenoptions, 0))
+            logits = logits - CLOSED_LOGIT * peaks
         return torch.log_softmax(logits, dim=-1)
 
     def option_logp(self, x: torch.Tensor, option: int | None = None) -> torch.Tensor:
