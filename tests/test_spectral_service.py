@@ -169,7 +169,10 @@ def test_without_ritz_the_network_itself_is_published_and_a_refused_rotation_is_
 def test_training_survives_the_rest_of_the_room_arriving_in_a_burst(tmp_path):
     """Training starts on the 18 states of one short message; the other 15 arrive at once at
     iteration 15. The outputs must not collapse onto the constant (the process once did, under
-    load, scoring 0.25 from iteration 40), and the score over the whole room must rise."""
+    load, scoring 0.25 from iteration 40), and their span must keep approaching the whole room's
+    eigenvectors. The score per vector is no measure here: on some machines the burst leaves the
+    outputs of λ2 and λ3 (15% apart) swapped, a saddle of the sequential quotient that 400
+    iterations did not leave, with the span right (docs/results.md, "The spectral worker")."""
     from spectral_worker.thesis_step import independence
 
     svc = service(tmp_path, "--eval-every", "20")
@@ -182,8 +185,9 @@ def test_training_survives_the_rest_of_the_room_arriving_in_a_burst(tmp_path):
                 svc.receive(encode(next(msgs)))
         svc.step()
     assert svc.store.num_states == ROOM.num_free
-    scores = [e["mean_score"] for e in svc.evals]
-    assert scores[-1] > scores[0] + 0.1, scores
+    span = [e["subspace_similarity"] for e in svc.evals]  # a collapse onto the constant gives about 1/k
+    assert span[-1] >= 0.95 and span[-1] > span[0], span
+    assert all(e["per_vector"][0] > 0.99 for e in svc.evals)  # the constant column stays the constant
     with torch.no_grad():
         raw = svc.trainer.net(svc.trainer.net.preprocess(svc.evaluation.obs))
     assert independence(raw) > 1e-3
