@@ -573,17 +573,15 @@ def test_with_eigen_start_climbing_the_gate_never_starts_an_eigenoption_on_its_p
     copy = type(model)(model.spec)
     load_weights(copy, to_weights(model, model.spec, 1))
     assert np.array_equal(copy.peak_cells.numpy(), top)
-    r = t.actor.collect(cfg.rollout_length)
-    agent = eo.agent_cells(r, obs, 8)
-    starts = r.decisions & (r.options >= 2)
-    assert starts.sum() > 50
-    assert not top[agent[starts], r.options[starts] - 2].any()
+    def on_peaks(trainer):  # one rollout: whether each eigenoption start was on a peak of its φ
+        r = trainer.actor.collect(cfg.rollout_length)
+        starts = r.decisions & (r.options >= 2)
+        return top[eo.agent_cells(r, obs, 8)[starts], r.options[starts] - 2]
+
+    starts = on_peaks(t)
+    assert starts.size > 50 and not starts.any()
     # without it the gate starts them there too
-    t = Trainer(TrainConfig(**{**cfg.__dict__, "eigen_start": "anywhere"}))
-    r = t.actor.collect(cfg.rollout_length)
-    agent = eo.agent_cells(r, obs, 8)
-    starts = r.decisions & (r.options >= 2)
-    assert top[agent[starts], r.options[starts] - 2].any()
+    assert on_peaks(Trainer(TrainConfig(**{**cfg.__dict__, "eigen_start": "anywhere"}))).any()
 
 
 def test_eigen_start_is_checked_and_older_specs_start_anywhere():
