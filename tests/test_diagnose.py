@@ -3,9 +3,10 @@
 import numpy as np
 import pytest
 
-from actors.fourrooms import make_layout
+from actors.fourrooms import FourRoomsVectorEnv, make_layout
 from actors.fourrooms.graph import distances
 from learner.config import TrainConfig
+from learner.evaluate import evaluate
 from learner.diagnose import ACTIONS, diagnose, main, optimal_actions, traps
 from learner.trainer import Trainer
 from plumbing import checkpoint
@@ -48,8 +49,6 @@ def test_report_on_a_checkpoint(tmp_path, capsys):
 def test_the_trap_report_finds_the_episodes_a_compass_policy_holds_against_the_top_wall(tmp_path, capsys):
     import torch
 
-    from learner.evaluate import evaluate
-
     cfg = TrainConfig(size=8, obs="coords", mode="deterministic", num_envs=8, batch_steps=64, total_steps=64,
                       eval_episodes=4, threads=1)
     trainer = Trainer(cfg)
@@ -67,8 +66,6 @@ def test_the_trap_report_finds_the_episodes_a_compass_policy_holds_against_the_t
 
     checkpoint.save(tmp_path / "checkpoint.pt", trainer.state_dict())
     r = traps(checkpoint.load(tmp_path / "checkpoint.pt"), episodes=64, seed=3, shown=64)
-    from actors.fourrooms import FourRoomsVectorEnv
-
     room = make_layout("thesis", 8)
     limit = FourRoomsVectorEnv(num_envs=1, **cfg.world.env_options).config.step_limit
     assert r["unfinished"] > 0 and len(r["trapped"]) == r["unfinished"]

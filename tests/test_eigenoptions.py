@@ -553,6 +553,7 @@ def test_eigenoptions_that_end_where_they_stop_climbing_still_learn_to_climb():
 
 @pytest.mark.parametrize("obs, encoder", [("coords", "mlp"), ("onehot", "mlp"), ("onehot", "keypoints")])
 def test_with_eigen_start_climbing_the_gate_never_starts_an_eigenoption_on_its_peak(obs, encoder):
+    from learner.evaluate import cell_inputs
     from protocol.models import load_weights, to_weights
 
     cfg = TrainConfig(size=8, mode="stochastic", obs=obs, encoder=encoder, num_envs=32, batch_steps=32 * 64,
@@ -561,9 +562,7 @@ def test_with_eigen_start_climbing_the_gate_never_starts_an_eigenoption_on_its_p
     t = Trainer(cfg)
     model, top = t.learner.model, eo.peaks(eo.exact_table(ROOM, 1), ROOM)  # (n*n, 2): +φ_1, −φ_1
     assert top[ROOM.free_flat].any(axis=0).all() and np.array_equal(model.peak_cells.numpy(), top)
-    # every free cell, for one goal: the gate's probability of each eigenoption is 0 exactly on its peaks
-    from learner.evaluate import cell_inputs
-
+    # every free cell, for two goals: the gate's probability of each eigenoption is 0 exactly on its peaks
     _, x = cell_inputs(model, cfg.world.env_options, ROOM.free_flat[[0, -1]])  # two goals, every free cell
     with torch.no_grad():
         p = model.gate_logp(x).exp().numpy()
@@ -573,6 +572,7 @@ def test_with_eigen_start_climbing_the_gate_never_starts_an_eigenoption_on_its_p
     copy = type(model)(model.spec)
     load_weights(copy, to_weights(model, model.spec, 1))
     assert np.array_equal(copy.peak_cells.numpy(), top)
+
     def on_peaks(trainer):  # one rollout: whether each eigenoption start was on a peak of its φ
         r = trainer.actor.collect(cfg.rollout_length)
         starts = r.decisions & (r.options >= 2)
