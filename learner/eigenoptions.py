@@ -95,9 +95,11 @@ the share where its greedy action is optimal for its discounted eigenpurpose
 
 Sources of φ (``--eigenoptions``): ``exact``, the eigenvectors of the
 room's combinatorial Laplacian, which isolates what eigenoptions do from
-how well φ is learned; ``learned``, the spectral worker's network from the
-weights file it publishes (``--spectral-weights``; the learner service does
-not yet follow ``weights/spectral`` live); ``none``, plain TRHPO.
+how well φ is learned; ``learned``, the spectral worker's network, from the
+weights file it publishes (``--spectral-weights``) or, in the learner
+service without that file, live from ``weights/spectral`` once the worker's
+own score reaches ``--eigen-score`` (learner/service.py); ``none``, plain
+TRHPO.
 """
 
 from __future__ import annotations
