@@ -54,6 +54,7 @@ from pathlib import Path
 
 from bench.learning import N36_FLAGS, run_all, selected
 from bench.report import RESULTS, target, write
+from learner.runs import previous_run
 from learner.curves import plot_curves
 
 METHODS = ("trpo", "trhpo", "exact", "learned")
@@ -159,13 +160,24 @@ def summarise(name: str, curve: list[dict], updates: list[dict], batch_steps: in
     return out
 
 
-def trhpo_baseline(curves: dict, folder: Path, tag: str, seed: int) -> list[dict] | None:
-    """Plain TRHPO's curve for a seed: the tagged run's if it was selected, else the untagged ``trhpo-s<seed>``
-    run's from ``folder`` (the baseline of a tag whose --extra changes the eigenoptions alone)."""
+def trhpo_baseline(curves: dict, folder: Path, args, seed: int) -> tuple[str, list[dict] | None]:
+    """Plain TRHPO's run for a seed, as (name, curve): the tagged run if it was selected, else the untagged
+    ``trhpo-s<seed>`` from ``folder`` (the baseline of a tag whose --extra changes the eigenoptions alone).
+
+    The curve is None unless that run is finished (its target held, or its budget spent): TRHPO's best so far
+    in a run still going is not TRHPO's best, and half its steps to it would judge the target too early."""
+    tag = f"-{args.tag}" if args.tag else ""
     if f"trhpo{tag}-s{seed}" in curves:
-        return curves[f"trhpo{tag}-s{seed}"]
-    path = folder / f"trhpo-s{seed}" / "curve.json"
-    return json.loads(path.read_text()) if tag and path.is_file() else None
+        name, flags = f"trhpo{tag}-s{seed}", plan(args)
+    elif tag:
+        untagged = argparse.Namespace(**{**vars(args), "tag": "", "extra": None, "methods": ["trhpo"],
+                                         "only_sparse": False, "sparse": False})
+        name, flags = f"trhpo-s{seed}", plan(untagged)
+    else:
+        return f"trhpo-s{seed}", None
+    if previous_run(folder / name, flags[name]) != "finished":
+        return name, None
+    return name, curves.get(name) or json.loads((folder / name / "curve.json").read_text())
 
 
 def targets_for(figures: dict, curves: dict, args, folder: Path = RESULTS / "eigenoptions",
@@ -173,9 +185,11 @@ def targets_for(figures: dict, curves: dict, args, folder: Path = RESULTS / "eig
     out = []
     tag = f"-{args.tag}" if args.tag else ""
     for s in range(args.seeds):
-        learned, baseline = f"learned{tag}-s{s}", trhpo_baseline(curves, folder, tag, s)
+        learned, (base_name, baseline) = f"learned{tag}-s{s}", trhpo_baseline(curves, folder, args, s)
         if learned in curves:
             out.append(target(f"{learned}.held_last_5", ">=", 1.0))
+        if learned in curves and baseline is None and (folder / base_name / "curve.json").is_file():
+            print(f"s{s}: {base_name} is not finished, so the half-steps target of {learned} is not judged")
         if learned in curves and baseline is not None:
             best = min(r["ratio_to_optimal"] for r in baseline[1:]) if len(baseline) > 1 else math.inf
             figures[f"s{s}.trhpo_best_ratio"] = best
