@@ -75,11 +75,11 @@ def main(argv=None) -> int:
                     out.update({f"{key}_subspace": sim, f"{key}_same_success": same,
                                 f"{key}_rel_error_min": min(err), f"{key}_rel_error_max": max(err),
                                 f"{key}_success_min": min(suc), f"{key}_success_max": max(suc)})
-                    rows.append([name, k, e, f"{sim:.6f}", f"{exact['rel_error']:.3f}",
+                    rows.append([name, k, f"{e:g}", f"{1 - sim:.1e}", f"{exact['rel_error']:.3f}",
                                  f"{min(err):.3f}-{max(err):.3f}", f"{exact['success']:.3f}",
                                  f"{min(suc):.3f}-{max(suc):.3f}", f"{same}/{args.seeds}"])
     write("pvf_sensitivity", out, [], rows,
-          ["basis", "size", "eps", "subspace", "error (exact)", "error (tilted)", "success (exact)",
+          ["basis", "size", "eps", "1 - subspace", "error (exact)", "error (tilted)", "success (exact)",
            "success (tilted)", "same success"])
     return 0
 
