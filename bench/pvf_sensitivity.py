@@ -43,7 +43,7 @@ def main(argv=None) -> int:
     p.add_argument("--sizes", default="5,10,20,50", help="basis sizes" + d)
     p.add_argument("--eps", default="0.001,0.003,0.01,0.03,0.1", help="tilts ε" + d)
     p.add_argument("--seeds", type=int, default=5, help="draws of G per size and ε" + d)
-    p.add_argument("--max-iterations", type=int, default=200, help="policy-iteration steps at most" + d)
+    p.add_argument("--max-iterations", type=int, default=pvf.MAX_ITERATIONS, help="policy-iteration steps at most" + d)
     args = p.parse_args(argv)
     from threadpoolctl import threadpool_limits
 

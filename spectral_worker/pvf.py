@@ -100,6 +100,8 @@ from . import learned_basis
 from .spectrum import exact_spectrum, subspace_similarity
 
 NUM_ACTIONS = len(ACTION_DELTAS)
+# policy iteration on a learned basis of 50 functions took up to 520 steps to converge (docs/results.md)
+MAX_ITERATIONS = 1000
 BASES = ("lsym", "comb", "learned", "learned_lsym", "learned_ritz", "learned_lsym_ritz", "ggk")
 BASIS_NAMES = {"lsym": "L_sym eigenvectors", "comb": "L eigenvectors", "learned": "spectral network of L",
                "learned_lsym": "spectral network of L_sym", "learned_ritz": "spectral network of L, Ritz step",
@@ -285,7 +287,7 @@ class LspiResult:
     outcome: str  # "converged", "cycle" (came back to an earlier policy) or "max" (ran out of iterations)
 
 
-def lspi(task: GoalTask, f: np.ndarray, data: Transitions, max_iterations: int = 200) -> LspiResult:
+def lspi(task: GoalTask, f: np.ndarray, data: Transitions, max_iterations: int = MAX_ITERATIONS) -> LspiResult:
     """Policy iteration with LSTD-Q on the orthonormal features ``f`` (``orthonormal_features``)."""
     policy = np.zeros(task.room.num_free, dtype=np.int64)  # greedy in w = 0: every cell "up"
     seen = {policy.tobytes()}
@@ -397,7 +399,7 @@ def first_columns(basis, size: int) -> np.ndarray | None:
 
 
 def sweep(task: GoalTask, bases: dict, sizes, sources: dict[str, Transitions],
-          max_iterations: int = 200) -> tuple[list[Row], dict]:
+          max_iterations: int = MAX_ITERATIONS) -> tuple[list[Row], dict]:
     """LSPI for every basis (an (N, k) array or a list of them), size and transition source; the rows and
     each run's (Q̂, policy)."""
     q_star = value_iteration(task)
@@ -548,7 +550,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--samples", type=int, default=50_000,
                    help="random-walk transitions for the sampled LSTD rows (0: model rows only)" + d)
     p.add_argument("--walkers", type=int, default=16, help="batched envs of the random walk" + d)
-    p.add_argument("--max-iterations", type=int, default=200, help="policy-iteration steps at most" + d)
+    p.add_argument("--max-iterations", type=int, default=MAX_ITERATIONS, help="policy-iteration steps at most" + d)
     p.add_argument("--learned", default=None,
                    help="a spectral worker's weights.bin or checkpoint.pt: the network of the learned basis of its "
                         "Laplacian (a worker's learns L: learned), instead of networks trained here")
