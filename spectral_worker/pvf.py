@@ -47,8 +47,10 @@ last iterate is reported) or after ``max_iterations``.
   drawn by degree; its outputs times √d, ``learned_basis.py``). From a spectral worker's
   ``weights.bin`` frame or ``checkpoint.pt`` (``--learned``, for the basis of its Laplacian), the
   running worker's ``weights/spectral/now`` asked once (``--live``), or networks trained here on
-  the room's exact graph, one per ``--learn-k`` (default 20, 50 and every non-goal cell), a size
-  using the first outputs of the narrowest network that has them. ``learned_ritz`` and
+  the room's exact graph, one per ``--learn-k`` (default 20, 64 and every non-goal cell), a size
+  using the first outputs of the narrowest network that has them. A network wider than a size
+  serves it better after the Ritz step: the error of a learned span sits in its last directions,
+  which the step orders last, so size 50 is served by 64 outputs. ``learned_ritz`` and
   ``learned_lsym_ritz``: the same networks' outputs after the Rayleigh–Ritz step on the room's
   exact graph (ritz.py; uniform state weights for L, the degree for L_sym), each network on its
   own, so a size takes the first Ritz vectors of that network's span, ordered by Ritz value,
@@ -100,7 +102,7 @@ from . import learned_basis
 from .spectrum import exact_spectrum, subspace_similarity
 
 NUM_ACTIONS = len(ACTION_DELTAS)
-# policy iteration on a learned basis of 50 functions took up to 520 steps to converge (docs/results.md)
+# policy iteration on the learned 50-function bases needs several hundred steps (docs/results.md, PVF, stop 33)
 MAX_ITERATIONS = 1000
 BASES = ("lsym", "comb", "learned", "learned_lsym", "learned_ritz", "learned_lsym_ritz", "ggk")
 BASIS_NAMES = {"lsym": "L_sym eigenvectors", "comb": "L eigenvectors", "learned": "spectral network of L",
@@ -558,10 +560,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="ask the running spectral worker once (weights/spectral/now of --run-id, through the Zenoh "
                         "session below) and use its network as the learned basis of its Laplacian (L)")
     p.add_argument("--live-timeout", type=float, default=5.0, help="--live: seconds to wait for the reply" + d)
-    p.add_argument("--learn-k", default="20,50,full",
+    p.add_argument("--learn-k", default="20,64,full",
                    help="outputs of the networks trained here, one network each (full: every non-goal cell); size s "
                         "uses the first s outputs of the narrowest network with k >= s" + d)
-    p.add_argument("--learn-iterations", default="3000,3000,300",
+    p.add_argument("--learn-iterations", default="12000,3000,300",
                    help="their training iterations: one for all, or one per --learn-k" + d)
     p.add_argument("--learn-batch", default="full",
                    help="states and edges per training iteration; full: every state (learned_lsym: every edge end, "
@@ -628,7 +630,12 @@ class LearnPlan:
                              f"got {len(iterations)}")
         batch = None if args.learn_batch == "full" else parse_counts(args.learn_batch, "--learn-batch", low=2)[0]
         hidden = tuple(parse_counts(args.learn_hidden, "--learn-hidden", low=1)) if args.learn_hidden else None
-        return cls(ks, iterations * len(ks) if len(iterations) == 1 else iterations, batch, hidden)
+        iterations = iterations * len(ks) if len(iterations) == 1 else iterations
+        # a room smaller than a network (n=8 under the default 64 outputs): that network is the full one
+        kept = {}
+        for k, it in zip(ks, iterations):
+            kept.setdefault(min(k, full), it)
+        return cls(list(kept), list(kept.values()), batch, hidden)
 
 
 def check_args(args) -> list[str]:

@@ -377,3 +377,12 @@ def test_live_asks_the_workers_now_once(tmp_path, port):
     finally:
         now.close()
         worker.close()
+
+
+def test_networks_wider_than_the_room_become_the_full_one():
+    # the default 20,64,full on a room of 30 non-goal cells: 64 outputs cannot be independent there
+    args = pvf.build_parser().parse_args(["--learn-k", "20,64,full", "--learn-iterations", "5,6,7"])
+    plan = pvf.LearnPlan.of(args, 30)
+    assert (plan.ks, plan.iterations) == ([20, 30], [5, 6])
+    wide = pvf.LearnPlan.of(args, 176)
+    assert (wide.ks, wide.iterations) == ([20, 64, 176], [5, 6, 7])
