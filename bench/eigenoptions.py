@@ -54,8 +54,8 @@ from pathlib import Path
 
 from bench.learning import N36_FLAGS, run_all, selected
 from bench.report import RESULTS, target, write
-from learner.runs import previous_run
 from learner.curves import plot_curves
+from learner.runs import previous_run
 
 METHODS = ("trpo", "trhpo", "exact", "learned")
 ABLATIONS = {"exact-options": "options", "exact-inputs": "inputs"}  # method: --eigen-uses, with exact φ
@@ -160,9 +160,10 @@ def summarise(name: str, curve: list[dict], updates: list[dict], batch_steps: in
     return out
 
 
-def trhpo_baseline(curves: dict, folder: Path, args, seed: int) -> tuple[str, list[dict] | None]:
+def trhpo_baseline(curves: dict, folder: Path, args, seed: int) -> tuple[str | None, list[dict] | None]:
     """Plain TRHPO's run for a seed, as (name, curve): the tagged run if it was selected, else the untagged
-    ``trhpo-s<seed>`` from ``folder`` (the baseline of a tag whose --extra changes the eigenoptions alone).
+    ``trhpo-s<seed>`` from ``folder`` (the baseline of a tag whose --extra changes the eigenoptions alone);
+    (None, None) for an untagged comparison that did not select it.
 
     The curve is None unless that run is finished (its target held, or its budget spent): TRHPO's best so far
     in a run still going is not TRHPO's best, and half its steps to it would judge the target too early."""
@@ -174,7 +175,7 @@ def trhpo_baseline(curves: dict, folder: Path, args, seed: int) -> tuple[str, li
                                          "only_sparse": False, "sparse": False})
         name, flags = f"trhpo-s{seed}", plan(untagged)
     else:
-        return f"trhpo-s{seed}", None
+        return None, None
     if previous_run(folder / name, flags[name]) != "finished":
         return name, None
     return name, curves.get(name) or json.loads((folder / name / "curve.json").read_text())
@@ -188,7 +189,7 @@ def targets_for(figures: dict, curves: dict, args, folder: Path = RESULTS / "eig
         learned, (base_name, baseline) = f"learned{tag}-s{s}", trhpo_baseline(curves, folder, args, s)
         if learned in curves:
             out.append(target(f"{learned}.held_last_5", ">=", 1.0))
-        if learned in curves and baseline is None and (folder / base_name / "curve.json").is_file():
+        if learned in curves and baseline is None and base_name and (folder / base_name / "curve.json").is_file():
             print(f"s{s}: {base_name} is not finished, so the half-steps target of {learned} is not judged")
         if learned in curves and baseline is not None:
             best = min(r["ratio_to_optimal"] for r in baseline[1:]) if len(baseline) > 1 else math.inf
