@@ -87,8 +87,8 @@ def traps(state: dict, episodes: int = 1024, seed: int = 0, shown: int = 5) -> d
     described = []
     for e in unfinished[:shown]:
         end = int(trace["length"][e])
-        cells = trace["agent"][max(end - TRAP_WINDOW, 0):end, e]
-        opts = trace["option"][max(end - TRAP_WINDOW, 0):end, e]
+        window = slice(max(end - TRAP_WINDOW, 0), end)
+        cells, opts = trace["agent"][window, e], trace["option"][window, e]
         top_cells, counts = _by_count(cells)
         top_opts, opt_counts = _by_count(opts)
         described.append({

@@ -6,8 +6,8 @@ import pytest
 from actors.fourrooms import FourRoomsVectorEnv, make_layout
 from actors.fourrooms.graph import distances
 from learner.config import TrainConfig
-from learner.evaluate import evaluate
 from learner.diagnose import ACTIONS, diagnose, main, optimal_actions, traps
+from learner.evaluate import evaluate
 from learner.trainer import Trainer
 from plumbing import checkpoint
 
