@@ -14,11 +14,13 @@ EIGEN_SOURCES = ("none", "exact", "learned")
 KL_BOUNDS = ("plain", "adaptive")
 EIGEN_USES = ("options", "inputs", "both")
 USAGE_OVER = ("all", "task", "task-pull")
+MI_OPTIONS = ("all", "task")
 
 
 # Settings that plain TRPO never reads (its one option has no gate and no Î term), so two TRPO
 # configs that differ only in these train the same policy.
-UNUSED_BY_TRPO = ("mi_weight", "mi_over", "gate_max_kl", "usage_weight", "usage_over", "usage_after")
+UNUSED_BY_TRPO = ("mi_weight", "mi_over", "gate_max_kl", "usage_weight", "usage_over", "usage_after", "mi_options",
+                  "mi_after")
 
 # Settings added after configs were first saved (checkpoints, run folders), with the value those older
 # runs trained with: a saved config that lacks one means this.
@@ -31,7 +33,8 @@ PREDATING = {"usage_weight": 0.0,  # the gate had no usage term
              "train_max_steps": None,  # the training envs had the evaluation's step limit
              "eigen_stop": "tau",  # eigenoptions ran their τ steps
              "eigen_start": "anywhere",  # the gate could start an eigenoption in any cell
-             "usage_task_below": None, "usage_after": "task"}  # the usage term kept its options to the end
+             "usage_task_below": None, "usage_after": "task",  # the usage term kept its options to the end
+             "mi_options": "all", "mi_after": "all"}  # and so did the MI term
 
 
 @dataclass
@@ -93,6 +96,11 @@ class TrainConfig:
                                                 "them trying the step that climbs where their field bumps a wall")
     mi_over: str = setting("state_action", "X of the mutual information: (s, a) as in the thesis, or s alone "
                                            "(the gate's I(O; S))", choices=("state_action", "state"))
+    mi_options: str = setting("all", "options the mutual information ranges over: all open ones; task: the task "
+                                     "options among themselves (the gate's probabilities renormalised over them), "
+                                     "so its H(O) no longer pulls the eigenoptions' share up", choices=MI_OPTIONS)
+    mi_after: str = setting("all", "what --usage-task-below switches --mi-options to once the policy is good: "
+                                   "all (unchanged) or task", choices=MI_OPTIONS)
     max_kl: float = setting(0.01, "delta, KL bound of each option (and of TRPO's policy)")
     gate_max_kl: float | None = setting(None, "delta_g, the gate's KL bound (default: --max-kl)")
     kl_bound: str = setting("plain", "plain: mean KL_o over o's states; adaptive: E_s[pi_g(o|s) KL_o(s)]",
@@ -166,6 +174,15 @@ class TrainConfig:
         if self.usage_over not in USAGE_OVER or self.usage_after not in USAGE_OVER[1:]:
             raise ValueError(f"usage_over must be one of {', '.join(USAGE_OVER)} and usage_after task or task-pull; "
                              f"got {self.usage_over!r}, {self.usage_after!r}")
+        if self.mi_options not in MI_OPTIONS or self.mi_after not in MI_OPTIONS:
+            raise ValueError(f"mi_options and mi_after must be all or task; got {self.mi_options!r}, "
+                             f"{self.mi_after!r}")
+        if self.mi_options != "all" and not self.num_eigenoptions:
+            raise ValueError("mi_options=task leaves the eigenoptions out of the mutual information: it needs "
+                             "eigenoptions (exact or learned, eigen_uses options or both)")
+        if self.mi_after != "all" and (self.usage_task_below is None or self.mi_options != "all"):
+            raise ValueError("mi_after is what usage_task_below switches mi_options to: it needs usage_task_below "
+                             "and mi_options=all")
         if self.usage_task_below is not None:
             if not (self.usage_task_below >= 1 and math.isfinite(self.usage_task_below)):
                 raise ValueError("usage_task_below must be a finite steps/optimal ratio >= 1; "

@@ -43,6 +43,8 @@ CURVE_STATS = ("mi", "h_o", "h_o_given_x", "usage_entropy", "value_loss", "kl_hi
 USAGE_FREE_SUCCESS = 0.95
 # settings a resumed run may change
 RESUMABLE = ("total_steps", "eval_every", "eval_greedy", "threads", "checkpoint_every")
+# settings read only once usage_task_below has switched: a run branched before the switch may change them
+AFTER_SWITCH = ("usage_after", "mi_after")
 
 
 def spec_for(cfg: TrainConfig, obs_shape, size: int):
@@ -129,7 +131,9 @@ class Learner:
         t0, c0 = time.perf_counter(), time.thread_time()
         batch = join_parts(parts)
         freed = self.usage_freed
-        cfg = replace(self.cfg, usage_over=self.cfg.usage_after, usage_task_below=None) if freed else self.cfg
+        cfg = (replace(self.cfg, usage_over=self.cfg.usage_after, mi_options=self.cfg.mi_after, usage_task_below=None,
+                        mi_after="all")
+               if freed else self.cfg)
         stats = policy_update(self.model, batch, cfg)
         if self.cfg.usage_task_below is not None:
             stats["usage_over_task"] = float(freed)
@@ -207,13 +211,26 @@ class Learner:
                 "env_steps": self.env_steps, "curve": self.curve, "generator": self.generator.get_state(),
                 "torch_rng": torch.get_rng_state()}
 
-    def load_state_dict(self, state: dict) -> None:
-        """Restore a checkpoint made with the same settings (ValueError naming those that differ)."""
+    def load_state_dict(self, state: dict, branch: bool = False) -> None:
+        """Restore a checkpoint made with the same settings (ValueError naming those that differ).
+
+        ``branch``: the settings of ``AFTER_SWITCH`` may differ too, provided the checkpoint trained no
+        update after its switch. Every update so far then read none of them, so the branched run goes
+        on exactly as this config trained from the start would."""
         saved = {**PREDATING, **state["config"]}
         saved["hidden"] = tuple(saved["hidden"])
         mine = self.cfg.to_dict()
         mine["hidden"] = tuple(mine["hidden"])
-        differ = {k for k in saved if k not in RESUMABLE and saved[k] != mine.get(k)}
+        free = RESUMABLE + AFTER_SWITCH if branch else RESUMABLE
+        differ = {k for k in saved if k not in free and saved[k] != mine.get(k)}
+        if branch and self.cfg.usage_task_below is not None:
+            good = Target(success=USAGE_FREE_SUCCESS, ratio=self.cfg.usage_task_below, hold=1)
+            switched = [row["update"] for row in state["curve"]
+                        if 0 < row.get("update", 0) < state["updates"] and good.met_by(row)]
+            if switched:
+                raise ValueError(f"cannot branch: the checkpoint switched after update {switched[0]} and trained "
+                                 f"on to update {state['updates']} under its own {', '.join(AFTER_SWITCH)}; "
+                                 "branch from its switch.pt")
         if differ:
             raise ValueError("checkpoint was made with other settings: "
                              + ", ".join(f"{k}={saved[k]!r} (now {mine.get(k)!r})" for k in sorted(differ)))

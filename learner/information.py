@@ -26,7 +26,13 @@ def option_posterior(gate_logp: torch.Tensor, action_logp: torch.Tensor) -> torc
     return joint - torch.logsumexp(joint, dim=1, keepdim=True)
 
 
-def mutual_information(gate_logp: torch.Tensor, action_logp: torch.Tensor) -> Information:
+def mutual_information(gate_logp: torch.Tensor, action_logp: torch.Tensor,
+                       columns: torch.Tensor | None = None) -> Information:
+    """Î over the options; with ``columns`` (k,) bool, over those alone, the gate's probabilities
+    renormalised over them (Î given that O is one of them)."""
+    if columns is not None:
+        gate_logp, action_logp = gate_logp[:, columns], action_logp[:, columns]
+        gate_logp = gate_logp - torch.logsumexp(gate_logp, dim=1, keepdim=True)
     log_post = option_posterior(gate_logp, action_logp)
     post = log_post.exp()
     p_hat = post.mean(dim=0)

@@ -4,7 +4,12 @@ Writes to ``--out``: config.json, updates.jsonl (every update's figures:
 surrogate gain, KL and line-search outcome of the gate and each option, Î,
 Ĥ(O), Ĥ(O|X), option usage, value loss, entropies), curve.csv / curve.json
 (one row per evaluation), curve.png and checkpoint.pt (atomic, after every
-evaluation); ``--resume`` continues from that checkpoint.
+evaluation); ``--resume`` continues from that checkpoint. A run with
+``--usage-task-below`` also saves switch.pt, the checkpoint at the evaluation
+that switches it. ``--branch-from`` starts a new run from such a checkpoint with
+other settings of what the switch brings (``--usage-after``, ``--mi-after``):
+none of its updates read them, so the branch trains what that command would
+from the start, for the cost of the updates after the switch.
 """
 
 from __future__ import annotations
@@ -34,7 +39,12 @@ def build_parser() -> argparse.ArgumentParser:
     add_train_arguments(p)
     out = p.add_argument_group("output")
     out.add_argument("--out", type=Path, default=None, help="output folder (default runs/local-<algo>-<seed>)")
-    out.add_argument("--resume", action="store_true", help="continue from <out>/checkpoint.pt")
+    start = out.add_mutually_exclusive_group()
+    start.add_argument("--resume", action="store_true", help="continue from <out>/checkpoint.pt")
+    start.add_argument("--branch-from", type=Path, default=None, metavar="CKPT",
+                       help="start from another run's switch.pt, taken before its --usage-task-below switch; "
+                            "this run may differ from it in --usage-after and --mi-after (and what --resume "
+                            "may change)")
     return p
 
 
@@ -69,7 +79,7 @@ class Progress:
 
 
 def train(cfg: TrainConfig, out: Path, resume: bool = False, target: Target | None = None,
-          stream=None) -> Trainer:
+          stream=None, branch_from: Path | None = None) -> Trainer:
     """Train until ``target`` is reached (both bounds over two evaluations) or the step budget is spent.
 
     The curve starts with the untrained policy's evaluation (update 0), so every report can show it
@@ -88,6 +98,10 @@ def train(cfg: TrainConfig, out: Path, resume: bool = False, target: Target | No
         trainer.load_state_dict(checkpoint.load(ckpt))
         print(f"resumed from {ckpt} at update {trainer.updates}, {trainer.env_steps:,} env steps", file=stream)
     out.mkdir(parents=True, exist_ok=True)
+    if branch_from is not None:
+        _branch(trainer, Path(branch_from), out)
+        print(f"branched from {branch_from} at update {trainer.updates}, {trainer.env_steps:,} env steps",
+              file=stream)
     (out / "config.json").write_text(json.dumps(cfg.to_dict(), indent=1) + "\n")
     learner = trainer.learner
     if not learner.curve:
@@ -98,8 +112,9 @@ def train(cfg: TrainConfig, out: Path, resume: bool = False, target: Target | No
     start_steps = learner.env_steps
     if resume:
         _keep_first_lines(out / "updates.jsonl", learner.updates)
-    per_update = open(out / "updates.jsonl", "a" if resume else "w")
+    per_update = open(out / "updates.jsonl", "a" if resume or branch_from is not None else "w")
     while not learner.finished(target):
+        switched = learner.usage_freed
         stats = trainer.train_update()
         per_update.write(json.dumps({k: v for k, v in stats.items() if math.isfinite(v)}) + "\n")
         per_update.flush()  # a run stopped by a signal keeps every update it finished
@@ -108,6 +123,8 @@ def train(cfg: TrainConfig, out: Path, resume: bool = False, target: Target | No
         if row is not None:
             progress.last_eval = row
             write_curve(out, learner.curve)
+            if learner.usage_freed and not switched:  # where a --branch-from run starts
+                checkpoint.save(out / "switch.pt", trainer.state_dict())
         if learner.checkpoint_due() or learner.finished(target):
             checkpoint.save(ckpt, trainer.state_dict())
         progress.show(stats)
@@ -116,6 +133,23 @@ def train(cfg: TrainConfig, out: Path, resume: bool = False, target: Target | No
     plot_curves(out / "curve.png", {cfg.algo: learner.curve},
                 f"{cfg.algo} on {cfg.layout} n={cfg.size} {cfg.mode} ({cfg.obs})")
     return trainer
+
+
+def _branch(trainer: Trainer, ckpt: Path, out: Path) -> None:
+    """Load ``ckpt`` as the branch's start; its run's first update lines and a note of the branch go to
+    ``out``, so the new folder reads as the whole run."""
+    if not ckpt.exists():
+        raise FileNotFoundError(f"--branch-from: no checkpoint at {ckpt}")
+    if ckpt.resolve().parent == out.resolve():
+        raise ValueError(f"--branch-from: {ckpt} is in --out itself; use --resume to continue a run")
+    trainer.load_state_dict(checkpoint.load(ckpt), branch=True)
+    parent = ckpt.parent / "updates.jsonl"
+    lines = parent.read_text().splitlines(keepends=True)[:trainer.updates] if parent.exists() else []
+    if len(lines) < trainer.updates:
+        raise FileNotFoundError(f"--branch-from: {parent} lacks the first {trainer.updates} updates")
+    (out / "updates.jsonl").write_text("".join(lines))
+    (out / "branch.json").write_text(json.dumps({"from": str(ckpt), "update": trainer.updates,
+                                                 "env_steps": trainer.env_steps}) + "\n")
 
 
 def _keep_first_lines(path: Path, n: int) -> None:
@@ -138,7 +172,7 @@ def main(argv: list[str] | None = None) -> int:
     out = args.out or Path("runs") / f"local-{cfg.algo}-{cfg.seed}"
     t0 = time.perf_counter()
     try:
-        trainer = train(cfg, out, args.resume, target)
+        trainer = train(cfg, out, args.resume, target, branch_from=args.branch_from)
     except (ValueError, FileNotFoundError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

@@ -70,7 +70,7 @@ class Trainer:
     def state_dict(self) -> dict:
         return {**self.learner.state_dict(), "actors": [actor.state() for actor in self.actors]}
 
-    def load_state_dict(self, state: dict) -> None:
-        self.learner.load_state_dict(state)
+    def load_state_dict(self, state: dict, branch: bool = False) -> None:
+        self.learner.load_state_dict(state, branch)
         for actor, saved in zip(self.actors, state.get("actors") or [state["actor"]], strict=True):
             actor.load_state(saved)

@@ -132,17 +132,27 @@ def _usage_columns(model, cfg) -> torch.Tensor:
     return columns
 
 
+def _mi_columns(model, cfg) -> torch.Tensor | None:
+    """(k,) bool: the options the MI term ranges over, or None for all (learner/information.py)."""
+    if cfg.mi_options == "all":
+        return None
+    columns = torch.zeros(model.k, dtype=torch.bool)
+    columns[:cfg.options] = True
+    return columns
+
+
 def gate_step(model, batch: Batch, opt_taken: torch.Tensor, gate_old: torch.Tensor, cfg) -> dict:
     dec = batch.decisions
     xd, od = batch.x[dec], batch.options[dec]
     adv = torch.as_tensor(normalise(batch.adv_gate[dec].numpy()))
     old_d = gate_old[dec]
+    mi_columns = _mi_columns(model, cfg)
 
     def surrogate():
         g = model.gate_logp(batch.x)
         ratio = torch.exp(g[dec].gather(1, od[:, None]).squeeze(1) - batch.logp_option[dec])
         taken = opt_taken if cfg.mi_over == "state_action" else torch.zeros_like(opt_taken)
-        out = (ratio * adv).mean() + cfg.mi_weight * mutual_information(g, taken).mi
+        out = (ratio * adv).mean() + cfg.mi_weight * mutual_information(g, taken, mi_columns).mi
         if cfg.usage_weight > 0:  # an option the gate stops picking gets no experience and never recovers
             out = out - cfg.usage_weight * usage_shortfall(g[dec][:, _usage_columns(model, cfg)],
                                                              cfg.usage_over == "task")
@@ -175,12 +185,13 @@ def option_step(model, o: int, batch: Batch, gate_now: torch.Tensor, opt_old: to
     # Î(O; S) ignores the options; an eigenoption's reward makes it distinct already (learner/eigenoptions.py)
     use_mi = cfg.mi_weight > 0 and model.k > 1 and cfg.mi_over == "state_action" and o < cfg.options
     beta = cfg.entropy_weight if o < cfg.options else cfg.eigenoption_entropy_weight
+    mi_columns = _mi_columns(model, cfg)
 
     def surrogate():
         if use_mi:
             full = model.option_logp(batch.x, o)
             lp = full.gather(1, acts[:, None]).squeeze(1)
-            mi = mutual_information(gate_now, torch.where(column, lp[:, None], others)).mi
+            mi = mutual_information(gate_now, torch.where(column, lp[:, None], others), mi_columns).mi
             lp_mine, full_mine = lp[mine], full[mine]
         else:
             mi = 0.0

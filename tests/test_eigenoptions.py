@@ -355,6 +355,66 @@ def test_usage_after_task_pull_pulls_the_eigenoptions_share_down_where_task_leav
     assert pulled < 0.75 * free, (pulled, free)
 
 
+def test_mi_over_the_task_options_ignores_the_eigenoptions_columns():
+    from learner.information import mutual_information
+
+    g = torch.log_softmax(torch.randn(50, 4, generator=torch.Generator().manual_seed(0)), dim=1)
+    a = torch.log_softmax(torch.randn(50, 4, 5, generator=torch.Generator().manual_seed(1)), dim=2)[:, :, 0]
+    task = torch.tensor([True, True, False, False])
+    other_g, other_a = g.clone(), a.clone()
+    other_g[:, 2:] += 3.0  # the eigenoptions picked far more often, and their actions more likely
+    other_a[:, 2:] = -0.01
+    sub = mutual_information(g, a, task)
+    assert torch.allclose(sub.mi, mutual_information(other_g, other_a, task).mi)
+    renorm = g[:, :2] - torch.logsumexp(g[:, :2], dim=1, keepdim=True)
+    assert torch.allclose(sub.mi, mutual_information(renorm, a[:, :2]).mi)
+    assert not torch.allclose(mutual_information(g, a).mi, mutual_information(other_g, other_a).mi)
+    with pytest.raises(ValueError, match="mi_options=task .* needs eigenoptions"):
+        TrainConfig(mi_options="task")
+    with pytest.raises(ValueError, match="mi_after .* needs usage_task_below"):
+        TrainConfig(eigenoptions="exact", mi_after="task")
+
+
+def _switching_run(cfg: TrainConfig, before: int, after: int, state: dict | None = None) -> Trainer:
+    """``before`` updates, an evaluation that switches the usage term, ``after`` updates; or, from a
+    ``state`` saved at that evaluation, a branch of ``after`` updates."""
+    t = Trainer(cfg)
+    if state is not None:
+        t.load_state_dict(state, branch=True)
+    else:
+        t.start()
+        for _ in range(before):
+            t.train_update()
+        t.curve.append({"update": t.updates, "env_steps": t.env_steps, "success_rate": 1.0, "ratio_to_optimal": 1.5})
+    for _ in range(after):
+        stats = t.train_update()
+    assert stats["usage_over_task"] == 1.0
+    return t
+
+
+def test_a_run_branched_at_its_switch_trains_what_the_new_settings_train_from_the_start():
+    base = dict(size=8, mode="stochastic", obs="coords", num_envs=16, batch_steps=512, options=2,
+                eigenoptions="exact", eigenfunctions=1, usage_task_below=2.0, seed=0)
+    parent_cfg, branch_cfg = TrainConfig(**base), TrainConfig(**base, mi_after="task", usage_after="task-pull")
+    parent = _switching_run(parent_cfg, 2, 1)
+    at_switch = Trainer(parent_cfg)
+    at_switch.start()
+    for _ in range(2):
+        at_switch.train_update()
+    at_switch.curve.append(dict(parent.curve[-1]))
+    state = at_switch.state_dict()
+    branched = _switching_run(branch_cfg, 0, 1, state)
+    scratch = _switching_run(branch_cfg, 2, 1)
+    assert torch.equal(_params(branched.model), _params(scratch.model))
+    assert not torch.equal(_params(branched.model), _params(parent.model))  # the new settings do act
+    with pytest.raises(ValueError, match="mi_after='all' \\(now 'task'\\)"):
+        Trainer(branch_cfg).load_state_dict(state)  # a resume keeps every setting but RESUMABLE
+    with pytest.raises(ValueError, match="seed=0 \\(now 1\\)"):
+        Trainer(TrainConfig(**{**base, "seed": 1})).load_state_dict(state, branch=True)
+    with pytest.raises(ValueError, match="cannot branch: the checkpoint switched after update 2"):
+        Trainer(branch_cfg).load_state_dict(parent.state_dict(), branch=True)
+
+
 def test_eigenoptions_have_their_own_discount_and_entropy_weight_and_older_runs_keep_the_task_s():
     from learner.config import PREDATING
 

@@ -331,3 +331,30 @@ def test_tabulated_evaluation_ends_eigenoptions_where_the_actors_do():
     assert ev["success_rate"] == pytest.approx(success.mean())
     t.model.eigen_stop = "tau"
     assert evaluate(t.model, t.env_options, 48, cfg.option_duration, seed=7)["mean_steps"] != ev["mean_steps"]
+
+
+def test_cli_saves_the_switch_and_a_branch_from_it_goes_on_from_there(tmp_path, capsys):
+    args = ["--size", "8", "--mode", "stochastic", "--obs", "coords", "--num-envs", "16", "--batch-steps", "512",
+            "--options", "2", "--eigenoptions", "exact", "--eigenfunctions", "1", "--usage-task-below", "1000",
+            "--eval-every", "1", "--threads", "1", "--total-steps", "2048", "--seed", "0"]
+    parent, branch = tmp_path / "parent", tmp_path / "branch"
+    assert local_main(args + ["--out", str(parent)]) == 0
+    rows = json.loads((parent / "curve.json").read_text())
+    switch = next(r["update"] for r in rows if r["update"] > 0 and r["success_rate"] >= 0.95)
+    saved = checkpoint.load(parent / "switch.pt")
+    assert saved["updates"] == switch and saved["curve"][-1]["update"] == switch
+    branch_args = ["--out", str(branch), "--branch-from", str(parent / "switch.pt")]
+    assert local_main(args + ["--mi-after", "task"] + branch_args) == 0
+    assert f"branched from {parent / 'switch.pt'} at update {switch}" in capsys.readouterr().out
+    assert json.loads((branch / "curve.json").read_text())[:switch + 1] == rows[:switch + 1]
+    lines = (branch / "updates.jsonl").read_text().splitlines()
+    assert len(lines) == 4 and lines[:switch] == (parent / "updates.jsonl").read_text().splitlines()[:switch]
+    assert json.loads((branch / "branch.json").read_text())["update"] == switch
+    assert not (branch / "switch.pt").exists()  # it switched before it began
+    assert local_main(args + ["--seed", "1", "--out", str(tmp_path / "other"),
+                              "--branch-from", str(parent / "switch.pt")]) == 2
+    assert "seed=0 (now 1)" in capsys.readouterr().err
+    assert local_main(args + ["--out", str(tmp_path / "none"), "--branch-from", str(tmp_path / "nothing.pt")]) == 2
+    assert "no checkpoint at" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        local_main(args + ["--out", str(branch), "--resume", "--branch-from", str(parent / "switch.pt")])
