@@ -3,7 +3,8 @@
 The gate picks an option at the first step of every episode and every τ-th
 step after that (fixed termination); between decisions the chosen option acts.
 With the model's eigen_stop ``no-raise`` an eigenoption also ends after a step
-that does not raise its φ, and the gate decides at the next step.
+that does not raise its φ, and with task_stop ``bump`` a task option after a
+step that leaves the agent in its cell; the gate decides at the next step.
 Every step records what the learner needs: the option, whether the step was a
 decision, log π_g(o | s) at decisions and log π(a | s, o), all from the
 behaviour policy. Used by the in-process trainer and by the actor process.
@@ -111,11 +112,11 @@ class HierarchicalActor:
         logp_action[live] = act_logp[torch.arange(live.size), torch.from_numpy(actions[live])].numpy()
         record = {"obs": self.obs, "actions": actions, "options": self.option.copy(), "decisions": decision,
                   "logp_action": logp_action, "logp_option": logp_option}
-        stops = self.model.eigen_stop != "tau"
+        stops = self.model.ends_early
         cells = self.env.agent if stops else None
         self.obs, rewards, term, trunc, info = self.env.step(actions)
         self.age += 1
-        if stops:  # an eigenoption that did not climb ends: the gate decides at the next step
+        if stops:  # an eigenoption that did not climb, or a task option that bumped, ends: the gate decides next
             self.age[self.model.stalled_cells(cells, self.env.agent, self.option)] = self.tau
         self.fresh = term | trunc
         record.update(rewards=rewards, terminated=term, truncated=trunc, info=info)

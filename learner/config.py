@@ -7,7 +7,7 @@ from dataclasses import asdict, dataclass
 
 from actors.fourrooms import WorldConfig
 from plumbing.flags import setting
-from protocol.models import EIGEN_STARTS, EIGEN_STOPS, check_encoder
+from protocol.models import EIGEN_STARTS, EIGEN_STOPS, TASK_STOPS, check_encoder
 
 ALGOS = ("trpo", "trhpo")
 EIGEN_SOURCES = ("none", "exact", "learned")
@@ -34,7 +34,8 @@ PREDATING = {"usage_weight": 0.0,  # the gate had no usage term
              "eigen_stop": "tau",  # eigenoptions ran their τ steps
              "eigen_start": "anywhere",  # the gate could start an eigenoption in any cell
              "usage_task_below": None, "usage_after": "task",  # the usage term kept its options to the end
-             "mi_options": "all", "mi_after": "all"}  # and so did the MI term
+             "mi_options": "all", "mi_after": "all",  # and so did the MI term
+             "task_stop": "tau"}  # task options ran their τ steps
 
 
 @dataclass
@@ -88,6 +89,9 @@ class TrainConfig:
                                      "decision like a task option; no-raise, also after its first step that does "
                                      "not raise its phi (a bump into a wall, a step down), so the gate decides at "
                                      "the next step", choices=EIGEN_STOPS)
+    task_stop: str = setting("tau", "when a task option ends: tau, at the gate's next decision; bump, also "
+                                    "after a step that leaves the agent in its cell (into a wall), so the gate "
+                                    "decides at the next step", choices=TASK_STOPS)
     eigen_start: str = setting("anywhere", "where the gate may choose an eigenoption (learner/eigenoptions.py): "
                                            "anywhere; climbing, only in cells where one of its steps raises its "
                                            "phi (Machado et al.'s initiation set), not on a peak of it",
@@ -166,6 +170,11 @@ class TrainConfig:
             raise ValueError(f"eigen_start={self.eigen_start} closes eigenoptions on their peaks: it needs "
                              "eigenoptions (exact or learned, eigen_uses options or both) and coords or onehot "
                              "observations, which give the agent's cell")
+        if self.task_stop not in TASK_STOPS:
+            raise ValueError(f"task_stop must be one of {', '.join(TASK_STOPS)}; got {self.task_stop!r}")
+        if self.task_stop != "tau" and (self.algo != "trhpo" or self.options + self.num_eigenoptions < 2):
+            raise ValueError(f"task_stop={self.task_stop} hands the state back to the gate: it needs algo=trhpo "
+                             "and at least two options")
         if self.eigen_stop != "tau" and not self.num_eigenoptions:
             raise ValueError(f"eigen_stop={self.eigen_stop} ends eigenoptions: set eigenoptions to exact or learned "
                              "and eigen_uses to options or both")

@@ -51,7 +51,7 @@ def spec_for(cfg: TrainConfig, obs_shape, size: int):
     """The policy's ModelSpec for a run's settings."""
     return policy_spec(cfg.obs, obs_shape, size, cfg.options + cfg.num_eigenoptions, cfg.hidden, cfg.channels,
                        cfg.encoder, cfg.option_duration, cfg.num_eigenoptions, cfg.eigen_inputs, cfg.eigen_stop,
-                       cfg.eigen_start)
+                       cfg.eigen_start, cfg.task_stop)
 
 
 @dataclass

@@ -70,6 +70,14 @@ The choices this module makes, and why:
 - **No Î term in an eigenoption's step.** The intrinsic reward already makes
   each eigenoption act differently from the others; the gate's objective
   (task reward, Î, usage) covers all k + 2m options.
+- **Task options may end at a bump too** (``--task-stop bump``; the default
+  ``tau`` runs them their τ steps). The longest evaluation episodes of
+  learned-φ runs on n=36 sat beside a doorway while the gate chose, again and
+  again, the task option that pressed into the wall there. Ending a task
+  option after a step that leaves the agent in its cell hands the state back
+  to the gate at the next step, so a stuck pair wastes one step per decision
+  instead of τ, and the gate's segment that bumped is scored as what it is,
+  one step for nothing.
 - **Scale and sign.** Each φ_i is scaled to unit variance over the free
   cells, so the intrinsic rewards of all eigenoptions are comparable, and
   its sign is fixed by making it positive at the first free cell (the

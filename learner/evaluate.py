@@ -87,7 +87,7 @@ def evaluate(model, env_options: dict, episodes: int, option_duration: int, seed
     success = np.zeros(episodes, dtype=bool)
     length = np.zeros(episodes, dtype=np.int64)
     actions = np.zeros(episodes, dtype=np.int64)
-    stops = model.eigen_stop != "tau"
+    stops = model.ends_early
     steps = []  # (agent cells, options) before each step, kept for ``trace``
     for t in range(env.config.step_limit):
         live = np.flatnonzero(~done)

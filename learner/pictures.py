@@ -103,7 +103,7 @@ def episode(model, env_options: dict, option_duration: int, seed: int = EPISODE_
             break
         cells.append(int(env.agent[0]))
         if model.stalled_cells(before, env.agent, np.array([option]))[0]:
-            age = option_duration  # as the actor: an eigenoption that did not climb ends (eigen_stop no-raise)
+            age = option_duration  # as the actor: an option that stalled ends (eigen_stop, task_stop)
     return np.array(cells), np.array(options), goals, success
 
 

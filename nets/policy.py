@@ -194,6 +194,11 @@ class HierarchicalPolicy(nn.Module):
             # (n*n, 2m) 1 where an eigenoption has nothing to climb (a peak of its signed φ), from the learner:
             # the gate may not start it there. Zeros (open everywhere) until the learner has a φ.
             self.register_buffer("peak_cells", torch.zeros(self.size ** 2, self.eigenoptions))
+        self.task_stop = p.get("task_stop", "tau")  # when a task option ends (learner/eigenoptions.py)
+        if self.task_stop not in ("tau", "bump") or (self.task_stop != "tau" and self.k < 2):
+            raise ValueError(f"task_stop {self.task_stop!r} must be tau, or bump with a gate over options")
+        # whether the actors must check each step for an option's early end (``stalled_cells``)
+        self.ends_early = self.eigen_stop != "tau" or self.task_stop != "tau"
         self._needs_cells = bool(self.eigen_inputs) or self.eigen_start != "anywhere"
 
     def close_eigenoptions(self, closed: bool = True) -> None:
@@ -236,13 +241,17 @@ class HierarchicalPolicy(nn.Module):
         self.peak_cells.copy_(torch.as_tensor(np.asarray(peaks), dtype=torch.float32))
 
     def stalled_cells(self, cells: np.ndarray, next_cells: np.ndarray, options: np.ndarray) -> np.ndarray:
-        """(B,) bool: where an eigenoption acted (``options`` (B,), the active option) and its step from the
-        agent's flat cell ``cells`` to ``next_cells`` did not raise its signed φ by more than 1e-6 of φ's
-        largest value: a bump into a wall, a step down, or a step on a plateau. With eigen_stop no-raise the
-        eigenoption ends there (the actors and the tabulated evaluation). False everywhere with eigen_stop tau."""
+        """(B,) bool: where the active option (``options`` (B,)) ends after its step from the agent's flat
+        cell ``cells`` to ``next_cells`` (the actors and the tabulated evaluation). With eigen_stop no-raise,
+        an eigenoption whose step did not raise its signed φ by more than 1e-6 of φ's largest value: a bump
+        into a wall, a step down, or a step on a plateau. With task_stop bump, a task option whose step left
+        the agent in its cell. False everywhere with both at tau."""
         options = np.asarray(options)
+        stalled = np.zeros(options.shape, dtype=bool)
+        if self.task_stop == "bump":
+            stalled |= (options < self.k - self.eigenoptions) & (np.asarray(next_cells) == np.asarray(cells))
         if self.eigen_stop == "tau":
-            return np.zeros(options.shape, dtype=bool)
+            return stalled
         table = self.phi_options.double().numpy()
         m = table.shape[1]
         column = options - (self.k - self.eigenoptions)  # +φ_1..+φ_m, then −φ_1..−φ_m
@@ -250,7 +259,7 @@ class HierarchicalPolicy(nn.Module):
         col = np.where(eigen, column, 0)
         sign = np.where(col < m, 1.0, -1.0)
         rise = sign * (table[next_cells, col % m] - table[cells, col % m])
-        return eigen & (rise <= 1e-6 * max(float(np.abs(table).max()), 1e-12))
+        return stalled | (eigen & (rise <= 1e-6 * max(float(np.abs(table).max()), 1e-12)))
 
     def _layout(self, x: torch.Tensor) -> tuple[tuple[torch.Tensor, torch.Tensor] | None, torch.Tensor | None]:
         """The agent's and the goal's flat cells (B,) in a preprocessed batch, where eigen_inputs or

@@ -46,18 +46,21 @@ def legacy_encoder(obs: str) -> str:
 
 EIGEN_STOPS = ("tau", "no-raise")  # when an eigenoption ends (learner/eigenoptions.py)
 EIGEN_STARTS = ("anywhere", "climbing")  # where the gate may start one (learner/eigenoptions.py)
+TASK_STOPS = ("tau", "bump")  # when a task option ends (learner/eigenoptions.py)
 
 
 def policy_spec(obs: str, obs_shape, size: int, options: int = 4, hidden=(64, 64), channels: int = 16,
                 encoder: str | None = None, option_duration: int | None = None, eigenoptions: int = 0,
-                eigen_inputs: int = 0, eigen_stop: str = "tau", eigen_start: str = "anywhere") -> ModelSpec:
+                eigen_inputs: int = 0, eigen_stop: str = "tau", eigen_start: str = "anywhere",
+                task_stop: str = "tau") -> ModelSpec:
     """``encoder``: mlp (coords, onehot), cnn or keypoints (rgb, onehot); default by ``obs``
     (``default_encoder``). ``option_duration``: the gate's τ, which the actors act with; it travels
     in the spec so that they cannot act with another than the learner's. ``eigen_stop``: when an
     eigenoption ends, ``tau`` (at the next decision, like a task option) or ``no-raise`` (also after its
     first step that does not raise its φ; the actors then need the φ table, which the weights carry).
     ``eigen_start``: where the gate may choose an eigenoption, ``anywhere`` or ``climbing`` (only in
-    cells where one of its steps raises its φ; the weights carry the table of those cells)."""
+    cells where one of its steps raises its φ; the weights carry the table of those cells). ``task_stop``:
+    when a task option ends, ``tau`` or ``bump`` (also after a step that leaves the agent in its cell)."""
     params = {"obs": obs, "obs_shape": [int(d) for d in obs_shape], "size": int(size), "options": int(options),
               "actions": NUM_ACTIONS, "hidden": [int(h) for h in hidden], "channels": int(channels),
               "encoder": encoder or default_encoder(obs)}
@@ -81,6 +84,12 @@ def policy_spec(obs: str, obs_shape, size: int, options: int = 4, hidden=(64, 64
         if obs == "rgb":
             raise ValueError("eigen_start=climbing reads the agent's cell from coords or onehot observations, not rgb")
         params["eigen_start"] = eigen_start
+    if task_stop not in TASK_STOPS:
+        raise ValueError(f"task_stop must be one of {', '.join(TASK_STOPS)}; got {task_stop!r}")
+    if task_stop != "tau":  # left out at the default, as eigen_stop
+        if options < 2:
+            raise ValueError(f"task_stop={task_stop} hands the state back to a gate: it needs options >= 2")
+        params["task_stop"] = task_stop
     return ModelSpec(arch="hierarchical", params=params)
 
 

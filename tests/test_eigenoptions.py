@@ -658,3 +658,43 @@ def test_eigen_start_is_checked_and_older_specs_start_anywhere():
     with pytest.raises(ValueError, match="not rgb"):
         policy_spec("rgb", (8, 8, 3), 8, 6, eigenoptions=2, eigen_start="climbing")
     assert "eigen_start" not in policy_spec("coords", (4,), 8, 6, eigenoptions=2).params
+
+
+def test_with_task_stop_bump_a_task_option_ends_after_each_step_into_a_wall():
+    from nets.policy import build_model
+    from protocol.models import policy_spec
+
+    def steps(stop: str):
+        cfg = TrainConfig(size=8, mode="stochastic", obs="coords", num_envs=32, batch_steps=32 * 64, options=2,
+                          eigenoptions="exact", eigenfunctions=1, eigen_stop="no-raise", task_stop=stop, seed=0)
+        t = Trainer(cfg)
+        cells = []
+        records = []
+        for _ in range(cfg.rollout_length):
+            cells.append(t.actor.env.agent.copy())
+            records.append(t.actor.step())
+        r = t.actor.rollout_from(records)
+        moved = np.stack(cells[1:] + [t.actor.env.agent]) != np.stack(cells)
+        following = np.concatenate([r.decisions[1:], r.bootstrap_decision[None]], axis=0)
+        age = np.zeros(r.decisions.shape, dtype=int)
+        for s in range(1, age.shape[0]):
+            age[s] = np.where(r.decisions[s], 0, age[s - 1] + 1)
+        task = (r.options < 2) & ~(r.terminated | r.truncated)
+        return task, moved, following, age
+
+    task, moved, following, age = steps("bump")
+    bumps = task & ~moved
+    assert bumps.sum() > 20 and following[bumps].all()  # the gate decides after every bump of a task option
+    walking = task & moved & (age + 1 < 8)
+    assert walking.any() and not following[walking].any()  # and a task option that moves runs its τ steps
+    task, moved, following, age = steps("tau")
+    assert not following[task & ~moved & (age + 1 < 8)].all()  # the default runs on after a bump
+    model = build_model(policy_spec("coords", (4,), 8, 4, eigenoptions=2, task_stop="bump"))
+    assert model.ends_early and model.spec.params["task_stop"] == "bump"
+    here = np.full(3, 9)
+    assert model.stalled_cells(here, np.array([9, 9, 10]), np.array([0, 2, 1])).tolist() == [True, False, False]
+    assert "task_stop" not in policy_spec("coords", (4,), 8, 4).params  # older specs mean tau
+    with pytest.raises(ValueError, match="task_stop must be one of"):
+        TrainConfig(task_stop="never")
+    with pytest.raises(ValueError, match="task_stop=bump .* needs algo=trhpo"):
+        TrainConfig(algo="trpo", task_stop="bump")
