@@ -19,8 +19,7 @@ MI_OPTIONS = ("all", "task")
 
 # Settings that plain TRPO never reads (its one option has no gate and no Î term), so two TRPO
 # configs that differ only in these train the same policy.
-UNUSED_BY_TRPO = ("mi_weight", "mi_over", "gate_max_kl", "usage_weight", "usage_over", "usage_after", "mi_options",
-                  "mi_after")
+UNUSED_BY_TRPO = ("mi_weight", "mi_over", "gate_max_kl", "usage_weight", "usage_over", "usage_after")
 
 # Settings added after configs were first saved (checkpoints, run folders), with the value those older
 # runs trained with: a saved config that lacks one means this.
@@ -34,7 +33,7 @@ PREDATING = {"usage_weight": 0.0,  # the gate had no usage term
              "eigen_stop": "tau",  # eigenoptions ran their τ steps
              "eigen_start": "anywhere",  # the gate could start an eigenoption in any cell
              "usage_task_below": None, "usage_after": "task",  # the usage term kept its options to the end
-             "mi_options": "all", "mi_after": "all",  # and so did the MI term
+             "mi_options": "all", "mi_after": "all", "gate_max_kl_after": None,  # and so did the MI term, δ_g
              "task_stop": "tau"}  # task options ran their τ steps
 
 
@@ -107,6 +106,8 @@ class TrainConfig:
                                    "all (unchanged) or task", choices=MI_OPTIONS)
     max_kl: float = setting(0.01, "delta, KL bound of each option (and of TRPO's policy)")
     gate_max_kl: float | None = setting(None, "delta_g, the gate's KL bound (default: --max-kl)")
+    gate_max_kl_after: float | None = setting(None, "what --usage-task-below switches --gate-max-kl to once the "
+                                                    "policy is good (default: unchanged)")
     kl_bound: str = setting("plain", "plain: mean KL_o over o's states; adaptive: E_s[pi_g(o|s) KL_o(s)]",
                             choices=KL_BOUNDS)
     damping: float = setting(0.1, "added to the Fisher matrix's diagonal in the conjugate-gradient solve")
@@ -192,6 +193,9 @@ class TrainConfig:
         if self.mi_after != "all" and (self.usage_task_below is None or self.mi_options != "all"):
             raise ValueError("mi_after is what usage_task_below switches mi_options to: it needs usage_task_below "
                              "and mi_options=all")
+        if self.gate_max_kl_after is not None and self.usage_task_below is None:
+            raise ValueError("gate_max_kl_after is what usage_task_below switches gate_max_kl to: it needs "
+                             "usage_task_below")
         if self.usage_task_below is not None:
             if not (self.usage_task_below >= 1 and math.isfinite(self.usage_task_below)):
                 raise ValueError("usage_task_below must be a finite steps/optimal ratio >= 1; "
@@ -209,6 +213,7 @@ class TrainConfig:
             "eigen_entropy_weight": self.eigen_entropy_weight is None or self.eigen_entropy_weight >= 0,
             "max_kl": self.max_kl > 0,
             "gate_max_kl": self.gate_max_kl is None or self.gate_max_kl > 0,
+            "gate_max_kl_after": self.gate_max_kl_after is None or self.gate_max_kl_after > 0,
             "gamma": 0 < self.gamma <= 1, "eigen_gamma": self.eigen_gamma is None or 0 < self.eigen_gamma <= 1,
             "gae_lambda": 0 <= self.gae_lambda <= 1,
             "num_envs": self.num_envs >= 1, "actors": self.actors >= 1 and self.num_envs % self.actors == 0,

@@ -44,7 +44,7 @@ USAGE_FREE_SUCCESS = 0.95
 # settings a resumed run may change
 RESUMABLE = ("total_steps", "eval_every", "eval_greedy", "threads", "checkpoint_every")
 # settings read only once usage_task_below has switched: a run branched before the switch may change them
-AFTER_SWITCH = ("usage_after", "mi_after")
+AFTER_SWITCH = ("usage_after", "mi_after", "gate_max_kl_after")
 
 
 def spec_for(cfg: TrainConfig, obs_shape, size: int):
@@ -131,9 +131,7 @@ class Learner:
         t0, c0 = time.perf_counter(), time.thread_time()
         batch = join_parts(parts)
         freed = self.usage_freed
-        cfg = (replace(self.cfg, usage_over=self.cfg.usage_after, mi_options=self.cfg.mi_after, usage_task_below=None,
-                        mi_after="all")
-               if freed else self.cfg)
+        cfg = self.switched_config() if freed else self.cfg
         stats = policy_update(self.model, batch, cfg)
         if self.cfg.usage_task_below is not None:
             stats["usage_over_task"] = float(freed)
@@ -149,6 +147,13 @@ class Learner:
         stats["update_cpu_s"] = time.thread_time() - c0
         self.timers.updating += stats["update_s"]
         return stats
+
+    def switched_config(self) -> TrainConfig:
+        """The settings after the switch of ``usage_task_below``: its ``*_after`` settings in force."""
+        c = self.cfg
+        return replace(c, usage_over=c.usage_after, mi_options=c.mi_after, usage_task_below=None, mi_after="all",
+                       gate_max_kl=c.gate_max_kl if c.gate_max_kl_after is None else c.gate_max_kl_after,
+                       gate_max_kl_after=None)
 
     @property
     def usage_freed(self) -> bool:

@@ -373,6 +373,10 @@ def test_mi_over_the_task_options_ignores_the_eigenoptions_columns():
         TrainConfig(mi_options="task")
     with pytest.raises(ValueError, match="mi_after .* needs usage_task_below"):
         TrainConfig(eigenoptions="exact", mi_after="task")
+    with pytest.raises(ValueError, match="gate_max_kl_after .* needs usage_task_below"):
+        TrainConfig(eigenoptions="exact", gate_max_kl_after=0.02)
+    with pytest.raises(ValueError, match="gate_max_kl_after=0.0"):
+        TrainConfig(eigenoptions="exact", usage_task_below=2.0, gate_max_kl_after=0.0)
 
 
 def _switching_run(cfg: TrainConfig, before: int, after: int, state: dict | None = None) -> Trainer:
@@ -395,7 +399,8 @@ def _switching_run(cfg: TrainConfig, before: int, after: int, state: dict | None
 def test_a_run_branched_at_its_switch_trains_what_the_new_settings_train_from_the_start():
     base = dict(size=8, mode="stochastic", obs="coords", num_envs=16, batch_steps=512, options=2,
                 eigenoptions="exact", eigenfunctions=1, usage_task_below=2.0, seed=0)
-    parent_cfg, branch_cfg = TrainConfig(**base), TrainConfig(**base, mi_after="task", usage_after="task-pull")
+    parent_cfg = TrainConfig(**base)
+    branch_cfg = TrainConfig(**base, mi_after="task", usage_after="task-pull", gate_max_kl_after=0.05)
     parent = _switching_run(parent_cfg, 2, 1)
     at_switch = Trainer(parent_cfg)
     at_switch.start()
@@ -407,6 +412,9 @@ def test_a_run_branched_at_its_switch_trains_what_the_new_settings_train_from_th
     scratch = _switching_run(branch_cfg, 2, 1)
     assert torch.equal(_params(branched.model), _params(scratch.model))
     assert not torch.equal(_params(branched.model), _params(parent.model))  # the new settings do act
+    assert parent.learner.switched_config().delta_gate == 0.01
+    assert branched.learner.switched_config().delta_gate == 0.05  # the gate's bound after the switch
+    assert branched.learner.cfg.delta_gate == 0.01  # and before it
     with pytest.raises(ValueError, match="mi_after='all' \\(now 'task'\\)"):
         Trainer(branch_cfg).load_state_dict(state)  # a resume keeps every setting but RESUMABLE
     with pytest.raises(ValueError, match="seed=0 \\(now 1\\)"):
