@@ -27,7 +27,7 @@ def test_both_learners_take_every_training_setting_with_the_same_default(monkeyp
     for name in [k for k in __import__("os").environ if k.startswith("EIGENHRL_")]:
         monkeypatch.delenv(name)
     local, service = _settings(local_parser()), _settings(service_parser())
-    only_local = {"out", "resume", *IN_PROCESS}
+    only_local = {"out", "resume", "branch_from", *IN_PROCESS}
     assert set(local) - only_local <= set(service)
     differ = {k: (local[k], service[k]) for k in set(local) - only_local if local[k] != service[k]}
     assert differ == {"threads": (1, 0)}  # the service fits its threads to the host (0: auto)
