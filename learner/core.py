@@ -47,6 +47,13 @@ RESUMABLE = ("total_steps", "eval_every", "eval_greedy", "threads", "checkpoint_
 AFTER_SWITCH = ("usage_after", "mi_after", "gate_max_kl_after")
 
 
+def switching_updates(curve: list[dict], below: float) -> list[int]:
+    """The updates of the trained policy's evaluations in ``curve`` that switch ``usage_task_below``
+    (= ``below``); the first of them is the switch."""
+    good = Target(success=USAGE_FREE_SUCCESS, ratio=below, hold=1)
+    return [row["update"] for row in curve if row.get("update", 0) > 0 and good.met_by(row)]
+
+
 def spec_for(cfg: TrainConfig, obs_shape, size: int):
     """The policy's ModelSpec for a run's settings."""
     return policy_spec(cfg.obs, obs_shape, size, cfg.options + cfg.num_eigenoptions, cfg.hidden, cfg.channels,
@@ -162,8 +169,7 @@ class Learner:
         where an uninterrupted one did."""
         if self.cfg.usage_task_below is None:
             return False
-        good = Target(success=USAGE_FREE_SUCCESS, ratio=self.cfg.usage_task_below, hold=1)
-        return any(row.get("update", 0) > 0 and good.met_by(row) for row in self.curve)
+        return bool(switching_updates(self.curve, self.cfg.usage_task_below))
 
     # the run ------------------------------------------------------------------------------
     def start(self) -> dict:
@@ -229,9 +235,8 @@ class Learner:
         free = RESUMABLE + AFTER_SWITCH if branch else RESUMABLE
         differ = {k for k in saved if k not in free and saved[k] != mine.get(k)}
         if branch and self.cfg.usage_task_below is not None:
-            good = Target(success=USAGE_FREE_SUCCESS, ratio=self.cfg.usage_task_below, hold=1)
-            switched = [row["update"] for row in state["curve"]
-                        if 0 < row.get("update", 0) < state["updates"] and good.met_by(row)]
+            switched = [u for u in switching_updates(state["curve"], self.cfg.usage_task_below)
+                        if u < state["updates"]]
             if switched:
                 raise ValueError(f"cannot branch: the checkpoint switched after update {switched[0]} and trained "
                                  f"on to update {state['updates']} under its own {', '.join(AFTER_SWITCH)}; "
