@@ -26,7 +26,7 @@ import torch
 from torch import nn
 
 from protocol.messages import ModelSpec
-from protocol.models import check_encoder, legacy_encoder
+from protocol.models import TASK_STOPS, check_encoder, legacy_encoder
 
 from .keypoints import KEYPOINTS, AxisSoftArgmax, profiles
 
@@ -195,7 +195,7 @@ class HierarchicalPolicy(nn.Module):
             # the gate may not start it there. Zeros (open everywhere) until the learner has a φ.
             self.register_buffer("peak_cells", torch.zeros(self.size ** 2, self.eigenoptions))
         self.task_stop = p.get("task_stop", "tau")  # when a task option ends (learner/eigenoptions.py)
-        if self.task_stop not in ("tau", "bump") or (self.task_stop != "tau" and self.k < 2):
+        if self.task_stop not in TASK_STOPS or (self.task_stop != "tau" and self.k < 2):
             raise ValueError(f"task_stop {self.task_stop!r} must be tau, or bump with a gate over options")
         # whether the actors must check each step for an option's early end (``stalled_cells``)
         self.ends_early = self.eigen_stop != "tau" or self.task_stop != "tau"
