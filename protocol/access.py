@@ -63,8 +63,11 @@ RELAYED = ["put", "delete", "declare_subscriber", "query", "reply", "declare_que
 
 
 def hub_zid(run_id: str) -> str:
-    """The Zenoh id of a run's hub router: fixed by the run id, so that a joining router knows it (module doc)."""
-    return hashlib.sha256(f"eigenhrl-hub/{run_id}".encode()).hexdigest()[:32]
+    """The Zenoh id of a run's hub router: fixed by the run id, so that a joining router knows it (module doc).
+
+    Zenoh refuses an id with a leading 0, so the top bit of the 128 is set."""
+    digest = int(hashlib.sha256(f"eigenhrl-hub/{run_id}".encode()).hexdigest()[:32], 16)
+    return f"{digest | 1 << 127:032x}"
 
 
 def access_control(run_id: str) -> dict:

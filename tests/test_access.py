@@ -204,6 +204,22 @@ def test_routers_relay_between_each_other_and_know_the_hub_by_its_id():
     int(hub_zid("r1"), 16)  # a Zenoh id: hex
 
 
+def test_every_hub_id_is_one_zenoh_accepts_even_where_the_hash_starts_with_zero():
+    import hashlib
+
+    import zenoh
+
+    from protocol.access import hub_zid
+
+    run_ids = [f"mesh-{i}" for i in range(200)]
+    zero_led = [r for r in run_ids if hashlib.sha256(f"eigenhrl-hub/{r}".encode()).hexdigest().startswith("0")]
+    assert zero_led  # the case that once broke the hub
+    for run_id in zero_led[:3] + run_ids[:3]:
+        config = zenoh.Config()
+        config.insert_json5("id", f'"{hub_zid(run_id)}"')
+        assert config.get_json("id") == f'"{hub_zid(run_id)}"'
+
+
 @pytest.mark.parametrize("flags, message", [
     (["--hub", ""], "empty endpoint; set EIGENHRL_HUB_ENDPOINT"),
     (["--join", " "], "empty endpoint"),
