@@ -34,7 +34,8 @@ PREDATING = {"usage_weight": 0.0,  # the gate had no usage term
              "eigen_start": "anywhere",  # the gate could start an eigenoption in any cell
              "usage_task_below": None, "usage_after": "task",  # the usage term kept its options to the end
              "mi_options": "all", "mi_after": "all", "gate_max_kl_after": None,  # and so did the MI term, δ_g
-             "task_stop": "tau"}  # task options ran their τ steps
+             "task_stop": "tau",  # task options ran their τ steps
+             "eigen_stop_after": None, "eigen_start_after": None}  # and eigen_stop, eigen_start held to the end
 
 
 @dataclass
@@ -95,6 +96,12 @@ class TrainConfig:
                                            "anywhere; climbing, only in cells where one of its steps raises its "
                                            "phi (Machado et al.'s initiation set), not on a peak of it",
                                choices=EIGEN_STARTS)
+    eigen_stop_after: str | None = setting(None, "what --usage-task-below switches --eigen-stop to once the "
+                                                 "policy is good: no-raise (from tau); default: unchanged",
+                                           choices=EIGEN_STOPS[1:])
+    eigen_start_after: str | None = setting(None, "what --usage-task-below switches --eigen-start to once the "
+                                                  "policy is good: climbing (from anywhere); default: unchanged",
+                                            choices=EIGEN_STARTS[1:])
     eigen_entropy_weight: float = setting(0.01, "beta of the eigenoptions (in place of --entropy-weight): it keeps "
                                                 "them trying the step that climbs where their field bumps a wall")
     mi_over: str = setting("state_action", "X of the mutual information: (s, a) as in the thesis, or s alone "
@@ -193,6 +200,16 @@ class TrainConfig:
         if self.mi_after != "all" and (self.usage_task_below is None or self.mi_options != "all"):
             raise ValueError("mi_after is what usage_task_below switches mi_options to: it needs usage_task_below "
                              "and mi_options=all")
+        for name, first, later in (("eigen_stop", "tau", "no-raise"), ("eigen_start", "anywhere", "climbing")):
+            after = getattr(self, f"{name}_after")
+            if after is not None and (after != later or getattr(self, name) != first
+                                      or self.usage_task_below is None):
+                raise ValueError(f"{name}_after is what usage_task_below switches {name}={first} to: it must be "
+                                 f"{later}, with {name}={first} and usage_task_below; got {name}="
+                                 f"{getattr(self, name)!r}, {name}_after={after!r}, usage_task_below="
+                                 f"{self.usage_task_below!r}")
+        if self.eigen_start_after is not None and self.obs == "rgb":
+            raise ValueError("eigen_start_after=climbing reads the agent's cell: use obs coords or onehot")
         if self.gate_max_kl_after is not None and self.usage_task_below is None:
             raise ValueError("gate_max_kl_after is what usage_task_below switches gate_max_kl to: it needs "
                              "usage_task_below")

@@ -44,7 +44,9 @@ USAGE_FREE_SUCCESS = 0.95
 # settings a resumed run may change
 RESUMABLE = ("total_steps", "eval_every", "eval_greedy", "threads", "checkpoint_every")
 # settings read only once usage_task_below has switched: a run branched before the switch may change them
-AFTER_SWITCH = ("usage_after", "mi_after", "gate_max_kl_after")
+AFTER_SWITCH = ("usage_after", "mi_after", "gate_max_kl_after", "eigen_stop_after", "eigen_start_after")
+# the model's buffers that eigen_stop_after and eigen_start_after add: a branch from a run without them has none
+AFTER_SWITCH_BUFFERS = ("phi_options", "peak_cells", "rules_in_force")
 
 
 def switching_updates(curve: list[dict], below: float) -> list[int]:
@@ -55,10 +57,12 @@ def switching_updates(curve: list[dict], below: float) -> list[int]:
 
 
 def spec_for(cfg: TrainConfig, obs_shape, size: int):
-    """The policy's ModelSpec for a run's settings."""
+    """The policy's ModelSpec for a run's settings. Rules that come in at the switch are in the spec from the
+    start, held back by the model's ``rules_in_force`` until then (``Learner.hold_rules``)."""
     return policy_spec(cfg.obs, obs_shape, size, cfg.options + cfg.num_eigenoptions, cfg.hidden, cfg.channels,
-                       cfg.encoder, cfg.option_duration, cfg.num_eigenoptions, cfg.eigen_inputs, cfg.eigen_stop,
-                       cfg.eigen_start, cfg.task_stop)
+                       cfg.encoder, cfg.option_duration, cfg.num_eigenoptions, cfg.eigen_inputs,
+                       cfg.eigen_stop_after or cfg.eigen_stop, cfg.eigen_start_after or cfg.eigen_start,
+                       cfg.task_stop)
 
 
 @dataclass
@@ -96,6 +100,19 @@ class Learner:
         self.updates, self.env_steps = 0, 0
         self.curve: list[dict] = []
         self.timers = Timers()
+        self.hold_rules()
+
+    def hold_rules(self) -> None:
+        """The model's eigen_stop and eigen_start rules in force, save those of ``eigen_stop_after`` and
+        ``eigen_start_after`` until the first update after the switch: the batches after that update are
+        collected with them, in one process and in the service (whose broadcast follows the update). It reads
+        the curve, as ``usage_freed`` does; the buffer travels to the actors with the weights."""
+        if self.model.eigen_stop == "tau" and self.model.eigen_start == "anywhere":
+            return
+        below = self.cfg.usage_task_below
+        after = below is not None and any(u < self.updates for u in switching_updates(self.curve, below))
+        self.model.set_rules_in_force(after or self.cfg.eigen_stop_after is None,
+                                      after or self.cfg.eigen_start_after is None)
 
     @property
     def env_options(self) -> dict:
@@ -143,6 +160,7 @@ class Learner:
         if self.cfg.usage_task_below is not None:
             stats["usage_over_task"] = float(freed)
         self.updates += 1
+        self.hold_rules()
         if on_policy is not None:
             on_policy()
         stats["value_loss"] = fit_values(self.model, self.value_optimiser, batch, self.cfg, self.generator)
@@ -160,7 +178,9 @@ class Learner:
         c = self.cfg
         return replace(c, usage_over=c.usage_after, mi_options=c.mi_after, usage_task_below=None, mi_after="all",
                        gate_max_kl=c.gate_max_kl if c.gate_max_kl_after is None else c.gate_max_kl_after,
-                       gate_max_kl_after=None)
+                       gate_max_kl_after=None, eigen_stop=c.eigen_stop_after or c.eigen_stop,
+                       eigen_start=c.eigen_start_after or c.eigen_start, eigen_stop_after=None,
+                       eigen_start_after=None)
 
     @property
     def usage_freed(self) -> bool:
@@ -244,10 +264,22 @@ class Learner:
         if differ:
             raise ValueError("checkpoint was made with other settings: "
                              + ", ".join(f"{k}={saved[k]!r} (now {mine.get(k)!r})" for k in sorted(differ)))
-        self.model.load_state_dict(state["model"])
+        self._load_model(state["model"], branch)
         if self.cfg.num_eigenoptions:  # φ is not in the checkpoint: closed until it is back
             self.model.close_eigenoptions(self.phi is None)
         self.value_optimiser.load_state_dict(state["value_optimiser"])
         self.updates, self.env_steps, self.curve = state["updates"], state["env_steps"], list(state["curve"])
         self.generator.set_state(state["generator"])
         torch.set_rng_state(state["torch_rng"])
+        self.hold_rules()
+
+    def _load_model(self, saved: dict, branch: bool) -> None:
+        """The model's tensors from a checkpoint. Buffers that the checkpoint's run had no use for keep this
+        model's: ``rules_in_force`` (older checkpoints; all in force), and on a branch those that
+        eigen_stop_after and eigen_start_after add (φ's, which ``_share_phi`` has filled, and the rules')."""
+        may_lack = AFTER_SWITCH_BUFFERS if branch else ("rules_in_force",)
+        mine = self.model.state_dict()
+        lacking = sorted(set(mine) - set(saved))
+        if any(name not in may_lack for name in lacking):
+            raise ValueError(f"checkpoint's model lacks {', '.join(lacking)}")
+        self.model.load_state_dict({**{k: mine[k] for k in lacking}, **saved})

@@ -194,6 +194,10 @@ class HierarchicalPolicy(nn.Module):
             # (n*n, 2m) 1 where an eigenoption has nothing to climb (a peak of its signed φ), from the learner:
             # the gate may not start it there. Zeros (open everywhere) until the learner has a φ.
             self.register_buffer("peak_cells", torch.zeros(self.size ** 2, self.eigenoptions))
+        if self.eigen_stop != "tau" or self.eigen_start != "anywhere":
+            # (2,) 1 where the rule of eigen_stop, then of eigen_start, is in force, from the learner: a run may
+            # bring them in later (learner/config.py, eigen_stop_after), and until then acts as tau and anywhere
+            self.register_buffer("rules_in_force", torch.ones(2))
         self.task_stop = p.get("task_stop", "tau")  # when a task option ends (learner/eigenoptions.py)
         if self.task_stop not in TASK_STOPS or (self.task_stop != "tau" and self.k < 2):
             raise ValueError(f"task_stop {self.task_stop!r} must be tau, or bump with a gate over options")
@@ -236,21 +240,33 @@ class HierarchicalPolicy(nn.Module):
         """φ (n*n, m) of the eigenoptions, which ``stalled_cells`` reads (eigen_stop no-raise)."""
         self.phi_options.copy_(torch.as_tensor(np.asarray(table), dtype=torch.float32))
 
+    def set_rules_in_force(self, stop: bool, start: bool) -> None:
+        """Whether eigen_stop's and eigen_start's rules act (both do unless a learner holds them back)."""
+        self.rules_in_force.copy_(torch.tensor([float(stop), float(start)]))
+
+    @property
+    def stop_rule_in_force(self) -> bool:
+        return self.eigen_stop != "tau" and bool(self.rules_in_force[0])
+
+    @property
+    def start_rule_in_force(self) -> bool:
+        return self.eigen_start != "anywhere" and bool(self.rules_in_force[1])
+
     def set_peak_cells(self, peaks: np.ndarray) -> None:
         """(n*n, 2m) bool, where each eigenoption has nothing to climb (``learner.eigenoptions.peaks``)."""
         self.peak_cells.copy_(torch.as_tensor(np.asarray(peaks), dtype=torch.float32))
 
     def stalled_cells(self, cells: np.ndarray, next_cells: np.ndarray, options: np.ndarray) -> np.ndarray:
         """(B,) bool: where the active option (``options`` (B,)) ends after its step from the agent's flat
-        cell ``cells`` to ``next_cells`` (the actors and the tabulated evaluation). With eigen_stop no-raise,
-        an eigenoption whose step did not raise its signed φ by more than 1e-6 of φ's largest value: a bump
+        cell ``cells`` to ``next_cells`` (the actors and the tabulated evaluation). With eigen_stop no-raise
+        in force, an eigenoption whose step did not raise its signed φ by more than 1e-6 of φ's largest value: a bump
         into a wall, a step down, or a step on a plateau. With task_stop bump, a task option whose step left
         the agent in its cell. False everywhere with both at tau."""
         options = np.asarray(options)
         stalled = np.zeros(options.shape, dtype=bool)
         if self.task_stop == "bump":
             stalled |= (options < self.k - self.eigenoptions) & (np.asarray(next_cells) == np.asarray(cells))
-        if self.eigen_stop == "tau":
+        if not self.stop_rule_in_force:
             return stalled
         table = self.phi_options.double().numpy()
         m = table.shape[1]
@@ -299,12 +315,13 @@ class HierarchicalPolicy(nn.Module):
 
     def gate_logp(self, x: torch.Tensor) -> torch.Tensor:
         """(B, k) log π_g(o | s); a closed option's probability is 0 (its log about -1e4, so p log p stays 0).
-        With eigen_start climbing an eigenoption is also closed in the cells where it has nothing to climb."""
+        With eigen_start climbing in force an eigenoption is also closed in the cells where it has nothing to
+        climb."""
         layout = self._layout(x)
         logits = self.gate(x, **self._inputs(x, layout))[:, 0]
         if self.eigenoptions:
             logits = logits - CLOSED_LOGIT * self.closed
-        if self.eigen_start != "anywhere":  # the task options' columns are never closed by a cell
+        if self.start_rule_in_force:  # the task options' columns are never closed by a cell
             peaks = torch.nn.functional.pad(self.peak_cells[layout[0][0]], (self.k - self.eigenoptions, 0))
             logits = logits - CLOSED_LOGIT * peaks
         return torch.log_softmax(logits, dim=-1)

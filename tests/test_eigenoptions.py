@@ -423,6 +423,42 @@ def test_a_run_branched_at_its_switch_trains_what_the_new_settings_train_from_th
         Trainer(branch_cfg).load_state_dict(parent.state_dict(), branch=True)
 
 
+def test_eigen_stop_and_start_after_come_in_with_the_first_update_after_the_switch_and_branch_from_tau():
+    base = dict(size=8, mode="stochastic", obs="coords", num_envs=16, batch_steps=512, options=2,
+                eigenoptions="exact", eigenfunctions=1, usage_task_below=2.0, seed=0)
+    tau_cfg = TrainConfig(**base)
+    after_cfg = TrainConfig(**base, eigen_stop_after="no-raise", eigen_start_after="climbing")
+    held, plain = Trainer(after_cfg), Trainer(tau_cfg)
+    assert held.model.spec.params["eigen_stop"] == "no-raise" and held.model.spec.params["eigen_start"] == "climbing"
+    cells = np.arange(8 * 8)
+    eigen = np.full(cells.shape, held.model.k - 1)
+    for t in (held, plain):
+        t.start()
+        for _ in range(2):
+            t.train_update()
+    assert torch.equal(_params(held.model), _params(plain.model))  # held back, the rules act as tau and anywhere
+    assert held.model.rules_in_force.tolist() == [0.0, 0.0] and not held.model.stalled_cells(cells, cells, eigen).any()
+    state = plain.state_dict()
+    state["curve"] = state["curve"] + [{"update": 2, "env_steps": plain.env_steps, "success_rate": 1.0,
+                                        "ratio_to_optimal": 1.5}]
+    scratch = _switching_run(after_cfg, 2, 1)
+    assert scratch.model.rules_in_force.tolist() == [1.0, 1.0]  # in force for the batches after this update
+    assert scratch.model.stalled_cells(cells, cells, eigen).all()  # a bump ends the eigenoption
+    branched = _switching_run(after_cfg, 0, 1, state)
+    assert branched.model.rules_in_force.tolist() == [1.0, 1.0]
+    tau_run = _switching_run(tau_cfg, 0, 2, state)
+    for t in (scratch, branched):
+        t.train_update()  # on a batch collected under the rules
+    assert torch.equal(_params(branched.model), _params(scratch.model))
+    assert not torch.equal(_params(branched.model), _params(tau_run.model))  # the rules do act
+    with pytest.raises(ValueError, match="eigen_stop_after=None \\(now 'no-raise'\\)"):
+        Trainer(after_cfg).load_state_dict(state)  # only a branch may add them
+    with pytest.raises(ValueError, match="eigen_stop_after is what usage_task_below switches"):
+        TrainConfig(**{**base, "usage_task_below": None}, eigen_stop_after="no-raise")
+    with pytest.raises(ValueError, match="eigen_start_after is what usage_task_below switches"):
+        TrainConfig(**base, eigen_start="climbing", eigen_start_after="climbing")
+
+
 def test_eigenoptions_have_their_own_discount_and_entropy_weight_and_older_runs_keep_the_task_s():
     from learner.config import PREDATING
 
