@@ -56,6 +56,16 @@ def switching_updates(curve: list[dict], below: float) -> list[int]:
     return [row["update"] for row in curve if row.get("update", 0) > 0 and good.met_by(row)]
 
 
+def load_model_state(model, saved: dict, may_lack: tuple[str, ...] = ()) -> None:
+    """A checkpoint's tensors into ``model``. Buffers the checkpoint's run had no use for keep the model's:
+    ``rules_in_force`` (checkpoints from before it: every rule in force) and ``may_lack``."""
+    mine = model.state_dict()
+    lacking = sorted(set(mine) - set(saved))
+    if any(name not in ("rules_in_force",) + may_lack for name in lacking):
+        raise ValueError(f"checkpoint's model lacks {', '.join(lacking)}")
+    model.load_state_dict({**{k: mine[k] for k in lacking}, **saved})
+
+
 def spec_for(cfg: TrainConfig, obs_shape, size: int):
     """The policy's ModelSpec for a run's settings. Rules that come in at the switch are in the spec from the
     start, held back by the model's ``rules_in_force`` until then (``Learner.hold_rules``)."""
@@ -274,12 +284,6 @@ class Learner:
         self.hold_rules()
 
     def _load_model(self, saved: dict, branch: bool) -> None:
-        """The model's tensors from a checkpoint. Buffers that the checkpoint's run had no use for keep this
-        model's: ``rules_in_force`` (older checkpoints; all in force), and on a branch those that
-        eigen_stop_after and eigen_start_after add (φ's, which ``_share_phi`` has filled, and the rules')."""
-        may_lack = AFTER_SWITCH_BUFFERS if branch else ("rules_in_force",)
-        mine = self.model.state_dict()
-        lacking = sorted(set(mine) - set(saved))
-        if any(name not in may_lack for name in lacking):
-            raise ValueError(f"checkpoint's model lacks {', '.join(lacking)}")
-        self.model.load_state_dict({**{k: mine[k] for k in lacking}, **saved})
+        """The model's tensors from a checkpoint; a branch may also lack the buffers that eigen_stop_after
+        and eigen_start_after add (φ's, which ``_share_phi`` has filled, and the rules')."""
+        load_model_state(self.model, saved, AFTER_SWITCH_BUFFERS if branch else ())

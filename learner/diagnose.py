@@ -37,7 +37,7 @@ from nets.policy import build_model
 from plumbing import checkpoint
 
 from .config import TrainConfig
-from .core import spec_for
+from .core import load_model_state, spec_for
 from .evaluate import evaluate
 
 TRAP_WINDOW = 300  # steps at the end of an unfinished episode that the trap report describes
@@ -64,7 +64,7 @@ def _restore(state: dict):
     cfg = TrainConfig(**{**state["config"], "hidden": tuple(state["config"]["hidden"])})
     room = make_layout(cfg.layout, cfg.size)
     model = build_model(spec_for(cfg, observation_space(cfg.obs, room, 1).shape, room.size))
-    model.load_state_dict(state["model"])
+    load_model_state(model, state["model"])
     return cfg, room, model
 
 

@@ -459,6 +459,24 @@ def test_eigen_stop_and_start_after_come_in_with_the_first_update_after_the_swit
         TrainConfig(**base, eigen_start="climbing", eigen_start_after="climbing")
 
 
+def test_a_checkpoint_from_before_rules_in_force_resumes_with_its_rules_in_force():
+    cfg = TrainConfig(size=8, obs="coords", num_envs=16, batch_steps=512, options=2, eigenoptions="exact",
+                      eigenfunctions=1, eigen_stop="no-raise", eigen_start="climbing")
+    t = Trainer(cfg)
+    t.start()
+    t.train_update()
+    state = t.state_dict()
+    older = {**state, "model": {k: v for k, v in state["model"].items() if k != "rules_in_force"}}
+    resumed = Trainer(cfg)
+    resumed.model.set_rules_in_force(False, False)
+    resumed.load_state_dict(older)
+    assert resumed.model.rules_in_force.tolist() == [1.0, 1.0]
+    assert torch.equal(_params(resumed.model), _params(t.model))
+    broken = {**state, "model": {k: v for k, v in state["model"].items() if k != "phi_options"}}
+    with pytest.raises(ValueError, match="checkpoint's model lacks phi_options"):
+        Trainer(cfg).load_state_dict(broken)
+
+
 def test_eigenoptions_have_their_own_discount_and_entropy_weight_and_older_runs_keep_the_task_s():
     from learner.config import PREDATING
 
