@@ -35,7 +35,7 @@ PREDATING = {"usage_weight": 0.0,  # the gate had no usage term
              "usage_task_below": None, "usage_after": "task",  # the usage term kept its options to the end
              "mi_options": "all", "mi_after": "all", "gate_max_kl_after": None,  # and so did the MI term, δ_g
              "task_stop": "tau",  # task options ran their τ steps
-             "eigen_stop_after": None, "eigen_start_after": None}  # and eigen_stop, eigen_start held to the end
+             "eigen_stop_after": None, "eigen_start_after": None, "entropy_weight_after": None}  # and eigen_stop, eigen_start held to the end
 
 
 @dataclass
@@ -85,6 +85,8 @@ class TrainConfig:
                                          "Phi(s, g) = -kappa ||phi(s) - phi(g)|| over the --eigenfunctions "
                                          "of --eigenoptions (learner/eigenoptions.py); 0: off")
     entropy_weight: float = setting(0.0, "beta, weight of the mean entropy of each option's actions over its states")
+    entropy_weight_after: float | None = setting(None, "what --usage-task-below switches --entropy-weight to once "
+                                                       "the policy is good (default: unchanged)")
     eigen_stop: str = setting("tau", "when an eigenoption ends (learner/eigenoptions.py): tau, at the gate's next "
                                      "decision like a task option; no-raise, also after its first step that does "
                                      "not raise its phi (a bump into a wall, a step down), so the gate decides at "
@@ -210,6 +212,9 @@ class TrainConfig:
                                  f"{self.usage_task_below!r}")
         if self.eigen_start_after is not None and self.obs == "rgb":
             raise ValueError("eigen_start_after=climbing reads the agent's cell: use obs coords or onehot")
+        if self.entropy_weight_after is not None and self.usage_task_below is None:
+            raise ValueError("entropy_weight_after is what usage_task_below switches entropy_weight to: it needs "
+                             "usage_task_below")
         if self.gate_max_kl_after is not None and self.usage_task_below is None:
             raise ValueError("gate_max_kl_after is what usage_task_below switches gate_max_kl to: it needs "
                              "usage_task_below")
@@ -227,6 +232,7 @@ class TrainConfig:
             "options": self.options >= 1, "option_duration": self.option_duration >= 1,
             "mi_weight": self.mi_weight >= 0, "usage_weight": self.usage_weight >= 0,
             "entropy_weight": self.entropy_weight >= 0, "shaping_weight": self.shaping_weight >= 0,
+            "entropy_weight_after": self.entropy_weight_after is None or self.entropy_weight_after >= 0,
             "eigen_entropy_weight": self.eigen_entropy_weight is None or self.eigen_entropy_weight >= 0,
             "max_kl": self.max_kl > 0,
             "gate_max_kl": self.gate_max_kl is None or self.gate_max_kl > 0,

@@ -44,7 +44,8 @@ USAGE_FREE_SUCCESS = 0.95
 # settings a resumed run may change
 RESUMABLE = ("total_steps", "eval_every", "eval_greedy", "threads", "checkpoint_every")
 # settings read only once usage_task_below has switched: a run branched before the switch may change them
-AFTER_SWITCH = ("usage_after", "mi_after", "gate_max_kl_after", "eigen_stop_after", "eigen_start_after")
+AFTER_SWITCH = ("usage_after", "mi_after", "gate_max_kl_after", "eigen_stop_after", "eigen_start_after",
+                "entropy_weight_after")
 # the model's buffers that eigen_stop_after and eigen_start_after add: a branch from a run without them has none
 AFTER_SWITCH_BUFFERS = ("phi_options", "peak_cells", "rules_in_force")
 
@@ -190,7 +191,8 @@ class Learner:
                        gate_max_kl=c.gate_max_kl if c.gate_max_kl_after is None else c.gate_max_kl_after,
                        gate_max_kl_after=None, eigen_stop=c.eigen_stop_after or c.eigen_stop,
                        eigen_start=c.eigen_start_after or c.eigen_start, eigen_stop_after=None,
-                       eigen_start_after=None)
+                       eigen_start_after=None, entropy_weight_after=None,
+                       entropy_weight=c.entropy_weight if c.entropy_weight_after is None else c.entropy_weight_after)
 
     @property
     def usage_freed(self) -> bool:
