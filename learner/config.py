@@ -35,7 +35,8 @@ PREDATING = {"usage_weight": 0.0,  # the gate had no usage term
              "usage_task_below": None, "usage_after": "task",  # the usage term kept its options to the end
              "mi_options": "all", "mi_after": "all", "gate_max_kl_after": None,  # and so did the MI term, δ_g
              "task_stop": "tau",  # task options ran their τ steps
-             "eigen_stop_after": None, "eigen_start_after": None, "entropy_weight_after": None}  # and eigen_stop, eigen_start held to the end
+             "eigen_stop_after": None, "eigen_start_after": None, "entropy_weight_after": None,
+             "eigen_rules_below": None}  # and eigen_stop, eigen_start held to the end
 
 
 @dataclass
@@ -104,6 +105,9 @@ class TrainConfig:
     eigen_start_after: str | None = setting(None, "what --usage-task-below switches --eigen-start to once the "
                                                   "policy is good: climbing (from anywhere); default: unchanged",
                                             choices=EIGEN_STARTS[1:])
+    eigen_rules_below: float | None = setting(None, "with --eigen-stop-after or --eigen-start-after: they come in "
+                                                    "from the first evaluation at success >= 0.95 and "
+                                                    "steps/optimal <= this; default: at --usage-task-below's switch")
     eigen_entropy_weight: float = setting(0.01, "beta of the eigenoptions (in place of --entropy-weight): it keeps "
                                                 "them trying the step that climbs where their field bumps a wall")
     mi_over: str = setting("state_action", "X of the mutual information: (s, a) as in the thesis, or s alone "
@@ -204,12 +208,20 @@ class TrainConfig:
                              "and mi_options=all")
         for name, first, later in (("eigen_stop", "tau", "no-raise"), ("eigen_start", "anywhere", "climbing")):
             after = getattr(self, f"{name}_after")
-            if after is not None and (after != later or getattr(self, name) != first
-                                      or self.usage_task_below is None):
-                raise ValueError(f"{name}_after is what usage_task_below switches {name}={first} to: it must be "
-                                 f"{later}, with {name}={first} and usage_task_below; got {name}="
-                                 f"{getattr(self, name)!r}, {name}_after={after!r}, usage_task_below="
+            if after is not None and not self.num_eigenoptions:
+                raise ValueError(f"{name}_after={after} acts on eigenoptions: set eigenoptions to exact or learned "
+                                 "and eigen_uses to options or both")
+            if after is not None and (after != later or getattr(self, name) != first or self.rules_below is None):
+                raise ValueError(f"{name}_after is what usage_task_below (or eigen_rules_below) switches "
+                                 f"{name}={first} to: it must be {later}, with {name}={first} and one of those; "
+                                 f"got {name}={getattr(self, name)!r}, {name}_after={after!r}, usage_task_below="
                                  f"{self.usage_task_below!r}")
+        if self.eigen_rules_below is not None:
+            if self.eigen_stop_after is None and self.eigen_start_after is None:
+                raise ValueError("eigen_rules_below is when eigen_stop_after and eigen_start_after come in: set one")
+            if not (self.eigen_rules_below >= 1 and math.isfinite(self.eigen_rules_below)):
+                raise ValueError("eigen_rules_below must be a finite steps/optimal ratio >= 1; "
+                                 f"got {self.eigen_rules_below!r}")
         if self.eigen_start_after is not None and self.obs == "rgb":
             raise ValueError("eigen_start_after=climbing reads the agent's cell: use obs coords or onehot")
         if self.entropy_weight_after is not None and self.usage_task_below is None:
@@ -262,6 +274,11 @@ class TrainConfig:
     def world(self) -> WorldConfig:
         return WorldConfig(size=self.size, mode=self.mode, obs=self.obs, layout=self.layout, max_steps=self.max_steps,
                            train_max_steps=self.train_max_steps)
+
+    @property
+    def rules_below(self) -> float | None:
+        """The steps/optimal ratio of the switch that brings eigen_stop_after and eigen_start_after in."""
+        return self.usage_task_below if self.eigen_rules_below is None else self.eigen_rules_below
 
     @property
     def num_eigenoptions(self) -> int:

@@ -115,12 +115,13 @@ class Learner:
 
     def hold_rules(self) -> None:
         """The model's eigen_stop and eigen_start rules in force, save those of ``eigen_stop_after`` and
-        ``eigen_start_after`` until the first update after the switch: the batches after that update are
-        collected with them, in one process and in the service (whose broadcast follows the update). It reads
-        the curve, as ``usage_freed`` does; the buffer travels to the actors with the weights."""
+        ``eigen_start_after`` until the first update after their switch (``rules_below``): the batches after
+        that update are collected with them, in one process and in the service (whose broadcast follows the
+        update). It reads the curve, as ``usage_freed`` does; the buffer travels to the actors with the
+        weights."""
         if self.model.eigen_stop == "tau" and self.model.eigen_start == "anywhere":
             return
-        below = self.cfg.usage_task_below
+        below = self.cfg.rules_below
         after = below is not None and any(u < self.updates for u in switching_updates(self.curve, below))
         self.model.set_rules_in_force(after or self.cfg.eigen_stop_after is None,
                                       after or self.cfg.eigen_start_after is None)
@@ -265,6 +266,9 @@ class Learner:
         mine = self.cfg.to_dict()
         mine["hidden"] = tuple(mine["hidden"])
         free = RESUMABLE + AFTER_SWITCH if branch else RESUMABLE
+        if branch and self.cfg.eigen_rules_below is not None and any(
+                u < state["updates"] for u in switching_updates(state["curve"], self.cfg.eigen_rules_below)):
+            free = tuple(k for k in free if k not in ("eigen_stop_after", "eigen_start_after"))  # already read
         differ = {k for k in saved if k not in free and saved[k] != mine.get(k)}
         if branch and self.cfg.usage_task_below is not None:
             switched = [u for u in switching_updates(state["curve"], self.cfg.usage_task_below)

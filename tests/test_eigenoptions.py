@@ -455,10 +455,35 @@ def test_eigen_stop_and_start_after_come_in_with_the_first_update_after_the_swit
     assert not torch.equal(_params(branched.model), _params(tau_run.model))  # the rules do act
     with pytest.raises(ValueError, match="eigen_stop_after=None \\(now 'no-raise'\\)"):
         Trainer(after_cfg).load_state_dict(state)  # only a branch may add them
-    with pytest.raises(ValueError, match="eigen_stop_after is what usage_task_below switches"):
+    switches = "is what usage_task_below \\(or eigen_rules_below\\) switches"
+    with pytest.raises(ValueError, match="eigen_stop_after " + switches):
         TrainConfig(**{**base, "usage_task_below": None}, eigen_stop_after="no-raise")
-    with pytest.raises(ValueError, match="eigen_start_after is what usage_task_below switches"):
+    with pytest.raises(ValueError, match="eigen_start_after " + switches):
         TrainConfig(**base, eigen_start="climbing", eigen_start_after="climbing")
+
+
+def test_eigen_rules_below_brings_the_rules_in_at_their_own_switch_before_the_usage_terms():
+    base = dict(size=8, mode="stochastic", obs="coords", num_envs=16, batch_steps=512, options=2,
+                eigenoptions="exact", eigenfunctions=1, usage_task_below=2.0, seed=0)
+    cfg = TrainConfig(**base, eigen_stop_after="no-raise", eigen_rules_below=20.0)
+    t = Trainer(cfg)
+    t.start()
+    t.train_update()
+    t.curve.append({"update": t.updates, "env_steps": t.env_steps, "success_rate": 1.0, "ratio_to_optimal": 10.0})
+    assert t.model.rules_in_force.tolist() == [0.0, 1.0]  # held until the update after the evaluation
+    stats = t.train_update()
+    assert t.model.rules_in_force.tolist() == [1.0, 1.0] and stats["usage_over_task"] == 0.0
+    state = t.state_dict()
+    with pytest.raises(ValueError, match="eigen_stop_after='no-raise' \\(now None\\)"):
+        Trainer(TrainConfig(**base, eigen_rules_below=20.0, eigen_start_after="climbing")).load_state_dict(
+            state, branch=True)  # a branch past the rules' switch may not change them
+    for bad, message in (({"eigen_rules_below": 20.0}, "eigen_rules_below is when"),
+                         ({"eigen_rules_below": 0.5, "eigen_stop_after": "no-raise"}, "finite steps/optimal"),
+                         ({"usage_task_below": None, "eigen_stop_after": "no-raise"}, "or eigen_rules_below")):
+        with pytest.raises(ValueError, match=message):
+            TrainConfig(**{**base, **bad})
+    alone = TrainConfig(**{**base, "usage_task_below": None}, eigen_stop_after="no-raise", eigen_rules_below=20.0)
+    assert alone.rules_below == 20.0 and cfg.rules_below == 20.0 and TrainConfig(**base).rules_below == 2.0
 
 
 def test_a_checkpoint_from_before_rules_in_force_resumes_with_its_rules_in_force():
