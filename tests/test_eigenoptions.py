@@ -426,6 +426,9 @@ def test_a_run_branched_at_its_switch_trains_what_the_new_settings_train_from_th
 
 
 def test_eigen_stop_and_start_after_come_in_with_the_first_update_after_the_switch_and_branch_from_tau():
+    from nets.policy import build_model
+    from protocol.models import load_weights, to_weights
+
     base = dict(size=8, mode="stochastic", obs="coords", num_envs=16, batch_steps=512, options=2,
                 eigenoptions="exact", eigenfunctions=1, usage_task_below=2.0, seed=0)
     tau_cfg = TrainConfig(**base)
@@ -440,12 +443,18 @@ def test_eigen_stop_and_start_after_come_in_with_the_first_update_after_the_swit
             t.train_update()
     assert torch.equal(_params(held.model), _params(plain.model))  # held back, the rules act as tau and anywhere
     assert held.model.rules_in_force.tolist() == [0.0, 0.0] and not held.model.stalled_cells(cells, cells, eigen).any()
+    wire = lambda model: to_weights(model, model.spec, 1)  # noqa: E731
+    actors_copy = build_model(held.model.spec)
+    load_weights(actors_copy, wire(held.model))  # the actors hold the rules back with the learner
+    assert not actors_copy.stalled_cells(cells, cells, eigen).any()
     state = plain.state_dict()
     state["curve"] = state["curve"] + [{"update": 2, "env_steps": plain.env_steps, "success_rate": 1.0,
                                         "ratio_to_optimal": 1.5}]
     scratch = _switching_run(after_cfg, 2, 1)
     assert scratch.model.rules_in_force.tolist() == [1.0, 1.0]  # in force for the batches after this update
     assert scratch.model.stalled_cells(cells, cells, eigen).all()  # a bump ends the eigenoption
+    load_weights(actors_copy, wire(scratch.model))
+    assert actors_copy.stalled_cells(cells, cells, eigen).all()
     branched = _switching_run(after_cfg, 0, 1, state)
     assert branched.model.rules_in_force.tolist() == [1.0, 1.0]
     tau_run = _switching_run(tau_cfg, 0, 2, state)
