@@ -192,7 +192,7 @@ class Learner:
                        gate_max_kl=c.gate_max_kl if c.gate_max_kl_after is None else c.gate_max_kl_after,
                        gate_max_kl_after=None, eigen_stop=c.eigen_stop_after or c.eigen_stop,
                        eigen_start=c.eigen_start_after or c.eigen_start, eigen_stop_after=None,
-                       eigen_start_after=None, entropy_weight_after=None,
+                       eigen_start_after=None, eigen_rules_below=None, entropy_weight_after=None,
                        entropy_weight=c.entropy_weight if c.entropy_weight_after is None else c.entropy_weight_after)
 
     @property

@@ -483,6 +483,8 @@ def test_eigen_rules_below_brings_the_rules_in_at_their_own_switch_before_the_us
     stats = t.train_update()
     assert t.model.rules_in_force.tolist() == [1.0, 1.0] and stats["usage_over_task"] == 0.0
     state = t.state_dict()
+    t.curve.append({"update": t.updates, "env_steps": t.env_steps, "success_rate": 1.0, "ratio_to_optimal": 1.5})
+    assert t.train_update()["usage_over_task"] == 1.0  # and the usage term's switch comes later, at its own
     with pytest.raises(ValueError, match="eigen_stop_after='no-raise' \\(now None\\)"):
         Trainer(TrainConfig(**base, eigen_rules_below=20.0, eigen_start_after="climbing")).load_state_dict(
             state, branch=True)  # a branch past the rules' switch may not change them
