@@ -38,7 +38,7 @@ from .trhpo import advantage_part, fit_values, join_parts, policy_update
 
 # per-update figures that each curve row carries beside its evaluation
 CURVE_STATS = ("mi", "h_o", "h_o_given_x", "usage_entropy", "value_loss", "kl_hier", "kl_hier_bound", "train_success",
-               "usage_over_task")
+               "usage_over_task", "rules_in_force")
 # usage_task_below frees the eigenoptions' share once an evaluation is this successful (and short enough)
 USAGE_FREE_SUCCESS = 0.95
 # settings a resumed run may change
@@ -173,6 +173,8 @@ class Learner:
             stats["usage_over_task"] = float(freed)
         self.updates += 1
         self.hold_rules()
+        if self.cfg.eigen_stop_after or self.cfg.eigen_start_after:  # the batches after this one collected under them
+            stats["rules_in_force"] = float(self.model.rules_in_force.min())
         if on_policy is not None:
             on_policy()
         stats["value_loss"] = fit_values(self.model, self.value_optimiser, batch, self.cfg, self.generator)

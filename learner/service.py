@@ -68,7 +68,7 @@ from .cli import IN_PROCESS, add_train_arguments, config_from, target_from
 from .stopping import report
 
 LOGGED = ("mi", "h_o", "h_o_given_x", "usage_entropy", "value_loss", "gate.kl", "gate.gain", "kl_hier",
-          "kl_hier_bound", "entropy_option", "usage_over_task")
+          "kl_hier_bound", "entropy_option", "usage_over_task", "rules_in_force")
 
 
 @dataclass

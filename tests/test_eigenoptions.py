@@ -482,6 +482,7 @@ def test_eigen_rules_below_brings_the_rules_in_at_their_own_switch_before_the_us
     assert t.model.rules_in_force.tolist() == [0.0, 1.0]  # held until the update after the evaluation
     stats = t.train_update()
     assert t.model.rules_in_force.tolist() == [1.0, 1.0] and stats["usage_over_task"] == 0.0
+    assert stats["rules_in_force"] == 1.0
     state = t.state_dict()
     t.curve.append({"update": t.updates, "env_steps": t.env_steps, "success_rate": 1.0, "ratio_to_optimal": 1.5})
     assert t.train_update()["usage_over_task"] == 1.0  # and the usage term's switch comes later, at its own
