@@ -19,10 +19,10 @@ Runs are ``<method>-s<seed>``, up to ``--steps`` env steps (30M), stopping
 once success ≥ 0.95 at ≤ 1.5× the optimal steps has held over 5
 evaluations. The sparse task, ``sparse-<method>-s<seed>``: n=36
 deterministic, from the top-left corner cell to the bottom-right one, the
-env's step limit, stopping at 95% evaluation success; it reports the env
-steps until a training episode first reaches the goal (the end of the update
-whose batch held the first success) and until that 95%; where plain TRHPO
-never reached the goal, the steps its run took bound its first goal.
+env's step limit, running its whole budget; it reports the env steps until
+a training episode first reaches the goal (the end of the update whose
+batch held the first success) and until 95% evaluation success; where plain
+TRHPO never reached the goal, the steps its run took bound its first goal.
 
 Every run's untrained evaluation (update 0) is in its curve and in the table.
 Runs with eigenoptions add their quality at the last evaluation: the share
@@ -81,7 +81,9 @@ def plan(args) -> dict[str, list[str]]:
               *N36_FLAGS, "--total-steps", str(args.steps)]
     dense = ["--mode", "stochastic", *common, "--target-success", str(SUCCESS), "--target-ratio", str(RATIO),
              "--target-hold", str(HOLD)]
-    sparse = ["--mode", "deterministic", *common, "--target-success", str(SPARSE_SUCCESS), "--target-hold", "1"]
+    # no stopping target: a sparse run that stopped at 95% evaluation success could end before any training
+    # episode had reached the goal (seed 3), which left its first goal unmeasured
+    sparse = ["--mode", "deterministic", *common]
     extra, tag = args.extra or [], f"-{args.tag}" if args.tag else ""
     out = {}
     for s in range(args.seeds):
