@@ -282,7 +282,9 @@ class Learner:
         if differ:
             raise ValueError("checkpoint was made with other settings: "
                              + ", ".join(f"{k}={saved[k]!r} (now {mine.get(k)!r})" for k in sorted(differ)))
-        self._load_model(state["model"], branch)
+        # a branch may also lack the buffers that eigen_stop_after and eigen_start_after add (φ's, which
+        # _share_phi has filled, and the rules')
+        load_model_state(self.model, state["model"], AFTER_SWITCH_BUFFERS if branch else ())
         if self.cfg.num_eigenoptions:  # φ is not in the checkpoint: closed until it is back
             self.model.close_eigenoptions(self.phi is None)
         self.value_optimiser.load_state_dict(state["value_optimiser"])
@@ -290,8 +292,3 @@ class Learner:
         self.generator.set_state(state["generator"])
         torch.set_rng_state(state["torch_rng"])
         self.hold_rules()
-
-    def _load_model(self, saved: dict, branch: bool) -> None:
-        """The model's tensors from a checkpoint; a branch may also lack the buffers that eigen_stop_after
-        and eigen_start_after add (φ's, which ``_share_phi`` has filled, and the rules')."""
-        load_model_state(self.model, saved, AFTER_SWITCH_BUFFERS if branch else ())

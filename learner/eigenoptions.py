@@ -45,13 +45,15 @@ The choices this module makes, and why:
   prefers it there sends the agent round its peak until it picks another
   option.
 - **Or τ and anywhere first, then no-raise and climbing** (``--eigen-stop-after
-  no-raise``, ``--eigen-start-after climbing``, with ``--usage-task-below``).
-  τ found the sparse task's goal sooner and was faster early on n=36, and
-  no-raise kept the runs from falling later; these bring the rules in at the
-  switch of the usage term. Both rules are in the model's spec from the
-  start, held back by its ``rules_in_force`` buffer, which the learner sets
-  after its first update past the switch and which travels with the
-  weights. Until then the run acts, bit for bit, as the τ run.
+  no-raise``, ``--eigen-start-after climbing``, at the switch of
+  ``--usage-task-below`` or of their own ``--eigen-rules-below``). τ found
+  the sparse task's goal sooner and was faster early on n=36, and no-raise
+  kept the runs from falling later. Both rules are in the model's spec from
+  the start, held back by its ``rules_in_force`` buffer, which the learner
+  sets after its first update past the switch and which travels with the
+  weights. Until then the run acts, bit for bit, as the τ run. Measured, it
+  did not keep the fall away: 15 updates of τ were enough to bring it back
+  (docs/results.md, stop 35).
 - **On-option learning, over one execution.** An eigenoption learns from
   the steps on which it was active, with the same trust-region step as the
   task options and its own value head (regressed on intrinsic returns). Its
