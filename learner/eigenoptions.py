@@ -51,9 +51,10 @@ The choices this module makes, and why:
   kept the runs from falling later. Both rules are in the model's spec from
   the start, held back by its ``rules_in_force`` buffer, which the learner
   sets after its first update past the switch and which travels with the
-  weights. Until then the run acts, bit for bit, as the τ run. Measured, it
-  did not keep the fall away: 15 updates of τ were enough to bring it back
-  (docs/results.md, stop 35).
+  weights. Until then the run acts, bit for bit, as the τ run. Measured on
+  n=36: 15 updates of τ were enough to bring the fall back, and with the
+  rules from the first evaluation at 95% success (``--eigen-rules-below
+  150``, after 5–10 updates) no run fell (docs/results.md, stop 35).
 - **On-option learning, over one execution.** An eigenoption learns from
   the steps on which it was active, with the same trust-region step as the
   task options and its own value head (regressed on intrinsic returns). Its
