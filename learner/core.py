@@ -18,6 +18,7 @@ learning curve. Its interface is small, after Acme's ``core.py``:
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -50,11 +51,12 @@ AFTER_SWITCH = ("usage_after", "mi_after", "gate_max_kl_after", "eigen_stop_afte
 AFTER_SWITCH_BUFFERS = ("phi_options", "peak_cells", "rules_in_force")
 
 
-def switching_updates(curve: list[dict], below: float) -> list[int]:
+def switching_updates(curve: list[dict], below: float, before: float = math.inf) -> list[int]:
     """The updates of the trained policy's evaluations in ``curve`` that switch ``usage_task_below``
-    (= ``below``); the first of them is the switch."""
+    (= ``below``); the first of them is the switch. ``before``: only those before this update, so that an
+    update after the switch has trained."""
     good = Target(success=USAGE_FREE_SUCCESS, ratio=below, hold=1)
-    return [row["update"] for row in curve if row.get("update", 0) > 0 and good.met_by(row)]
+    return [row["update"] for row in curve if 0 < row.get("update", 0) < before and good.met_by(row)]
 
 
 def load_model_state(model, saved: dict, may_lack: tuple[str, ...] = ()) -> None:
@@ -122,7 +124,7 @@ class Learner:
         if self.model.eigen_stop == "tau" and self.model.eigen_start == "anywhere":
             return
         below = self.cfg.rules_below
-        after = below is not None and any(u < self.updates for u in switching_updates(self.curve, below))
+        after = below is not None and bool(switching_updates(self.curve, below, self.updates))
         self.model.set_rules_in_force(after or self.cfg.eigen_stop_after is None,
                                       after or self.cfg.eigen_start_after is None)
 
@@ -268,13 +270,12 @@ class Learner:
         mine = self.cfg.to_dict()
         mine["hidden"] = tuple(mine["hidden"])
         free = RESUMABLE + AFTER_SWITCH if branch else RESUMABLE
-        if branch and self.cfg.eigen_rules_below is not None and any(
-                u < state["updates"] for u in switching_updates(state["curve"], self.cfg.eigen_rules_below)):
+        if branch and self.cfg.eigen_rules_below is not None and switching_updates(
+                state["curve"], self.cfg.eigen_rules_below, state["updates"]):
             free = tuple(k for k in free if k not in ("eigen_stop_after", "eigen_start_after"))  # already read
         differ = {k for k in saved if k not in free and saved[k] != mine.get(k)}
         if branch and self.cfg.usage_task_below is not None:
-            switched = [u for u in switching_updates(state["curve"], self.cfg.usage_task_below)
-                        if u < state["updates"]]
+            switched = switching_updates(state["curve"], self.cfg.usage_task_below, state["updates"])
             if switched:
                 raise ValueError(f"cannot branch: the checkpoint switched after update {switched[0]} and trained "
                                  f"on to update {state['updates']} under its own {', '.join(AFTER_SWITCH)}; "
