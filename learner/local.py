@@ -7,8 +7,8 @@ surrogate gain, KL and line-search outcome of the gate and each option, Î,
 evaluation); ``--resume`` continues from that checkpoint. A run with
 ``--usage-task-below`` also saves switch.pt, the checkpoint at the evaluation
 that switches it. ``--branch-from`` starts a new run from such a checkpoint with
-other settings of what the switch brings (``--usage-after``, ``--mi-after``,
-``--gate-max-kl-after``):
+other settings of what the switch brings (the ``*-after`` settings,
+``learner.core.AFTER_SWITCH``):
 none of its updates read them, so the branch trains what that command would
 from the start, for the cost of the updates after the switch.
 """
@@ -44,8 +44,9 @@ def build_parser() -> argparse.ArgumentParser:
     start.add_argument("--resume", action="store_true", help="continue from <out>/checkpoint.pt")
     start.add_argument("--branch-from", type=Path, default=None, metavar="CKPT",
                        help="start from another run's switch.pt, taken before its --usage-task-below switch; "
-                            "this run may differ from it in --usage-after, --mi-after and --gate-max-kl-after "
-                            "(and what --resume may change)")
+                            "this run may differ from it in the settings the switch brings in (--usage-after, "
+                            "--mi-after, --gate-max-kl-after, --entropy-weight-after, --eigen-stop-after, "
+                            "--eigen-start-after) and what --resume may change")
     return p
 
 
