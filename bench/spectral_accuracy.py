@@ -18,6 +18,9 @@ states, which separates the representation from the Cholesky layer's lag.
 room's graph (spectral_worker/ritz.py, what the worker publishes), for every
 method, the limit too; with thesis and limit in the run the thesis method's
 Ritz strict score is also reported over the limit's Ritz strict score.
+``--guard P`` trains P outputs more than the room's d, passes all of them to
+the Ritz step and scores the first d (guard vectors; they did not help on
+n=16, docs/results.md).
 
     python -m bench.spectral_accuracy                       # the full matrix (long: hours on 2 cores)
     python -m bench.spectral_accuracy --rooms n16 --obs coords --seeds 1
@@ -83,9 +86,10 @@ def run_one(room_name: str, obs: str, method: str, seed: int, args) -> dict:
     full = method == LIMIT  # every state and every edge once per iteration, in shuffled passes
     sampler = ExactSampler(room, obs, shuffled=full or args.sampling == "shuffled")
     states, edges = (len(sampler.obs), sampler.src.size) if full else (batch, batch)
-    cfg = SpectralConfig(method="thesis" if full else method, k=d, seed=seed, hidden=tuple(args.hidden), lr=args.lr,
-                         state_batch=states, edge_batch=edges, gn_subsample=args.gn_subsample,
-                         patience=args.patience, max_change=args.max_change, **room_settings(room_name, args))
+    cfg = SpectralConfig(method="thesis" if full else method, k=d + args.guard, seed=seed,
+                         hidden=tuple(args.hidden), lr=args.lr, state_batch=states, edge_batch=edges,
+                         gn_subsample=args.gn_subsample, patience=args.patience, max_change=args.max_change,
+                         **room_settings(room_name, args))
     trainer = SpectralTrainer(obs, sampler.obs.shape[1:], room.size, cfg)
     iterations = args.iterations or iterations
     t0 = time.perf_counter()
@@ -94,7 +98,7 @@ def run_one(room_name: str, obs: str, method: str, seed: int, args) -> dict:
         trainer.step(sampler)
         if i % max(1, iterations // 5) == 0 or i == iterations:
             f = trainer.evaluate_on(sampler.obs)
-            s, r = score(f, spectrum), ritz_score(trainer, sampler, f, spectrum)
+            s, r = score(f[:, :d], spectrum), ritz_score(trainer, sampler, f, spectrum, d)
             curve.append((i, s["mean_score"], s["strict_score"], r["strict_score"]))
             print(f"  {room_name} {obs} {method} seed {seed}: iteration {i}/{iterations} score {curve[-1][1]:.4f} "
                   f"strict {curve[-1][2]:.4f} Ritz strict {curve[-1][3]:.4f} ({time.perf_counter() - t0:.0f} s)",
@@ -102,7 +106,8 @@ def run_one(room_name: str, obs: str, method: str, seed: int, args) -> dict:
     wall = time.perf_counter() - t0
     f = trainer.evaluate_on(sampler.obs)
     lap = laplacian(room).toarray()
-    s, w, r = score(f, spectrum, lap), score(whiten(f), spectrum), ritz_score(trainer, sampler, f, spectrum)
+    s, w = score(f[:, :d], spectrum, lap), score(whiten(f)[:, :d], spectrum)
+    r = ritz_score(trainer, sampler, f, spectrum, d)
     return {"mean_score": s["mean_score"], "strict_score": s["strict_score"], "whitened": w["mean_score"],
             "ritz": r["mean_score"], "ritz_strict": r["strict_score"],
             "subspace": s["subspace_similarity"],
@@ -110,10 +115,11 @@ def run_one(room_name: str, obs: str, method: str, seed: int, args) -> dict:
             "wall_s": wall, "samples": trainer.samples, "iterations": iterations, "curve": curve}
 
 
-def ritz_score(trainer, sampler, f, spectrum) -> dict:
-    """The score of outputs ``f`` after the Ritz step on the sampler's graph; NaN where it cannot be formed."""
+def ritz_score(trainer, sampler, f, spectrum, d: int) -> dict:
+    """The score of the first ``d`` Ritz vectors of outputs ``f`` (all of them enter the step) on the sampler's
+    graph; NaN where they cannot be formed."""
     try:
-        return score(f @ ritz.of_store(trainer, sampler).rotation, spectrum)
+        return score((f @ ritz.of_store(trainer, sampler).rotation)[:, :d], spectrum)
     except ValueError:  # e.g. outputs linearly dependent on the room's states
         return {"mean_score": float("nan"), "strict_score": float("nan")}
 
@@ -156,6 +162,9 @@ def main() -> None:
     p.add_argument("--iterations", type=int, default=None, help="override every room's iteration budget")
     p.add_argument("--batch", type=int, default=None, help="override every room's states and edges per batch")
     p.add_argument("--hidden", type=int, nargs="+", default=list(SpectralConfig.hidden))
+    p.add_argument("--guard", type=int, default=0,
+                   help="outputs beyond the room's d: trained and passed to the Ritz step, not scored (the first d "
+                        "are)")
     p.add_argument("--encoder", choices=RGB_ENCODERS, default=None,
                    help=f"rgb and onehot input: flatten or keypoints (default {SpectralConfig.encoder}, "
                         f"classic {ROOM_SETTINGS['classic']['encoder']})")
@@ -184,6 +193,8 @@ def main() -> None:
     args = p.parse_args()
     if args.workers < 1:
         p.error(f"--workers must be at least 1, got {args.workers}")
+    if args.guard < 0:
+        p.error(f"--guard must be 0 or more, got {args.guard}")
     torch.set_num_threads(args.threads)
     results = run_all(args)
     figures, rows, targets = {}, [], []
