@@ -75,6 +75,10 @@ class TrainConfig:
                                         "(a spectral worker's network, --spectral-weights)",
                                 choices=EIGEN_SOURCES)
     eigenfunctions: int = setting(2, "m: eigenfunctions used, two eigenoptions each (+phi_i and -phi_i)")
+    eigen_directions: int = setting(0, "D: 0 uses phi_1..phi_m as they are; D >= 2 replaces phi_1 and phi_2 by D "
+                                       "unit directions of their plane, 180/D degrees apart, two eigenoptions each "
+                                       "(learner/eigenoptions.py plane_directions): on n=36 lambda_2 = lambda_3, so "
+                                       "which rotation of that pair a network learns is arbitrary")
     eigen_uses: str = setting("options", "what the eigenfunctions of --eigenoptions drive: options (2m eigenoptions "
                                          "join the gate's choice), inputs (every network also reads phi of the "
                                          "agent's and the goal's cell; no eigenoptions), or both",
@@ -192,6 +196,10 @@ class TrainConfig:
         if self.eigen_stop != "tau" and not self.num_eigenoptions:
             raise ValueError(f"eigen_stop={self.eigen_stop} ends eigenoptions: set eigenoptions to exact or learned "
                              "and eigen_uses to options or both")
+        if self.eigen_directions and (self.eigen_directions < 2 or self.eigenfunctions < 2
+                                      or self.eigenoptions == "none"):
+            raise ValueError(f"eigen_directions={self.eigen_directions} turns the plane of phi_1 and phi_2: it "
+                             "must be 0 or at least 2, with eigenoptions exact or learned and eigenfunctions >= 2")
         if self.shaping_weight and self.eigenoptions == "none":
             raise ValueError("shaping_weight needs eigenfunctions: set eigenoptions to exact or learned")
         if self.usage_over not in USAGE_OVER or self.usage_after not in USAGE_OVER[1:]:
@@ -281,14 +289,19 @@ class TrainConfig:
         return self.usage_task_below if self.eigen_rules_below is None else self.eigen_rules_below
 
     @property
+    def phi_columns(self) -> int:
+        """Columns of the φ table the eigenoptions and inputs read: m, or D + m − 2 with eigen_directions D."""
+        return self.eigenfunctions + (self.eigen_directions - 2 if self.eigen_directions else 0)
+
+    @property
     def num_eigenoptions(self) -> int:
-        """2m with eigenoptions, else 0; they follow the task options in the gate's choice."""
-        return 0 if self.eigenoptions == "none" or self.eigen_uses == "inputs" else 2 * self.eigenfunctions
+        """Two per column of φ with eigenoptions, else 0; they follow the task options in the gate's choice."""
+        return 0 if self.eigenoptions == "none" or self.eigen_uses == "inputs" else 2 * self.phi_columns
 
     @property
     def eigen_inputs(self) -> int:
-        """m when the networks read φ of the agent's and the goal's cell, else 0."""
-        return 0 if self.eigenoptions == "none" or self.eigen_uses == "options" else self.eigenfunctions
+        """The columns of φ when the networks read φ of the agent's and the goal's cell, else 0."""
+        return 0 if self.eigenoptions == "none" or self.eigen_uses == "options" else self.phi_columns
 
     @property
     def eigenoption_gamma(self) -> float:

@@ -89,6 +89,14 @@ The choices this module makes, and why:
   to the gate at the next step, so a stuck pair wastes one step per decision
   instead of τ, and the gate's segment that bumped is scored as what it is,
   one step for nothing.
+- **Directions of a degenerate plane** (``--eigen-directions D``, off by
+  default). On n=36 λ_2 = λ_3: every rotation of φ_2, φ_3 is an
+  eigenbasis, and a learned pair is one of them by chance. The eigenoptions
+  of the exact pair climb to the four corners; those of the pair turned by
+  45° climb to the middles of the outer walls. :func:`plane_directions`
+  replaces the pair by D unit directions of its plane, so that some
+  eigenoption points within 90/D degrees of every direction, whatever the
+  rotation (docs/results.md, "Eigenoptions", stop 37).
 - **Scale and sign.** Each φ_i is scaled to unit variance over the free
   cells, so the intrinsic rewards of all eigenoptions are comparable, and
   its sign is fixed by making it positive at the first free cell (the
@@ -179,6 +187,27 @@ def learned_table(frame: bytes, room: Layout, kind: str, m: int) -> tuple[np.nda
     table = np.zeros((room.size ** 2, m), dtype=np.float32)
     table[room.free_flat] = normalise_columns(y[:, 1:m + 1])
     return table, int(weights.version)
+
+
+def plane_directions(table: np.ndarray, room: Layout, d: int) -> np.ndarray:
+    """(n*n, d + m − 2): φ_1 and φ_2 of ``table`` (n*n, m) replaced by the d unit directions
+    cos θ_j φ_1 + sin θ_j φ_2, θ_j = πj/d, each normalised as ``normalise_columns`` does; φ_3..φ_m follow.
+    d = 0 returns the table as it is. With both signs the eigenoptions point 180/d degrees apart round the plane.
+
+    Why: where λ_2 = λ_3 (the n=36 room is symmetric about its diagonal) any rotation of the pair is an
+    eigenbasis, and a network learns one of them by chance; its ±φ_1, ±φ_2 then lead to four ends of the
+    room that depend on that rotation, at 45° from the corners in the worst case. With d ≥ 4 some direction
+    lies within 180/(2d) degrees of any rotation's."""
+    if d == 0:
+        return table
+    if d < 2 or table.shape[1] < 2:
+        raise ValueError(f"plane_directions needs d >= 2 and two eigenfunctions; got d={d}, m={table.shape[1]}")
+    theta = np.pi * np.arange(d) / d
+    plane = table[:, :2].astype(np.float64) @ np.stack([np.cos(theta), np.sin(theta)])  # (n*n, d)
+    out = np.zeros((table.shape[0], d + table.shape[1] - 2), dtype=np.float32)
+    out[room.free_flat, :d] = normalise_columns(plane[room.free_flat])
+    out[:, d:] = table[:, 2:]
+    return out
 
 
 def cells(obs: np.ndarray, kind: str, size: int, which: str = "agent") -> np.ndarray:

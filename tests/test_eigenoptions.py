@@ -799,3 +799,55 @@ def test_with_task_stop_bump_a_task_option_ends_after_each_step_into_a_wall():
         TrainConfig(task_stop="never")
     with pytest.raises(ValueError, match="task_stop=bump .* needs algo=trhpo"):
         TrainConfig(algo="trpo", task_stop="bump")
+
+
+def _turned(table: np.ndarray, degrees: float) -> np.ndarray:
+    """The table with its φ_1, φ_2 turned by ``degrees`` in their plane: another eigenbasis where λ_2 = λ_3."""
+    a = np.radians(degrees)
+    out = table.astype(np.float64)
+    out[:, :2] = table[:, :2] @ np.array([[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]])
+    return out
+
+
+def test_plane_directions_point_eigenoptions_at_every_corner_whatever_rotation_of_the_pair_was_learned():
+    room = make_layout("thesis", 36)  # λ_2 = λ_3: any turn of the pair is an eigenbasis
+    free, exact = room.free_flat, eo.exact_table(room, 3)
+    corners = {room.flat(1, 1), room.flat(1, 34), room.flat(34, 1), room.flat(34, 34)}
+
+    def tops(table):  # the cell each eigenoption climbs to
+        signed = eo.signed_rewards(table)
+        return set(free[np.argmax(signed[free], axis=0)].tolist())
+
+    assert np.allclose(eo.plane_directions(exact, room, 0), exact)
+    two = eo.plane_directions(exact, room, 2)  # θ = 0°, 90°: the pair itself, normalised alike
+    assert two.shape == exact.shape and np.allclose(two, exact, atol=1e-5)
+    assert corners <= tops(exact[:, :2])
+    half = _turned(exact, 45)  # the worst turn: ±φ_1, ±φ_2 lead to the middles of the outer walls
+    assert not corners & tops(half[:, :2])
+    four = eo.plane_directions(half, room, 4)
+    assert four.shape == (room.size ** 2, 5) and np.allclose(four[:, 4], exact[:, 2])  # φ_3 follows unchanged
+    assert np.allclose(four[free, :4].std(axis=0), 1, atol=1e-5) and (four[room.walls.ravel()] == 0).all()
+    assert corners <= tops(four[:, :4])
+    with pytest.raises(ValueError, match="d >= 2"):
+        eo.plane_directions(exact[:, :1], room, 4)
+
+
+def test_eigen_directions_is_checked_and_sizes_the_eigenoptions_and_the_inputs():
+    for bad in ({"eigen_directions": 1, "eigenoptions": "exact"}, {"eigen_directions": 4},
+                {"eigen_directions": 4, "eigenoptions": "exact", "eigenfunctions": 1}):
+        with pytest.raises(ValueError, match="eigen_directions="):
+            TrainConfig(**bad)
+    cfg = TrainConfig(size=8, obs="onehot", num_envs=8, batch_steps=64, total_steps=64, eval_episodes=8,
+                      options=2, eigenoptions="exact", eigenfunctions=3, eigen_directions=4, eigen_uses="both",
+                      eigen_stop="no-raise", eigen_start="climbing", seed=0)
+    assert cfg.num_eigenoptions == 10 and cfg.eigen_inputs == 5
+    t = Trainer(cfg)
+    phi = t.learner.phi
+    assert np.allclose(phi, eo.plane_directions(eo.exact_table(ROOM, 3), ROOM, 4))
+    model = t.learner.model
+    assert model.open_options.numel() == 12 and np.allclose(model.phi_inputs.numpy(), phi)
+    assert np.array_equal(model.peak_cells.numpy(), eo.peaks(phi, ROOM))
+    assert np.allclose(model.phi_options.numpy(), phi)
+    t.train_update()
+    row = t.evaluate()
+    assert all(np.isfinite(row[f"eigen{j}.raises"]) for j in range(10))
