@@ -98,6 +98,7 @@ class ActorService:
         torch.set_num_threads(1)
         self.args, self.log, self.stop = args, log, stop
         self.world, self.cfg = config_of(WorldConfig, args), config_of(ActorConfig, args)
+        self._last_metrics, self._steps_since = time.monotonic(), 0  # the span of the next metrics (_metrics)
         self.actor_id = self.cfg.actor_id or f"actor-{os.environ.get('PC_REPLICA_NUM', os.getpid())}"
         self.incarnation = incarnation()
         self.keys = Keys(run_id_from(args))
@@ -193,9 +194,10 @@ class ActorService:
                 self.log("waiting_for_weights", key=self.keys.weights_now())
                 self.stop.wait(1.0)
         records, edges = [], []
-        last_metrics, steps_since = time.monotonic(), 0
+        self._last_metrics, self._steps_since = time.monotonic(), 0
         sent_this_version = 0
         while not self.stop.is_set():
+            self._metrics()
             if self.learner_seen.is_set():  # a new learner, or a new router: a broadcast may have been missed
                 self.learner_seen.clear()
                 self._ask_for_weights()
@@ -219,29 +221,35 @@ class ActorService:
             t0 = time.perf_counter()
             records.append(self._step(edges))
             self.timers["acting_s"] += time.perf_counter() - t0
-            steps_since += self.cfg.num_envs
+            self._steps_since += self.cfg.num_envs
             if len(records) == self.cfg.chunk_steps:
                 self.publish(records, edges, self.version_of_records)
                 records, edges = [], []
                 sent_this_version += 1
-            now = time.monotonic()
-            if now - last_metrics >= self.cfg.metrics_every:
-                self.tele.scalars({"env_steps_per_s": steps_since / (now - last_metrics),
-                                   "policy_version": self.version, "policy_lag_ms": self.policy_lag_ms,
-                                   **self.counts}, update=self.version)
-                last_metrics, steps_since = now, 0
         if records:
             self.publish(records, edges, self.version_of_records)
         self.inbox.tally.drain(self.counts)  # what arrived since the last look
         self.log("stopped", signal=self.stop.received, **self.counts,
                  **{k: round(v, 3) for k, v in self.timers.items()})
 
+    def _metrics(self) -> None:
+        """The actor's scalars, once ``metrics_every`` seconds have passed since the last: the env steps per
+        second over that span (0 while it waited for weights), its policy version and lag, and its counts."""
+        now = time.monotonic()
+        if now - self._last_metrics >= self.cfg.metrics_every:
+            self.tele.scalars({"env_steps_per_s": self._steps_since / (now - self._last_metrics),
+                               "policy_version": self.version, "policy_lag_ms": self.policy_lag_ms,
+                               **self.counts}, update=self.version)
+            self._last_metrics, self._steps_since = now, 0
+
     def _wait_for_weights(self, seconds: float) -> bool:
-        """Block until new weights arrive (True), ``seconds`` pass or we are stopped (False)."""
+        """Block until new weights arrive (True), ``seconds`` pass or we are stopped (False); the metrics go on
+        meanwhile, so that a waiting actor still reports."""
         end = time.monotonic() + seconds
         while not self.stop.is_set() and (left := end - time.monotonic()) > 0:
             if self.inbox.event.wait(min(left, 0.25)) or self.learner_seen.is_set():
                 return True
+            self._metrics()
         return False
 
     def _step(self, edges: list) -> dict:
