@@ -90,8 +90,9 @@ The choices this module makes, and why:
   instead of τ, and the gate's segment that bumped is scored as what it is,
   one step for nothing.
 - **Directions of a degenerate plane** (``--eigen-directions D``, off by
-  default). On n=36 λ_2 = λ_3: every rotation of φ_2, φ_3 is an
-  eigenbasis, and a learned pair is one of them by chance. The eigenoptions
+  default). On n=36 λ_2 = λ_3: every rotation of the first two
+  non-constant eigenfunctions (the table's φ_1, φ_2) is an eigenbasis,
+  and a learned pair is one of them by chance. The eigenoptions
   of the exact pair climb to the four corners; those of the pair turned by
   45° climb to the middles of the outer walls. :func:`plane_directions`
   replaces the pair by D unit directions of its plane, so that some
