@@ -25,9 +25,8 @@ from learner import eigenoptions as eo
 
 def facts(table: np.ndarray, room, gamma: float) -> tuple[list[tuple[int, int]], np.ndarray, np.ndarray]:
     """Per eigenoption of ``table`` (n*n, columns): its maximum's cell, its local maxima and its reach."""
-    signed, free = eo.signed_rewards(table), room.free_flat
-    tops = [divmod(int(free[np.argmax(signed[free, j])]), room.size) for j in range(signed.shape[1])]
-    return tops, eo.peaks(table, room)[free].sum(axis=0), eo.optimum_reach(table, room, gamma)
+    tops = [divmod(int(cell), room.size) for cell in eo.maxima(table, room)]
+    return tops, eo.peaks(table, room)[room.free_flat].sum(axis=0), eo.optimum_reach(table, room, gamma)
 
 
 def angle(table: np.ndarray, exact: np.ndarray, room) -> float:

@@ -341,11 +341,16 @@ def optimum_reach(phi: np.ndarray, room: Layout, gamma: float) -> np.ndarray:
     the exact one has none (docs/results.md, "Eigenoptions")."""
     signed = signed_rewards(phi)
     out = np.zeros(signed.shape[1])
-    for j in range(signed.shape[1]):
+    for j, top in enumerate(maxima(phi, room)):
         greedy = eigenpurpose_q(signed[:, j], room, gamma).argmax(1)
-        top = room.free_flat[np.argmax(signed[room.free_flat, j])]
         out[j] = (greedy_walk(greedy, room, 4 * room.free_flat.size) == top).any(axis=0).mean()
     return out
+
+
+def maxima(phi: np.ndarray, room: Layout) -> np.ndarray:
+    """(2m,) the flat cell where each eigenoption's signed φ (phi (n*n, m)) is highest: where it leads."""
+    free = room.free_flat
+    return free[np.argmax(signed_rewards(phi)[free], axis=0)]
 
 
 def optimal_shares(greedy: np.ndarray, phi: np.ndarray, room: Layout, gamma: float) -> np.ndarray:
