@@ -13,6 +13,7 @@ ALGOS = ("trpo", "trhpo")
 EIGEN_SOURCES = ("none", "exact", "learned")
 KL_BOUNDS = ("plain", "adaptive")
 EIGEN_USES = ("options", "inputs", "both")
+EIGEN_ROTATIONS = ("none", "varimax")
 USAGE_OVER = ("all", "task", "task-pull")
 MI_OPTIONS = ("all", "task")
 
@@ -79,6 +80,12 @@ class TrainConfig:
                                        "unit directions of their plane, 180/D degrees apart, two eigenoptions each "
                                        "(learner/eigenoptions.py plane_directions): on n=36 lambda_2 = lambda_3, so "
                                        "which rotation of that pair a network learns is arbitrary")
+    eigen_rotation: str = setting("none", "none uses phi_1, phi_2 as learned; varimax turns them in their plane to "
+                                          "the rotation that maximises the sum of their fourth powers "
+                                          "(learner/eigenoptions.py varimax_pair), before --eigen-directions: on "
+                                          "n=36 lambda_2 = lambda_3, and varimax picks the pair that climbs to the "
+                                          "four corners whatever rotation a network learned",
+                                  choices=EIGEN_ROTATIONS)
     eigen_uses: str = setting("options", "what the eigenfunctions of --eigenoptions drive: options (2m eigenoptions "
                                          "join the gate's choice), inputs (every network also reads phi of the "
                                          "agent's and the goal's cell; no eigenoptions), or both",
@@ -200,6 +207,12 @@ class TrainConfig:
                                       or self.eigenoptions == "none"):
             raise ValueError(f"eigen_directions={self.eigen_directions} turns the plane of phi_1 and phi_2: it "
                              "must be 0 or at least 2, with eigenoptions exact or learned and eigenfunctions >= 2")
+        if self.eigen_rotation not in EIGEN_ROTATIONS:
+            raise ValueError(f"eigen_rotation must be one of {', '.join(EIGEN_ROTATIONS)}; got "
+                             f"{self.eigen_rotation!r}")
+        if self.eigen_rotation != "none" and (self.eigenfunctions < 2 or self.eigenoptions == "none"):
+            raise ValueError(f"eigen_rotation={self.eigen_rotation} turns the plane of phi_1 and phi_2: it needs "
+                             "eigenoptions exact or learned and eigenfunctions >= 2")
         if self.shaping_weight and self.eigenoptions == "none":
             raise ValueError("shaping_weight needs eigenfunctions: set eigenoptions to exact or learned")
         if self.usage_over not in USAGE_OVER or self.usage_after not in USAGE_OVER[1:]:

@@ -32,7 +32,7 @@ from nets.policy import build_model
 from protocol.models import policy_spec
 
 from .config import PREDATING, TrainConfig
-from .eigenoptions import exact_table, learned_table, optimum_reach, peaks, plane_directions
+from .eigenoptions import arrange, exact_table, learned_table, optimum_reach, peaks
 from .evaluate import eigenoption_quality, evaluate
 from .stopping import Target
 from .trhpo import advantage_part, fit_values, join_parts, policy_update
@@ -100,8 +100,8 @@ class Learner:
         self.phi, self.phi_version, self.peaks = None, None, None
         self._reach: tuple[np.ndarray, np.ndarray] | None = None  # (φ, its optimum_reach), computed when evaluated
         if cfg.eigenoptions == "exact":
-            self.phi = plane_directions(exact_table(probe.room, cfg.eigenfunctions), probe.room,
-                                        cfg.eigen_directions)
+            self.phi = arrange(exact_table(probe.room, cfg.eigenfunctions), probe.room, cfg.eigen_rotation,
+                               cfg.eigen_directions)
             self.peaks = peaks(self.phi, probe.room)
             self._share_phi()
         elif cfg.eigenoptions == "learned" and cfg.spectral_weights is not None:
@@ -144,7 +144,7 @@ class Learner:
         """Eigenfunctions from a spectral worker's weights frame (learner/eigenoptions.py); opens the
         eigenoptions. Returns the frame's version."""
         table, self.phi_version = learned_table(frame, self.room, self.cfg.obs, self.cfg.eigenfunctions)
-        self.phi = plane_directions(table, self.room, self.cfg.eigen_directions)
+        self.phi = arrange(table, self.room, self.cfg.eigen_rotation, self.cfg.eigen_directions)
         self.peaks = peaks(self.phi, self.room)
         if self.cfg.num_eigenoptions:
             self.model.close_eigenoptions(False)

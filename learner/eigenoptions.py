@@ -98,6 +98,13 @@ The choices this module makes, and why:
   replaces the pair by D unit directions of its plane, so that some
   eigenoption points within 90/D degrees of every direction, whatever the
   rotation (docs/results.md, "Eigenoptions", stop 37).
+- **Or the most peaked rotation of that plane** (``--eigen-rotation
+  varimax``, off by default): :func:`varimax_pair` turns the pair to the
+  rotation that maximises the sum of their fourth powers over the cells,
+  a criterion that reads φ alone. On n=36 it is the corner pair, and it
+  turned all three learned frames to within 0.1° of it (docs/results.md,
+  "Eigenoptions", stop 38). Where λ_2 and λ_3 differ it mixes two
+  eigenfunctions: leave it off there.
 - **Scale and sign.** Each φ_i is scaled to unit variance over the free
   cells, so the intrinsic rewards of all eigenoptions are comparable, and
   its sign is fixed by making it positive at the first free cell (the
@@ -188,6 +195,40 @@ def learned_table(frame: bytes, room: Layout, kind: str, m: int) -> tuple[np.nda
     table = np.zeros((room.size ** 2, m), dtype=np.float32)
     table[room.free_flat] = normalise_columns(y[:, 1:m + 1])
     return table, int(weights.version)
+
+
+def varimax_pair(table: np.ndarray, room: Layout) -> np.ndarray:
+    """(n*n, m): ``table`` with φ_1, φ_2 replaced by the rotation of their plane that maximises
+    Σ_cells φ_1⁴ + φ_2⁴ over the free cells (varimax), each normalised as ``normalise_columns`` does;
+    φ_3..φ_m as they are.
+
+    Why: where λ_2 = λ_3 any rotation of the pair is an eigenbasis, and a network learns one by chance. The
+    fourth-power sum is largest for the rotation whose functions are most peaked, and on the n=36 room that
+    is the pair whose eigenoptions climb to the four corners, the one ``eigh`` returns; it is smallest at
+    45° from it, where they climb to the middles of the walls (docs/results.md, stop 38). The criterion reads
+    φ alone. For a point (x, y) = r(cos α, sin α) of the plane, the rotated pair's fourth powers add up to
+    r⁴(3 + cos 4(α − θ))/4, so the best θ is a quarter of the angle of Σ (x + iy)⁴, in closed form. The
+    pair is first made orthonormal symmetrically (Löwdin), so that neither function is preferred."""
+    if table.shape[1] < 2:
+        raise ValueError(f"varimax_pair needs two eigenfunctions; got m={table.shape[1]}")
+    free = room.free_flat
+    pair = table[free, :2].astype(np.float64)
+    pair = pair - pair.mean(axis=0)
+    w, v = np.linalg.eigh(pair.T @ pair)
+    pair = pair @ (v / np.sqrt(np.maximum(w, 1e-300))) @ v.T
+    theta = np.angle(np.sum((pair[:, 0] + 1j * pair[:, 1]) ** 4)) / 4
+    c, s = np.cos(theta), np.sin(theta)
+    out = table.astype(np.float32, copy=True)
+    out[free, :2] = normalise_columns(pair @ np.array([[c, -s], [s, c]]))
+    return out
+
+
+def arrange(table: np.ndarray, room: Layout, rotation: str, d: int) -> np.ndarray:
+    """The table the eigenoptions and inputs read: φ_1, φ_2 turned by ``rotation`` (none or varimax,
+    :func:`varimax_pair`), then replaced by ``d`` directions of their plane (:func:`plane_directions`)."""
+    if rotation not in ("none", "varimax"):
+        raise ValueError(f"rotation must be none or varimax; got {rotation!r}")
+    return plane_directions(varimax_pair(table, room) if rotation == "varimax" else table, room, d)
 
 
 def plane_directions(table: np.ndarray, room: Layout, d: int) -> np.ndarray:

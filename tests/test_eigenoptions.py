@@ -832,18 +832,48 @@ def test_plane_directions_point_eigenoptions_at_every_corner_whatever_rotation_o
         eo.plane_directions(exact[:, :1], room, 4)
 
 
-def test_eigen_directions_is_checked_and_sizes_the_eigenoptions_and_the_inputs():
+def test_varimax_pair_turns_any_rotation_of_the_n36_pair_to_the_one_that_climbs_to_the_corners():
+    room = make_layout("thesis", 36)
+    free, exact = room.free_flat, eo.exact_table(room, 3)
+    corners = {room.flat(1, 1), room.flat(1, 34), room.flat(34, 1), room.flat(34, 34)}
+    for degrees in (0, 20, -37.6, 45, 70):
+        turned = _turned(exact, degrees)
+        turned[free, 1] += 0.1 * turned[free, 0]  # not orthogonal, as a learned pair need not be
+        back = eo.varimax_pair(turned, room)
+        assert back.shape == exact.shape and back.dtype == np.float32
+        assert set(eo.maxima(back[:, :2], room).tolist()) == corners, degrees
+        # the exact pair again, up to order and sign: each column is ±1 times one exact column
+        cos = np.abs(back[free, :2].T @ exact[free, :2]) / len(free)
+        assert np.allclose(np.sort(cos.max(axis=1)), 1, atol=1e-4), degrees
+        assert np.allclose(back[free, :2].std(axis=0), 1, atol=1e-5) and (back[room.walls.ravel()] == 0).all()
+        assert np.array_equal(back[:, 2], exact[:, 2])  # φ_3 as it was
+        assert np.allclose(eo.arrange(turned, room, "varimax", 0), back)
+    assert np.allclose(eo.arrange(exact, room, "none", 0), exact)
+    with pytest.raises(ValueError, match="two eigenfunctions"):
+        eo.varimax_pair(exact[:, :1], room)
+    with pytest.raises(ValueError, match="none or varimax"):
+        eo.arrange(exact, room, "quartimax", 0)
+
+
+def test_eigen_rotation_and_directions_are_checked_and_size_the_eigenoptions_and_the_inputs():
     for bad in ({"eigen_directions": 1, "eigenoptions": "exact"}, {"eigen_directions": 4},
                 {"eigen_directions": 4, "eigenoptions": "exact", "eigenfunctions": 1}):
         with pytest.raises(ValueError, match="eigen_directions="):
             TrainConfig(**bad)
+    for bad in ({"eigen_rotation": "varimax"}, {"eigen_rotation": "varimax", "eigenoptions": "exact",
+                                                "eigenfunctions": 1}):
+        with pytest.raises(ValueError, match="eigen_rotation=varimax"):
+            TrainConfig(**bad)
+    with pytest.raises(ValueError, match="eigen_rotation must be one of"):
+        TrainConfig(eigen_rotation="quartimax", eigenoptions="exact")
     cfg = TrainConfig(size=8, obs="onehot", num_envs=8, batch_steps=64, total_steps=64, eval_episodes=8,
-                      options=2, eigenoptions="exact", eigenfunctions=3, eigen_directions=4, eigen_uses="both",
-                      eigen_stop="no-raise", eigen_start="climbing", seed=0)
+                      options=2, eigenoptions="exact", eigenfunctions=3, eigen_rotation="varimax",
+                      eigen_directions=4, eigen_uses="both", eigen_stop="no-raise", eigen_start="climbing", seed=0)
     assert cfg.num_eigenoptions == 10 and cfg.eigen_inputs == 5
     t = Trainer(cfg)
     phi = t.learner.phi
-    assert np.allclose(phi, eo.plane_directions(eo.exact_table(ROOM, 3), ROOM, 4))
+    turned = eo.varimax_pair(eo.exact_table(ROOM, 3), ROOM)
+    assert np.allclose(phi, eo.plane_directions(turned, ROOM, 4))
     model = t.learner.model
     assert model.open_options.numel() == 12 and np.allclose(model.phi_inputs.numpy(), phi)
     assert np.array_equal(model.peak_cells.numpy(), eo.peaks(phi, ROOM))
