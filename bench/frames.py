@@ -43,7 +43,7 @@ def main(argv=None) -> int:
     p.add_argument("frames", nargs="+", type=Path, help="spectral weights frames of the n=36 onehot room")
     p.add_argument("--eigenfunctions", type=int, default=2, help="m, as the learner's --eigenfunctions")
     p.add_argument("--directions", type=int, default=0, help="D, as the learner's --eigen-directions")
-    p.add_argument("--rotation", default="none", choices=("none", "varimax"),
+    p.add_argument("--rotation", default="none", choices=eo.ROTATIONS,
                    help="as the learner's --eigen-rotation, applied before --directions")
     p.add_argument("--gamma", type=float, default=0.8, help="the eigenoptions' discount (--eigen-gamma)")
     p.add_argument("--name", default="frames", help="bench/results/<name>.json")

@@ -9,11 +9,12 @@ from actors.fourrooms import WorldConfig
 from plumbing.flags import setting
 from protocol.models import EIGEN_STARTS, EIGEN_STOPS, TASK_STOPS, check_encoder
 
+from .eigenoptions import ROTATIONS as EIGEN_ROTATIONS
+
 ALGOS = ("trpo", "trhpo")
 EIGEN_SOURCES = ("none", "exact", "learned")
 KL_BOUNDS = ("plain", "adaptive")
 EIGEN_USES = ("options", "inputs", "both")
-EIGEN_ROTATIONS = ("none", "varimax")
 USAGE_OVER = ("all", "task", "task-pull")
 MI_OPTIONS = ("all", "task")
 

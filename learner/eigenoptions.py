@@ -144,6 +144,8 @@ import numpy as np
 from actors.fourrooms import Layout, laplacian
 from actors.fourrooms.observe import AGENT, GOAL
 
+ROTATIONS = ("none", "varimax")  # of φ_1, φ_2 in their plane (:func:`arrange`)
+
 def normalise_columns(phi_free: np.ndarray) -> np.ndarray:
     """(free cells, m) functions scaled to unit variance over the cells, positive at the first cell where they
     are clearly non-zero (above 1e-6 of their unit scale).
@@ -226,8 +228,8 @@ def varimax_pair(table: np.ndarray, room: Layout) -> np.ndarray:
 def arrange(table: np.ndarray, room: Layout, rotation: str, d: int) -> np.ndarray:
     """The table the eigenoptions and inputs read: φ_1, φ_2 turned by ``rotation`` (none or varimax,
     :func:`varimax_pair`), then replaced by ``d`` directions of their plane (:func:`plane_directions`)."""
-    if rotation not in ("none", "varimax"):
-        raise ValueError(f"rotation must be none or varimax; got {rotation!r}")
+    if rotation not in ROTATIONS:
+        raise ValueError(f"rotation must be one of {', '.join(ROTATIONS)}; got {rotation!r}")
     return plane_directions(varimax_pair(table, room) if rotation == "varimax" else table, room, d)
 
 

@@ -851,7 +851,7 @@ def test_varimax_pair_turns_any_rotation_of_the_n36_pair_to_the_one_that_climbs_
     assert np.allclose(eo.arrange(exact, room, "none", 0), exact)
     with pytest.raises(ValueError, match="two eigenfunctions"):
         eo.varimax_pair(exact[:, :1], room)
-    with pytest.raises(ValueError, match="none or varimax"):
+    with pytest.raises(ValueError, match="rotation must be one of none, varimax"):
         eo.arrange(exact, room, "quartimax", 0)
 
 
