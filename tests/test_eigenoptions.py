@@ -815,8 +815,7 @@ def test_plane_directions_point_eigenoptions_at_every_corner_whatever_rotation_o
     corners = {room.flat(1, 1), room.flat(1, 34), room.flat(34, 1), room.flat(34, 34)}
 
     def tops(table):  # the cell each eigenoption climbs to
-        signed = eo.signed_rewards(table)
-        return set(free[np.argmax(signed[free], axis=0)].tolist())
+        return set(eo.maxima(table, room).tolist())
 
     assert np.allclose(eo.plane_directions(exact, room, 0), exact)
     two = eo.plane_directions(exact, room, 2)  # θ = 0°, 90°: the pair itself, normalised alike
