@@ -174,15 +174,23 @@ def test_secured_service_admits_only_its_own_processes_and_an_actor_cannot_publi
             now = [r.ok.payload.to_bytes() for r in watcher.get(keys.weights_now(), timeout=5) if r.ok is not None]
             assert len(now) == 1 and decode(now[0], expect=Weights).model.arch == "hierarchical"
             forged, control = (encode(factories.weights(version=v)) for v in (10**9 + 1, 10**9))
-            deadline = time.monotonic() + 10
-            while got.empty() and time.monotonic() < deadline:
+            versions: set[int] = set()
+
+            def drain():  # the running learner's own broadcasts arrive here too
+                while not got.empty():
+                    versions.add(decode(got.get(), expect=Weights).version)
+
+            # put until the control arrives: a fresh session's first puts may precede its routes on a busy host
+            deadline = time.monotonic() + 30
+            while 10**9 not in versions and time.monotonic() < deadline:
                 forger.put(keys.weights(), forged)  # refused by the router, every time
                 learner.put(keys.weights(), control)  # the control: the learner's role may put weights
                 time.sleep(0.2)
+                drain()
             for _ in range(5):
                 forger.put(keys.weights(), forged)
             time.sleep(1.0)
-            versions = {decode(got.get(), expect=Weights).version for _ in range(got.qsize())}
+            drain()
             assert 10**9 in versions and 10**9 + 1 not in versions  # the learner's role reached it, the actor's never
             sub.undeclare()
         finally:
