@@ -1,7 +1,8 @@
 """Acting with the hierarchical policy in a batched env (call-and-return options).
 
 The gate picks an option at the first step of every episode and every τ-th
-step after that (fixed termination); between decisions the chosen option acts.
+step after that (fixed termination; the model's eigen_duration τ_e for an
+eigenoption); between decisions the chosen option acts.
 With the model's eigen_stop ``no-raise`` an eigenoption also ends after a step
 that does not raise its φ, and with task_stop ``bump`` a task option after a
 step that leaves the agent in its cell; the gate decides at the next step.
@@ -76,6 +77,7 @@ class HierarchicalActor:
         if option_duration < 1:
             raise ValueError(f"option_duration must be >= 1, got {option_duration}")
         self.env, self.model, self.tau = env, model, option_duration
+        self.limits = model.option_limits(option_duration)  # (k,) each option's τ (eigen_duration)
         self.rng = np.random.default_rng(seed)
         b = env.num_envs
         self.obs, _ = env.reset(seed=seed)
@@ -84,7 +86,7 @@ class HierarchicalActor:
         self.fresh = np.ones(b, dtype=bool)  # next step starts an episode
 
     def next_is_decision(self) -> np.ndarray:
-        return self.fresh | (self.age >= self.tau)
+        return self.fresh | (self.age >= self.limits[self.option])
 
     @torch.no_grad()
     def step(self, active: np.ndarray | None = None) -> dict:
@@ -117,7 +119,7 @@ class HierarchicalActor:
         self.obs, rewards, term, trunc, info = self.env.step(actions)
         self.age += 1
         if stops:  # an eigenoption that did not climb, or a task option that bumped, ends: the gate decides next
-            self.age[self.model.stalled_cells(cells, self.env.agent, self.option)] = self.tau
+            self.age[self.model.stalled_cells(cells, self.env.agent, self.option)] = self.limits.max()
         self.fresh = term | trunc
         record.update(rewards=rewards, terminated=term, truncated=trunc, info=info)
         return record

@@ -38,7 +38,8 @@ PREDATING = {"usage_weight": 0.0,  # the gate had no usage term
              "mi_options": "all", "mi_after": "all", "gate_max_kl_after": None,  # and so did the MI term, δ_g
              "task_stop": "tau",  # task options ran their τ steps
              "eigen_stop_after": None, "eigen_start_after": None, "entropy_weight_after": None,
-             "eigen_rules_below": None}  # and eigen_stop, eigen_start held to the end
+             "eigen_rules_below": None,
+             "eigen_duration": 0}  # eigenoptions ran the gate's τ  # and eigen_stop, eigen_start held to the end
 
 
 @dataclass
@@ -104,6 +105,9 @@ class TrainConfig:
                                      "decision like a task option; no-raise, also after its first step that does "
                                      "not raise its phi (a bump into a wall, a step down), so the gate decides at "
                                      "the next step", choices=EIGEN_STOPS)
+    eigen_duration: int = setting(0, "tau_e, steps an eigenoption runs before the gate decides again, unless "
+                                     "--eigen-stop ends it first (learner/eigenoptions.py): a longer commitment "
+                                     "carries the agent further before the first task reward; 0: tau")
     task_stop: str = setting("tau", "when a task option ends: tau, at the gate's next decision; bump, also "
                                     "after a step that leaves the agent in its cell (into a wall), so the gate "
                                     "decides at the next step", choices=TASK_STOPS)
@@ -201,6 +205,9 @@ class TrainConfig:
         if self.task_stop != "tau" and (self.algo != "trhpo" or self.options + self.num_eigenoptions < 2):
             raise ValueError(f"task_stop={self.task_stop} hands the state back to the gate: it needs algo=trhpo "
                              "and at least two options")
+        if self.eigen_duration and not self.num_eigenoptions:
+            raise ValueError(f"eigen_duration={self.eigen_duration} sets the eigenoptions' tau: set eigenoptions "
+                             "to exact or learned and eigen_uses to options or both")
         if self.eigen_stop != "tau" and not self.num_eigenoptions:
             raise ValueError(f"eigen_stop={self.eigen_stop} ends eigenoptions: set eigenoptions to exact or learned "
                              "and eigen_uses to options or both")
@@ -264,6 +271,7 @@ class TrainConfig:
             raise ValueError("spectral_weights is read by eigenoptions=learned only")
         checks = {
             "options": self.options >= 1, "option_duration": self.option_duration >= 1,
+            "eigen_duration": self.eigen_duration >= 0,
             "mi_weight": self.mi_weight >= 0, "usage_weight": self.usage_weight >= 0,
             "entropy_weight": self.entropy_weight >= 0, "shaping_weight": self.shaping_weight >= 0,
             "entropy_weight_after": self.entropy_weight_after is None or self.entropy_weight_after >= 0,

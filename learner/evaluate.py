@@ -88,11 +88,12 @@ def evaluate(model, env_options: dict, episodes: int, option_duration: int, seed
     length = np.zeros(episodes, dtype=np.int64)
     actions = np.zeros(episodes, dtype=np.int64)
     stops = model.ends_early
+    limits = model.option_limits(option_duration)  # (k,) each option's τ, as the actor's
     steps = []  # (agent cells, options) before each step, kept for ``trace``
     for t in range(env.config.step_limit):
         live = np.flatnonzero(~done)
         rows = table.rows(live, env._agent[live])
-        decide = (age[live] >= option_duration) | (t == 0)
+        decide = (age[live] >= limits[option[live]]) | (t == 0)
         if decide.any():
             option[live[decide]] = sample_probs(rng, table.gate[rows[decide]])
             age[live[decide]] = 0
@@ -105,7 +106,7 @@ def evaluate(model, env_options: dict, episodes: int, option_duration: int, seed
         age += 1
         if stops:  # as the actor: an eigenoption that did not climb ends (an ended episode's cell is the next
             # one's, but it is done and decides no more)
-            age[live[model.stalled_cells(before, env.agent[live], option[live])]] = option_duration
+            age[live[model.stalled_cells(before, env.agent[live], option[live])]] = limits.max()
         if "episode" in info:
             new = info["_episode"] & ~done
             success[new] = info["episode"]["r"][new] > 0

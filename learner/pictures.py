@@ -87,10 +87,11 @@ def episode(model, env_options: dict, option_duration: int, seed: int = EPISODE_
     table = PolicyTable(model, env)
     goals = env.goals[0].copy()
     cells, options = [int(env.agent[0])], []
-    option, age, success = 0, option_duration, False
+    limits = model.option_limits(option_duration)  # (k,) each option's τ, as the actor's
+    option, age, success = 0, int(limits.max()), False
     for _ in range(env.config.step_limit):
         row = table.rows(np.zeros(1, dtype=np.int64), env.agent)
-        if age >= option_duration:
+        if age >= limits[option]:
             option, age = int(sample_probs(rng, table.gate[row])[0]), 0
         action = sample_probs(rng, table.options[row, [option]])
         before = env.agent
@@ -103,7 +104,7 @@ def episode(model, env_options: dict, option_duration: int, seed: int = EPISODE_
             break
         cells.append(int(env.agent[0]))
         if model.stalled_cells(before, env.agent, np.array([option]))[0]:
-            age = option_duration  # as the actor: an option that stalled ends (eigen_stop, task_stop)
+            age = int(limits.max())  # as the actor: an option that stalled ends (eigen_stop, task_stop)
     return np.array(cells), np.array(options), goals, success
 
 

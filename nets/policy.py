@@ -201,9 +201,20 @@ class HierarchicalPolicy(nn.Module):
         self.task_stop = p.get("task_stop", "tau")  # when a task option ends (learner/eigenoptions.py)
         if self.task_stop not in TASK_STOPS or (self.task_stop != "tau" and self.k < 2):
             raise ValueError(f"task_stop {self.task_stop!r} must be tau, or bump with a gate over options")
+        self.eigen_duration = int(p.get("eigen_duration", 0))  # τ_e of the eigenoptions; 0: the gate's τ
+        if self.eigen_duration and (self.eigen_duration < 1 or not self.eigenoptions):
+            raise ValueError(f"eigen_duration {self.eigen_duration!r} must be >= 1, with eigenoptions")
         # whether the actors must check each step for an option's early end (``stalled_cells``)
         self.ends_early = self.eigen_stop != "tau" or self.task_stop != "tau"
         self._needs_cells = bool(self.eigen_inputs) or self.eigen_start != "anywhere"
+
+    def option_limits(self, tau: int) -> np.ndarray:
+        """(k,) int64: the steps each option runs before the gate decides again, unless it stalls first:
+        the gate's τ, and for the eigenoptions the spec's eigen_duration τ_e where it sets one."""
+        limits = np.full(self.k, int(tau), dtype=np.int64)
+        if self.eigen_duration:
+            limits[self.k - self.eigenoptions:] = self.eigen_duration
+        return limits
 
     def close_eigenoptions(self, closed: bool = True) -> None:
         self.closed[self.k - self.eigenoptions:] = float(closed)

@@ -52,7 +52,7 @@ TASK_STOPS = ("tau", "bump")  # when a task option ends (learner/eigenoptions.py
 def policy_spec(obs: str, obs_shape, size: int, options: int = 4, hidden=(64, 64), channels: int = 16,
                 encoder: str | None = None, option_duration: int | None = None, eigenoptions: int = 0,
                 eigen_inputs: int = 0, eigen_stop: str = "tau", eigen_start: str = "anywhere",
-                task_stop: str = "tau") -> ModelSpec:
+                task_stop: str = "tau", eigen_duration: int | None = None) -> ModelSpec:
     """``encoder``: mlp (coords, onehot), cnn or keypoints (rgb, onehot); default by ``obs``
     (``default_encoder``). ``option_duration``: the gate's τ, which the actors act with; it travels
     in the spec so that they cannot act with another than the learner's. ``eigen_stop``: when an
@@ -60,7 +60,9 @@ def policy_spec(obs: str, obs_shape, size: int, options: int = 4, hidden=(64, 64
     first step that does not raise its φ; the actors then need the φ table, which the weights carry).
     ``eigen_start``: where the gate may choose an eigenoption, ``anywhere`` or ``climbing`` (only in
     cells where one of its steps raises its φ; the weights carry the table of those cells). ``task_stop``:
-    when a task option ends, ``tau`` or ``bump`` (also after a step that leaves the agent in its cell)."""
+    when a task option ends, ``tau`` or ``bump`` (also after a step that leaves the agent in its cell).
+    ``eigen_duration``: τ_e, the steps an eigenoption runs before the gate decides again (None: τ, as the
+    task options)."""
     params = {"obs": obs, "obs_shape": [int(d) for d in obs_shape], "size": int(size), "options": int(options),
               "actions": NUM_ACTIONS, "hidden": [int(h) for h in hidden], "channels": int(channels),
               "encoder": encoder or default_encoder(obs)}
@@ -84,6 +86,12 @@ def policy_spec(obs: str, obs_shape, size: int, options: int = 4, hidden=(64, 64
         if obs == "rgb":
             raise ValueError("eigen_start=climbing reads the agent's cell from coords or onehot observations, not rgb")
         params["eigen_start"] = eigen_start
+    if eigen_duration is not None:  # left out when unset: specs saved before it mean τ
+        if not eigenoptions:
+            raise ValueError(f"eigen_duration={eigen_duration} sets the eigenoptions' τ: it needs eigenoptions")
+        if int(eigen_duration) < 1:
+            raise ValueError(f"eigen_duration must be >= 1 steps; got {eigen_duration!r}")
+        params["eigen_duration"] = int(eigen_duration)
     if task_stop not in TASK_STOPS:
         raise ValueError(f"task_stop must be one of {', '.join(TASK_STOPS)}; got {task_stop!r}")
     if task_stop != "tau":  # left out at the default, as eigen_stop

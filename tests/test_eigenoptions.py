@@ -670,6 +670,52 @@ def test_with_eigen_stop_no_raise_an_eigenoption_ends_after_each_step_that_does_
     assert not following[eigen & ~raised & (age + 1 < 8)].all()
 
 
+def _segments(r, first_eigen: int):
+    """(option, length) of every execution in rollout ``r`` that started and ended inside it by a decision."""
+    out = []
+    for b in range(r.decisions.shape[1]):
+        starts = np.flatnonzero(r.decisions[:, b])
+        ended = r.terminated[:, b] | r.truncated[:, b]
+        for s, e in zip(starts[:-1], starts[1:]):
+            if not ended[s:e].any():
+                out.append((int(r.options[s, b]) >= first_eigen, int(e - s)))
+    return np.array(out)
+
+
+@pytest.mark.parametrize("stop", ["tau", "no-raise"])
+def test_eigen_duration_runs_each_eigenoption_tau_e_steps_and_each_task_option_tau(stop):
+    from nets.policy import build_model
+    from protocol.models import load_weights, policy_spec, to_weights
+
+    cfg = TrainConfig(size=8, mode="stochastic", obs="onehot", num_envs=32, batch_steps=32 * 64, options=2,
+                      option_duration=3, eigenoptions="exact", eigenfunctions=1, eigen_duration=7, eigen_stop=stop,
+                      seed=0)
+    t = Trainer(cfg)
+    seg = _segments(t.actor.collect(cfg.rollout_length), first_eigen=2)
+    eigen, length = seg[:, 0].astype(bool), seg[:, 1]
+    assert eigen.sum() > 20 and (~eigen).sum() > 20
+    assert (length[~eigen] == 3).all()  # a task option runs τ
+    if stop == "tau":
+        assert (length[eigen] == 7).all()
+    else:  # under no-raise τ_e is the most it runs: it still ends after a step that does not climb
+        assert (length[eigen] <= 7).all() and (length[eigen] > 3).any() and (length[eigen] < 3).any()
+    # the actors' copy, built from the spec, acts with the same τ_e; the evaluation and the pictures ask it too
+    copy = build_model(t.learner.model.spec)
+    load_weights(copy, to_weights(t.learner.model, t.learner.model.spec, 1))
+    assert copy.option_limits(3).tolist() == [3, 3, 7, 7]
+    assert build_model(policy_spec("coords", (4,), 8, 4, eigenoptions=2)).option_limits(5).tolist() == [5] * 4
+    assert "eigen_duration" not in Trainer(TrainConfig(size=8, num_envs=8, batch_steps=64, total_steps=64,
+                                                       eigenoptions="exact")).learner.model.spec.params
+    with pytest.raises(ValueError, match="eigen_duration=4 sets the eigenoptions' tau"):
+        TrainConfig(eigen_duration=4)
+    with pytest.raises(ValueError, match="eigen_duration=-1"):
+        TrainConfig(eigenoptions="exact", eigen_duration=-1)
+    with pytest.raises(ValueError, match="needs eigenoptions"):
+        policy_spec("coords", (4,), 8, 4, eigen_duration=3)
+    with pytest.raises(ValueError, match="eigen_duration must be >= 1"):
+        policy_spec("coords", (4,), 8, 6, eigenoptions=2, eigen_duration=0)
+
+
 def test_eigen_stop_is_checked_and_the_actors_copy_carries_its_phi():
     from nets.policy import build_model
     from protocol.models import load_weights, policy_spec, to_weights
