@@ -35,6 +35,17 @@ The choices this module makes, and why:
   The actors read φ from the model's ``phi_options`` buffer, which travels
   with the weights, and the tabulated evaluation ends eigenoptions where
   they do.
+- **A commitment of their own** (``--eigen-duration τ_e``; 0, the default,
+  is the gate's τ). An eigenoption then runs τ_e steps before the gate
+  decides again, and under ``no-raise`` τ_e is the most it runs. Before the
+  first task reward the gate has nothing to prefer and stays uniform, so
+  how far an agent explores depends on how long each option it picks runs:
+  a short τ cuts every climb into pieces that point in random directions,
+  while a long τ_e lets an eigenoption that has learned to climb carry the
+  agent to the end of the room its φ leads to in one execution. That is
+  what the sparse corner-to-corner task needs (docs/results.md,
+  "Eigenoptions", stop 39). The model's ``option_limits`` gives each option's
+  τ to the actors, the evaluation and the pictures alike.
 - **Where one may start: anywhere, by default, or only where it can climb**
   (``--eigen-start climbing``). Machado et al. start an eigenoption in every
   state where it would not end at once: everywhere but the peaks of its
