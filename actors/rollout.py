@@ -77,7 +77,6 @@ class HierarchicalActor:
         if option_duration < 1:
             raise ValueError(f"option_duration must be >= 1, got {option_duration}")
         self.env, self.model, self.tau = env, model, option_duration
-        self.limits = model.option_limits(option_duration)  # (k,) each option's τ (eigen_duration)
         self.rng = np.random.default_rng(seed)
         b = env.num_envs
         self.obs, _ = env.reset(seed=seed)
@@ -87,6 +86,12 @@ class HierarchicalActor:
 
     def next_is_decision(self) -> np.ndarray:
         return self.fresh | (self.age >= self.limits[self.option])
+
+    @property
+    def limits(self) -> np.ndarray:
+        """(k,) each option's τ (the model's eigen_duration), read at every step: the rules that change it
+        arrive with the weights."""
+        return self.model.option_limits(self.tau)
 
     @torch.no_grad()
     def step(self, active: np.ndarray | None = None) -> dict:

@@ -39,7 +39,7 @@ PREDATING = {"usage_weight": 0.0,  # the gate had no usage term
              "task_stop": "tau",  # task options ran their τ steps
              "eigen_stop_after": None, "eigen_start_after": None, "entropy_weight_after": None,
              "eigen_rules_below": None,
-             "eigen_duration": 0}  # eigenoptions ran the gate's τ  # and eigen_stop, eigen_start held to the end
+             "eigen_duration": 0, "eigen_duration_after": None}  # eigenoptions ran the gate's τ  # and eigen_stop, eigen_start held to the end
 
 
 @dataclass
@@ -108,6 +108,8 @@ class TrainConfig:
     eigen_duration: int = setting(0, "tau_e, steps an eigenoption runs before the gate decides again, unless "
                                      "--eigen-stop ends it first (learner/eigenoptions.py): a longer commitment "
                                      "carries the agent further before the first task reward; 0: tau")
+    eigen_duration_after: int | None = setting(None, "what the switch of --eigen-stop-after/--eigen-start-after "
+                                                     "sets --eigen-duration to; default: unchanged")
     task_stop: str = setting("tau", "when a task option ends: tau, at the gate's next decision; bump, also "
                                     "after a step that leaves the agent in its cell (into a wall), so the gate "
                                     "decides at the next step", choices=TASK_STOPS)
@@ -208,6 +210,9 @@ class TrainConfig:
         if self.eigen_duration and not self.num_eigenoptions:
             raise ValueError(f"eigen_duration={self.eigen_duration} sets the eigenoptions' tau: set eigenoptions "
                              "to exact or learned and eigen_uses to options or both")
+        if self.eigen_duration_after is not None and (self.eigen_stop_after is None and self.eigen_start_after is None):
+            raise ValueError(f"eigen_duration_after={self.eigen_duration_after} is what the switch of "
+                             "eigen_stop_after or eigen_start_after sets eigen_duration to: set one of them")
         if self.eigen_stop != "tau" and not self.num_eigenoptions:
             raise ValueError(f"eigen_stop={self.eigen_stop} ends eigenoptions: set eigenoptions to exact or learned "
                              "and eigen_uses to options or both")
@@ -272,6 +277,7 @@ class TrainConfig:
         checks = {
             "options": self.options >= 1, "option_duration": self.option_duration >= 1,
             "eigen_duration": self.eigen_duration >= 0,
+            "eigen_duration_after": self.eigen_duration_after is None or self.eigen_duration_after >= 1,
             "mi_weight": self.mi_weight >= 0, "usage_weight": self.usage_weight >= 0,
             "entropy_weight": self.entropy_weight >= 0, "shaping_weight": self.shaping_weight >= 0,
             "entropy_weight_after": self.entropy_weight_after is None or self.entropy_weight_after >= 0,

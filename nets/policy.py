@@ -204,16 +204,23 @@ class HierarchicalPolicy(nn.Module):
         self.eigen_duration = int(p.get("eigen_duration", 0))  # τ_e of the eigenoptions; 0: the gate's τ
         if self.eigen_duration and (self.eigen_duration < 1 or not self.eigenoptions):
             raise ValueError(f"eigen_duration {self.eigen_duration!r} must be >= 1, with eigenoptions")
+        self.eigen_duration_after = int(p.get("eigen_duration_after", 0))  # τ_e under the rules; 0: unchanged
+        if self.eigen_duration_after and not hasattr(self, "rules_in_force"):
+            raise ValueError("eigen_duration_after acts under the eigen_stop or eigen_start rules: set one")
         # whether the actors must check each step for an option's early end (``stalled_cells``)
         self.ends_early = self.eigen_stop != "tau" or self.task_stop != "tau"
         self._needs_cells = bool(self.eigen_inputs) or self.eigen_start != "anywhere"
 
     def option_limits(self, tau: int) -> np.ndarray:
         """(k,) int64: the steps each option runs before the gate decides again, unless it stalls first:
-        the gate's τ, and for the eigenoptions the spec's eigen_duration τ_e where it sets one."""
+        the gate's τ, and for the eigenoptions the spec's eigen_duration τ_e where it sets one, or its
+        eigen_duration_after once the rules are in force (``rules_in_force``, which the weights carry)."""
         limits = np.full(self.k, int(tau), dtype=np.int64)
-        if self.eigen_duration:
-            limits[self.k - self.eigenoptions:] = self.eigen_duration
+        tau_e = self.eigen_duration
+        if self.eigen_duration_after and bool(self.rules_in_force.min()):
+            tau_e = self.eigen_duration_after
+        if tau_e:
+            limits[self.k - self.eigenoptions:] = tau_e
         return limits
 
     def close_eigenoptions(self, closed: bool = True) -> None:

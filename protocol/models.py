@@ -52,7 +52,8 @@ TASK_STOPS = ("tau", "bump")  # when a task option ends (learner/eigenoptions.py
 def policy_spec(obs: str, obs_shape, size: int, options: int = 4, hidden=(64, 64), channels: int = 16,
                 encoder: str | None = None, option_duration: int | None = None, eigenoptions: int = 0,
                 eigen_inputs: int = 0, eigen_stop: str = "tau", eigen_start: str = "anywhere",
-                task_stop: str = "tau", eigen_duration: int | None = None) -> ModelSpec:
+                task_stop: str = "tau", eigen_duration: int | None = None,
+                eigen_duration_after: int | None = None) -> ModelSpec:
     """``encoder``: mlp (coords, onehot), cnn or keypoints (rgb, onehot); default by ``obs``
     (``default_encoder``). ``option_duration``: the gate's τ, which the actors act with; it travels
     in the spec so that they cannot act with another than the learner's. ``eigen_stop``: when an
@@ -62,7 +63,8 @@ def policy_spec(obs: str, obs_shape, size: int, options: int = 4, hidden=(64, 64
     cells where one of its steps raises its φ; the weights carry the table of those cells). ``task_stop``:
     when a task option ends, ``tau`` or ``bump`` (also after a step that leaves the agent in its cell).
     ``eigen_duration``: τ_e, the steps an eigenoption runs before the gate decides again (None: τ, as the
-    task options)."""
+    task options). ``eigen_duration_after``: the τ_e once the rules of eigen_stop or eigen_start are in
+    force (the model's ``rules_in_force``), where a run brings them in later."""
     params = {"obs": obs, "obs_shape": [int(d) for d in obs_shape], "size": int(size), "options": int(options),
               "actions": NUM_ACTIONS, "hidden": [int(h) for h in hidden], "channels": int(channels),
               "encoder": encoder or default_encoder(obs)}
@@ -92,6 +94,13 @@ def policy_spec(obs: str, obs_shape, size: int, options: int = 4, hidden=(64, 64
         if int(eigen_duration) < 1:
             raise ValueError(f"eigen_duration must be >= 1 steps; got {eigen_duration!r}")
         params["eigen_duration"] = int(eigen_duration)
+    if eigen_duration_after is not None:
+        if eigen_stop == "tau" and eigen_start == "anywhere":
+            raise ValueError(f"eigen_duration_after={eigen_duration_after} acts once the eigen_stop or eigen_start "
+                             "rules are in force: set one of them")
+        if int(eigen_duration_after) < 1:
+            raise ValueError(f"eigen_duration_after must be >= 1 steps; got {eigen_duration_after!r}")
+        params["eigen_duration_after"] = int(eigen_duration_after)
     if task_stop not in TASK_STOPS:
         raise ValueError(f"task_stop must be one of {', '.join(TASK_STOPS)}; got {task_stop!r}")
     if task_stop != "tau":  # left out at the default, as eigen_stop
