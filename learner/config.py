@@ -38,8 +38,8 @@ PREDATING = {"usage_weight": 0.0,  # the gate had no usage term
              "mi_options": "all", "mi_after": "all", "gate_max_kl_after": None,  # and so did the MI term, δ_g
              "task_stop": "tau",  # task options ran their τ steps
              "eigen_stop_after": None, "eigen_start_after": None, "entropy_weight_after": None,
-             "eigen_rules_below": None,
-             "eigen_duration": 0, "eigen_duration_after": None}  # eigenoptions ran the gate's τ  # and eigen_stop, eigen_start held to the end
+             "eigen_rules_below": None,  # and eigen_stop, eigen_start held to the end
+             "eigen_duration": 0, "eigen_duration_after": None}  # eigenoptions ran the gate's τ
 
 
 @dataclass
