@@ -199,6 +199,7 @@ class Learner:
                        gate_max_kl_after=None, eigen_stop=c.eigen_stop_after or c.eigen_stop,
                        eigen_start=c.eigen_start_after or c.eigen_start, eigen_stop_after=None,
                        eigen_start_after=None, eigen_rules_below=None, entropy_weight_after=None,
+                       eigen_duration=c.eigen_duration_after or c.eigen_duration, eigen_duration_after=None,
                        entropy_weight=c.entropy_weight if c.entropy_weight_after is None else c.entropy_weight_after)
 
     @property

@@ -707,15 +707,18 @@ def test_eigen_duration_runs_each_eigenoption_tau_e_steps_and_each_task_option_t
     assert "eigen_duration" not in Trainer(TrainConfig(size=8, num_envs=8, batch_steps=64, total_steps=64,
                                                        eigenoptions="exact")).learner.model.spec.params
     # --eigen-duration-after: τ_e changes with the rules, which reach the actors' copy with the weights
-    held = Trainer(TrainConfig(size=8, obs="onehot", num_envs=8, batch_steps=64, total_steps=64, options=2,
-                               option_duration=3, eigenoptions="exact", eigenfunctions=1, eigen_duration=7,
-                               eigen_duration_after=2, eigen_stop_after="no-raise", eigen_rules_below=150))
+    held_cfg = dict(size=8, obs="onehot", num_envs=8, batch_steps=64, total_steps=64, options=2, option_duration=3,
+                    eigenoptions="exact", eigenfunctions=1, eigen_duration=7, eigen_duration_after=2,
+                    eigen_stop_after="no-raise", eigen_rules_below=150)
+    held = Trainer(TrainConfig(**held_cfg))
     model = held.learner.model
     assert model.option_limits(3).tolist() == [3, 3, 7, 7] and held.actor.limits.tolist() == [3, 3, 7, 7]
     model.set_rules_in_force(True, True)
     assert held.actor.limits.tolist() == [3, 3, 2, 2]
     load_weights(copy := build_model(model.spec), to_weights(model, model.spec, 2))
     assert copy.option_limits(3).tolist() == [3, 3, 2, 2]
+    switched = Trainer(TrainConfig(**held_cfg, usage_task_below=3.0)).learner.switched_config()  # the usage switch
+    assert (switched.eigen_duration, switched.eigen_duration_after) == (2, None)
     with pytest.raises(ValueError, match="eigen_duration_after=2 is what the switch"):
         TrainConfig(eigenoptions="exact", eigen_duration_after=2)
     with pytest.raises(ValueError, match="eigen_duration_after=0"):
