@@ -11,9 +11,14 @@ evaluating 256 episodes every 5 updates. Methods:
                and every network also reads φ of the agent's and the goal's cell (--eigen-uses both)
     learned    the same with φ from a spectral worker's published weights file (--spectral-weights;
                the learner service follows the live worker, tests/test_services.py; one process reads a file;
-               python -m spectral_worker.offline writes one without a service)
+               python -m spectral_worker.offline writes one without a service, and the bench runs it first
+               when the file does not exist)
     exact-options  ablation: the eigenoptions alone (--eigen-uses options, the runs of stop 24)
     exact-inputs   ablation: φ as inputs alone, no eigenoptions (--eigen-uses inputs)
+
+The exact and learned runs take the flags of ``--setting`` (SETTINGS): by default ``switch``, the setting
+with which the learned method met the targets (stop 39); ``defaults`` leaves learner.local's own, as every
+run before stop 40 did. ``--extra`` flags come after them and override them.
 
 Runs are ``<method>-s<seed>``, up to ``--steps`` env steps (30M), stopping
 once success ≥ 0.95 at ≤ 1.5× the optimal steps has held over 5
@@ -50,9 +55,11 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import subprocess
+import sys
 from pathlib import Path
 
-from bench.learning import N36_FLAGS, run_all, selected
+from bench.learning import N36_FLAGS, ROOT, run_all, selected
 from bench.report import RESULTS, target, write
 from learner.curves import plot_curves
 from learner.runs import previous_run
@@ -61,6 +68,24 @@ METHODS = ("trpo", "trhpo", "exact", "learned")
 ABLATIONS = {"exact-options": "options", "exact-inputs": "inputs"}  # method: --eigen-uses, with exact φ
 SUCCESS, RATIO, HOLD = 0.95, 1.5, 5  # the issue's target, held over its last 5 evaluations
 SPARSE_SUCCESS = 0.95
+# --setting: learner.local flags of the runs with eigenoptions (exact, learned), before any --extra, which may
+# override them. "switch" is the setting with which the learned method met the targets (docs/results.md, stop 39):
+# the usage term over all options until the first evaluation at >= 0.95 success and <= 3x, then over the task
+# options, with the MI term over them, a wider gate step and no task-option entropy bonus; the eigenoptions run
+# 32 steps (--eigen-duration) until the first evaluation at <= 150x, then 8, ending at their first step that does
+# not climb and starting only where one climbs; the degenerate pair turned to its most peaked rotation.
+SETTINGS = {
+    "switch": ["--usage-task-below", "3.0", "--mi-after", "task", "--gate-max-kl-after", "0.04",
+               "--entropy-weight-after", "0", "--eigen-rules-below", "150", "--eigen-stop-after", "no-raise",
+               "--eigen-start-after", "climbing", "--eigen-rotation", "varimax", "--eigen-duration", "32",
+               "--eigen-duration-after", "8"],
+    "defaults": [],
+}
+# the frame the learned method reads when --spectral-weights names no file that exists: the worker's network
+# trained on the n=36 goal-free room's exact graph (spectral_worker/offline.py), seed 0
+OFFLINE_FLAGS = ["--size", "36", "--obs", "onehot", "--iterations", "1500", "--state-batch", "4096",
+                 "--edge-batch", "4096", "--seed", "0"]
+DEFAULT_WEIGHTS = Path("runs/spectral36/weights.bin")
 
 
 def method_flags(method: str, args) -> list[str]:
@@ -71,6 +96,8 @@ def method_flags(method: str, args) -> list[str]:
         source = "exact" if method in ABLATIONS else method
         flags += ["--eigenoptions", source, "--eigenfunctions", str(args.eigenfunctions),
                   "--eigen-uses", ABLATIONS.get(method, "both")]
+    if method in ("exact", "learned"):
+        flags += SETTINGS[args.setting]
     if method == "learned":
         flags += ["--spectral-weights", str(args.spectral_weights)]
     return flags
@@ -221,6 +248,18 @@ def targets_for(figures: dict, curves: dict, args, folder: Path = RESULTS / "eig
     return out
 
 
+def ensure_weights(path: Path) -> None:
+    """Trains the learned method's frame into ``path`` (spectral_worker.offline, OFFLINE_FLAGS) unless it exists."""
+    if path.is_file():
+        return
+    command = [sys.executable, "-m", "spectral_worker.offline", *OFFLINE_FLAGS, "--out", str(path)]
+    print(f"{path} does not exist: training it first (about 25 minutes on one core): "
+          f"python -m spectral_worker.offline {' '.join(OFFLINE_FLAGS)} --out {path}", flush=True)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    if subprocess.run(command, cwd=ROOT).returncode != 0 or not path.is_file():
+        raise SystemExit(f"training the spectral frame {path} failed")
+
+
 def main() -> None:
     p = argparse.ArgumentParser(prog="python -m bench.eigenoptions", description=__doc__.split("\n\n")[0],
                                 formatter_class=argparse.ArgumentDefaultsHelpFormatter)
@@ -229,8 +268,13 @@ def main() -> None:
                    help=f"comma-separated, of {', '.join(METHODS)} and the ablations {', '.join(ABLATIONS)}")
     p.add_argument("--steps", type=int, default=30_000_000, help="env steps per run at most")
     p.add_argument("--eigenfunctions", type=int, default=2, help="m: eigenfunctions, two eigenoptions each")
-    p.add_argument("--spectral-weights", type=Path, default=None,
-                   help="the learned method's φ: a spectral worker's weights.bin for the n=36 goal-free room")
+    p.add_argument("--spectral-weights", type=Path, default=DEFAULT_WEIGHTS,
+                   help="the learned method's φ: a spectral worker's weights.bin for the n=36 goal-free room; "
+                        "trained first (python -m spectral_worker.offline, about 25 minutes) if it does not exist")
+    p.add_argument("--setting", choices=sorted(SETTINGS), default="switch",
+                   help="learner.local flags of the exact and learned runs: switch (those of the runs that met "
+                        f"the targets: {' '.join(SETTINGS['switch'])}) or defaults (learner.local's own); "
+                        "--extra comes after them")
     p.add_argument("--no-sparse", dest="sparse", action="store_false", help="leave out the corner-to-corner task")
     p.add_argument("--only-sparse", action="store_true",
                    help="the corner-to-corner task alone, without the n=36 stochastic runs")
@@ -249,11 +293,11 @@ def main() -> None:
     unknown = set(args.methods) - set(METHODS) - set(ABLATIONS)
     if unknown:
         p.error(f"unknown method(s) {', '.join(sorted(unknown))}; known: {', '.join([*METHODS, *ABLATIONS])}")
-    if "learned" in args.methods and (args.spectral_weights is None or not args.spectral_weights.is_file()):
-        p.error("the learned method needs --spectral-weights FILE: a spectral worker's weights.bin "
-                "(runs/<run-id>/spectral/weights.bin of a service run on the n=36 room)")
     folder = RESULTS / "eigenoptions"
     chosen = selected(plan(args), args.only, p)
+    if any(flags[flags.index("--eigenoptions") + 1] == "learned" for flags in chosen.values() if
+           "--eigenoptions" in flags) and not args.report_only:
+        ensure_weights(args.spectral_weights)
     if args.report_only:
         curves = {name: json.loads((folder / name / "curve.json").read_text()) for name in chosen
                   if (folder / name / "curve.json").is_file()}
