@@ -32,7 +32,7 @@ from nets.policy import build_model
 from protocol.models import policy_spec
 
 from .config import PREDATING, TrainConfig
-from .eigenoptions import arrange, exact_table, learned_table, optimum_reach, peaks
+from .eigenoptions import arrange, exact_table, follow, learned_table, optimum_reach, peaks
 from .evaluate import eigenoption_quality, evaluate
 from .stopping import Target
 from .trhpo import advantage_part, fit_values, join_parts, policy_update
@@ -144,7 +144,8 @@ class Learner:
         """Eigenfunctions from a spectral worker's weights frame (learner/eigenoptions.py); opens the
         eigenoptions. Returns the frame's version."""
         table, self.phi_version = learned_table(frame, self.room, self.cfg.obs, self.cfg.eigenfunctions)
-        self.phi = arrange(table, self.room, self.cfg.eigen_rotation, self.cfg.eigen_directions)
+        self.phi = follow(arrange(table, self.room, self.cfg.eigen_rotation, self.cfg.eigen_directions), self.phi,
+                          self.room)
         self.peaks = peaks(self.phi, self.room)
         if self.cfg.num_eigenoptions:
             self.model.close_eigenoptions(False)

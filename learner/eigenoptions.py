@@ -120,7 +120,11 @@ The choices this module makes, and why:
   cells, so the intrinsic rewards of all eigenoptions are comparable, and
   its sign is fixed by making it positive at the first free cell (the
   top-left corner), or the first after it where it is clearly non-zero; a
-  flipped sign would swap two eigenoptions.
+  flipped sign would swap two eigenoptions. Each new φ version a learner
+  takes (the service following the live worker) is then matched to the
+  one before (:func:`follow`: columns reordered and signed by their
+  correlation), so that versions whose signs or order differ do not swap
+  the eigenoptions under their policies.
 
 Two more uses of the same φ (``--eigen-uses``, ``--shaping-weight``):
 
@@ -242,6 +246,29 @@ def arrange(table: np.ndarray, room: Layout, rotation: str, d: int) -> np.ndarra
     if rotation not in ROTATIONS:
         raise ValueError(f"rotation must be one of {', '.join(ROTATIONS)}; got {rotation!r}")
     return plane_directions(varimax_pair(table, room) if rotation == "varimax" else table, room, d)
+
+
+def follow(table: np.ndarray, previous: np.ndarray | None, room: Layout) -> np.ndarray:
+    """``table``'s columns reordered and signed to continue ``previous`` (both (n*n, m), as ``arrange`` gives),
+    so that each eigenoption keeps the purpose its policy learned when a new φ version arrives.
+
+    Why: each version fixes its signs and order on its own (``normalise_columns``: positive at the first
+    free cell; eigenvalue order), and a learned φ that is small at that cell, or a pair of close eigenvalues,
+    flips or swaps columns between versions. The service following the live worker on n=16 lost the climb of
+    +φ_2 and −φ_2 at two versions this way (docs/results.md, stop 40). The match is the signed permutation
+    that maximises the summed |correlation| over the free cells (an assignment problem). With no previous
+    table, or one of another shape, ``table`` is returned as it is."""
+    if previous is None or previous.shape != table.shape:
+        return table
+    from scipy.optimize import linear_sum_assignment
+
+    free = room.free_flat
+    corr = table[free].astype(np.float64).T @ previous[free].astype(np.float64)  # (new column, old column)
+    new_of, old_of = linear_sum_assignment(-np.abs(corr))
+    out = np.empty_like(table)
+    for i, j in zip(new_of, old_of):
+        out[:, j] = table[:, i] if corr[i, j] >= 0 else -table[:, i]
+    return out
 
 
 def plane_directions(table: np.ndarray, room: Layout, d: int) -> np.ndarray:

@@ -621,6 +621,35 @@ def test_the_offline_spectral_network_is_a_frame_the_learned_eigenoptions_read(t
     assert np.allclose(live.model.phi_inputs.numpy(), table) and live.model.open_options.all()
 
 
+def test_a_new_phi_version_keeps_each_eigenoption_on_the_function_its_policy_learned(tmp_path):
+    """A learner following the live worker matches each φ version to the one before (``follow``): a version
+    whose columns come flipped or swapped must not swap the eigenoptions under their policies."""
+    from learner.core import Learner
+    from spectral_worker import offline
+
+    exact = eo.exact_table(ROOM, 2)
+    flipped = np.stack([-exact[:, 1], exact[:, 0]], axis=1)  # φ_2 first, φ_1 with its sign flipped
+    assert np.allclose(eo.follow(flipped, exact, ROOM), exact)
+    noisy = flipped + np.random.default_rng(0).normal(scale=0.1, size=flipped.shape).astype(np.float32)
+    matched = eo.follow(noisy, exact, ROOM)
+    assert [np.corrcoef(matched[ROOM.free_flat, j], exact[ROOM.free_flat, j])[0, 1] > 0.9 for j in (0, 1)] == [
+        True, True]
+    assert eo.follow(flipped, None, ROOM) is flipped and eo.follow(flipped, exact[:, :1], ROOM) is flipped
+
+    out = tmp_path / "w.bin"
+    assert offline.main(["--size", "8", "--obs", "onehot", "--iterations", "4", "--report-every", "4",
+                         "--out", str(out)]) == 0
+    live = Learner(TrainConfig(size=8, obs="onehot", eigenoptions="learned", eigen_uses="both",
+                               eigen_stop="no-raise"))
+    live.set_phi(out.read_bytes())
+    first = live.phi.copy()
+    live.phi = np.stack([first[:, 1], -first[:, 0]], axis=1)  # as if the version before had them so
+    live.set_phi(out.read_bytes())
+    assert np.allclose(live.phi, np.stack([first[:, 1], -first[:, 0]], axis=1))
+    assert np.allclose(live.model.phi_inputs.numpy(), live.phi)  # what the actors read follows too
+    assert np.array_equal(live.peaks, eo.peaks(live.phi, ROOM))
+
+
 def test_optimum_reach_is_full_for_the_exact_eigenvectors_and_short_where_a_function_has_a_local_maximum():
     room = make_layout("thesis", 8)
     assert (eo.optimum_reach(eo.exact_table(room, 2), room, 0.8) == 1).all()
