@@ -261,7 +261,9 @@ class Learner:
         return {"config": self.cfg.to_dict(), "model": self.model.state_dict(),
                 "value_optimiser": self.value_optimiser.state_dict(), "updates": self.updates,
                 "env_steps": self.env_steps, "curve": self.curve, "generator": self.generator.get_state(),
-                "torch_rng": torch.get_rng_state()}
+                "torch_rng": torch.get_rng_state(),
+                # the live φ, so that a restarted learner matches the worker's next version to it (``follow``)
+                "phi": None if self.phi is None else torch.from_numpy(self.phi.copy()), "phi_version": self.phi_version}
 
     def load_state_dict(self, state: dict, branch: bool = False) -> None:
         """Restore a checkpoint made with the same settings (ValueError naming those that differ).
@@ -290,7 +292,11 @@ class Learner:
         # a branch may also lack the buffers that eigen_stop_after and eigen_start_after add (φ's, which
         # _share_phi has filled, and the rules')
         load_model_state(self.model, state["model"], AFTER_SWITCH_BUFFERS if branch else ())
-        if self.cfg.num_eigenoptions:  # φ is not in the checkpoint: closed until it is back
+        if self.phi is None and state.get("phi") is not None:  # live φ (checkpoints before stop 40 have none)
+            self.phi, self.phi_version = state["phi"].numpy(), state["phi_version"]
+            self.peaks = peaks(self.phi, self.room)
+            self._share_phi()
+        if self.cfg.num_eigenoptions:  # without a φ (none saved, none read yet): closed until one arrives
             self.model.close_eigenoptions(self.phi is None)
         self.value_optimiser.load_state_dict(state["value_optimiser"])
         self.updates, self.env_steps, self.curve = state["updates"], state["env_steps"], list(state["curve"])

@@ -648,6 +648,15 @@ def test_a_new_phi_version_keeps_each_eigenoption_on_the_function_its_policy_lea
     assert np.allclose(live.phi, np.stack([first[:, 1], -first[:, 0]], axis=1))
     assert np.allclose(live.model.phi_inputs.numpy(), live.phi)  # what the actors read follows too
     assert np.array_equal(live.peaks, eo.peaks(live.phi, ROOM))
+    # a restarted learner takes the φ its checkpoint holds, open, and matches the next version to it
+    restarted = Learner(TrainConfig(size=8, obs="onehot", eigenoptions="learned", eigen_uses="both",
+                                    eigen_stop="no-raise"))
+    assert restarted.phi is None and not restarted.model.open_options[4:].any()
+    restarted.load_state_dict(live.state_dict())
+    assert np.array_equal(restarted.phi, live.phi) and restarted.phi_version == 4
+    assert restarted.model.open_options.all() and np.allclose(restarted.model.phi_options.numpy(), live.phi)
+    restarted.set_phi(out.read_bytes())
+    assert np.allclose(restarted.phi, live.phi)
 
 
 def test_optimum_reach_is_full_for_the_exact_eigenvectors_and_short_where_a_function_has_a_local_maximum():
