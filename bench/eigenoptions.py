@@ -295,8 +295,7 @@ def main() -> None:
         p.error(f"unknown method(s) {', '.join(sorted(unknown))}; known: {', '.join([*METHODS, *ABLATIONS])}")
     folder = RESULTS / "eigenoptions"
     chosen = selected(plan(args), args.only, p)
-    if any(flags[flags.index("--eigenoptions") + 1] == "learned" for flags in chosen.values() if
-           "--eigenoptions" in flags) and not args.report_only:
+    if not args.report_only and any("--spectral-weights" in flags for flags in chosen.values()):
         ensure_weights(args.spectral_weights)
     if args.report_only:
         curves = {name: json.loads((folder / name / "curve.json").read_text()) for name in chosen

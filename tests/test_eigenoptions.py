@@ -632,8 +632,7 @@ def test_a_new_phi_version_keeps_each_eigenoption_on_the_function_its_policy_lea
     assert np.allclose(eo.follow(flipped, exact, ROOM), exact)
     noisy = flipped + np.random.default_rng(0).normal(scale=0.1, size=flipped.shape).astype(np.float32)
     matched = eo.follow(noisy, exact, ROOM)
-    assert [np.corrcoef(matched[ROOM.free_flat, j], exact[ROOM.free_flat, j])[0, 1] > 0.9 for j in (0, 1)] == [
-        True, True]
+    assert all(np.corrcoef(matched[ROOM.free_flat, j], exact[ROOM.free_flat, j])[0, 1] > 0.9 for j in (0, 1))
     assert eo.follow(flipped, None, ROOM) is flipped and eo.follow(flipped, exact[:, :1], ROOM) is flipped
 
     out = tmp_path / "w.bin"
