@@ -100,10 +100,8 @@ class Learner:
         self.phi, self.phi_version, self.peaks = None, None, None
         self._reach: tuple[np.ndarray, np.ndarray] | None = None  # (φ, its optimum_reach), computed when evaluated
         if cfg.eigenoptions == "exact":
-            self.phi = arrange(exact_table(probe.room, cfg.eigenfunctions), probe.room, cfg.eigen_rotation,
-                               cfg.eigen_directions)
-            self.peaks = peaks(self.phi, probe.room)
-            self._share_phi()
+            self._use_phi(arrange(exact_table(probe.room, cfg.eigenfunctions), probe.room, cfg.eigen_rotation,
+                                  cfg.eigen_directions))
         elif cfg.eigenoptions == "learned" and cfg.spectral_weights is not None:
             path = Path(cfg.spectral_weights)
             if not path.is_file():
@@ -144,17 +142,16 @@ class Learner:
         """Eigenfunctions from a spectral worker's weights frame (learner/eigenoptions.py); opens the
         eigenoptions. Returns the frame's version."""
         table, self.phi_version = learned_table(frame, self.room, self.cfg.obs, self.cfg.eigenfunctions)
-        self.phi = follow(arrange(table, self.room, self.cfg.eigen_rotation, self.cfg.eigen_directions), self.phi,
-                          self.room)
-        self.peaks = peaks(self.phi, self.room)
+        self._use_phi(follow(arrange(table, self.room, self.cfg.eigen_rotation, self.cfg.eigen_directions),
+                             self.phi, self.room))
         if self.cfg.num_eigenoptions:
             self.model.close_eigenoptions(False)
-        self._share_phi()
         return self.phi_version
 
-    def _share_phi(self) -> None:
-        """φ into the model's buffers that read it (inputs; the eigenoptions' ends and starts), which travel to
-        the actors."""
+    def _use_phi(self, phi: np.ndarray) -> None:
+        """φ (n*n, m), its peaks, and both into the model's buffers that read them (inputs; the eigenoptions'
+        ends and starts), which travel to the actors."""
+        self.phi, self.peaks = phi, peaks(phi, self.room)
         if self.cfg.eigen_inputs:
             self.model.set_phi_inputs(self.phi)
         if self.model.eigen_stop != "tau":
@@ -290,12 +287,11 @@ class Learner:
             raise ValueError("checkpoint was made with other settings: "
                              + ", ".join(f"{k}={saved[k]!r} (now {mine.get(k)!r})" for k in sorted(differ)))
         # a branch may also lack the buffers that eigen_stop_after and eigen_start_after add (φ's, which
-        # _share_phi has filled, and the rules')
+        # _use_phi has filled, and the rules')
         load_model_state(self.model, state["model"], AFTER_SWITCH_BUFFERS if branch else ())
         if self.phi is None and state.get("phi") is not None:  # live φ (checkpoints before stop 40 have none)
-            self.phi, self.phi_version = state["phi"].numpy(), state["phi_version"]
-            self.peaks = peaks(self.phi, self.room)
-            self._share_phi()
+            self._use_phi(state["phi"].numpy())
+            self.phi_version = state["phi_version"]
         if self.cfg.num_eigenoptions:  # without a φ (none saved, none read yet): closed until one arrives
             self.model.close_eigenoptions(self.phi is None)
         self.value_optimiser.load_state_dict(state["value_optimiser"])
