@@ -88,7 +88,8 @@ def run_one(room_name: str, obs: str, method: str, seed: int, args) -> dict:
     states, edges = (len(sampler.obs), sampler.src.size) if full else (batch, batch)
     cfg = SpectralConfig(method="thesis" if full else method, k=d + args.guard, seed=seed,
                          hidden=tuple(args.hidden), lr=args.lr, state_batch=states, edge_batch=edges,
-                         gn_subsample=args.gn_subsample, patience=args.patience, max_change=args.max_change,
+                         gn_subsample=args.gn_subsample, distinct=args.distinct, patience=args.patience,
+                         max_change=args.max_change,
                          **room_settings(room_name, args))
     trainer = SpectralTrainer(obs, sampler.obs.shape[1:], room.size, cfg)
     iterations = args.iterations or iterations
@@ -178,6 +179,9 @@ def main() -> None:
                         + ", ".join(f"{r} {d['decay']}" for r, d in ROOM_SETTINGS.items()) + ")")
     p.add_argument("--sampling", choices=("iid", "shuffled"), default="iid",
                    help="independent uniform draws, or shuffled passes over the room's states and edges")
+    p.add_argument("--distinct", action=argparse.BooleanOptionalAction, default=SpectralConfig.distinct,
+                   help="thesis method: the network runs once per distinct state and edge of a batch, weighted by "
+                        "its count (--no-distinct: once per row, as before stop 41)")
     p.add_argument("--max-change", type=float, default=SpectralConfig.max_change,
                    help="thesis method: δ, the bound on one step's covariance change (its ceiling is 100 δ)")
     p.add_argument("--damping", type=float, default=None,

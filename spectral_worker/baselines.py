@@ -28,12 +28,51 @@ from nets.spectral import sequential_quotient
 
 @dataclass
 class Batch:
-    """Preprocessed inputs of one iteration and the graph's |E|/|S|."""
+    """Preprocessed inputs of one iteration and the graph's |E|/|S|.
+
+    ``state_scale`` and ``edge_scale`` (column vectors, or None) are set when the
+    batch holds each distinct state or edge once (:func:`distinct`): a method that
+    multiplies its outputs' rows by them gets every batch mean of products, YᵀY/m
+    and the edge form, exactly as from the full batch.
+    """
 
     states: torch.Tensor
     u: torch.Tensor
     v: torch.Tensor
     edges_per_state: float
+    state_scale: torch.Tensor | None = None
+    edge_scale: torch.Tensor | None = None
+
+
+def _distinct_rows(x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """The distinct rows of x (sorted) and the scale of each: sqrt(count · distinct / rows)."""
+    rows, counts = torch.unique(x.reshape(x.shape[0], -1), dim=0, return_counts=True)
+    scale = (counts.to(x.dtype) * rows.shape[0] / x.shape[0]).sqrt()[:, None]
+    return rows.reshape(rows.shape[0], *x.shape[1:]), scale
+
+
+def distinct(b: Batch, below: float = 0.9) -> Batch:
+    """``b`` with each distinct state and each distinct edge once, weighted by its count.
+
+    On a room much smaller than a batch (the classic room's 104 states against
+    2,048 draws) most rows repeat, and the network's cost is per row. A part is
+    kept as it is unless it shrinks below ``below`` of its rows.
+    """
+    states, state_scale = _distinct_rows(b.states)
+    if states.shape[0] >= below * b.states.shape[0]:
+        states, state_scale = b.states, None
+    n, width = b.u.shape[0], b.u[0].numel()
+    pairs, edge_scale = _distinct_rows(torch.cat([b.u.reshape(n, -1), b.v.reshape(n, -1)], dim=1))
+    if pairs.shape[0] >= below * n:
+        return Batch(states, b.u, b.v, b.edges_per_state, state_scale, None)
+    u = pairs[:, :width].reshape(-1, *b.u.shape[1:])
+    v = pairs[:, width:].reshape(-1, *b.v.shape[1:])
+    return Batch(states, u, v, b.edges_per_state, state_scale, edge_scale)
+
+
+def scaled(y: torch.Tensor, scale: torch.Tensor | None) -> torch.Tensor:
+    """Outputs at a batch's rows, times their scale (see :class:`Batch`)."""
+    return y if scale is None else y * scale
 
 
 def edge_form(y_u: torch.Tensor, y_v: torch.Tensor, edges_per_state: float) -> torch.Tensor:

@@ -18,7 +18,7 @@ from plumbing.flags import setting
 from actors.fourrooms.observe import Observer
 from nets.spectral import RGB_ENCODERS, CholeskyLayer, SpectralNetwork, sequential_quotient
 
-from .baselines import AdamStep, AlloStep, Batch, SpectralNetStep, edge_form
+from .baselines import AdamStep, AlloStep, Batch, SpectralNetStep, distinct, edge_form, scaled
 from .thesis_step import ThesisStep, ThesisStepConfig
 
 METHODS = ("thesis", "spectralnet", "allo", "adam")
@@ -48,6 +48,9 @@ class SpectralConfig:
     decay_test: str = setting("window", "thesis: window compares window means of the batch quotients; reference "
                                         "the quotient on one fixed batch (the first)", choices=("window", "reference"))
     gn_subsample: int = setting(1, "thesis: Gauss-Newton products on every n-th state of the batch (cheaper CG)")
+    distinct: bool = setting(True, "thesis: run the network once per distinct state and edge of a batch, weighted "
+                                   "by its count (the same batch means, fewer rows on a small room; --no-distinct: "
+                                   "every row)")
     objective: str = setting("weighted", "adam: weighted = sum (k-i+1) M_ii + beta ||A - I||^2; quotient = "
                                          "sum_j Tr(A_j^-1 M_j)", choices=("weighted", "quotient"))
     beta: float = setting(1.0, "adam: weight of ||A - I||^2")
@@ -151,6 +154,7 @@ class ThesisMethod:
     """Cholesky layer at rate α, then one :class:`ThesisStep` on the batch."""
 
     whitens = True
+    weighs_rows = True  # honours Batch.state_scale and edge_scale
 
     def __init__(self, net, chol, cfg: SpectralConfig):
         self.net, self.chol, self.first = net, chol, True
@@ -163,14 +167,21 @@ class ThesisMethod:
 
     def __call__(self, b: Batch) -> dict:
         net, chol = self.net, self.chol
+
+        def outputs(b=b):
+            return scaled(net(b.states), b.state_scale)
+
+        def ends(b=b):
+            return chol(scaled(net(b.u), b.edge_scale)), chol(scaled(net(b.v), b.edge_scale))
+
         with torch.no_grad():
-            chol.update(net(b.states), alpha=1.0 if self.first else None)
+            chol.update(outputs(), alpha=1.0 if self.first else None)
         self.first = False
         if self.use_reference and self.reference is None:
             self.reference = b
 
         def quotient(b=b):
-            return sequential_quotient(chol(net(b.states)), chol(net(b.u)), chol(net(b.v)), b.edges_per_state)[0]
+            return sequential_quotient(chol(outputs(b)), *ends(b), b.edges_per_state)[0]
 
         # The constraint and the Grassmann distance act on the network's own outputs Ŷ:
         # the quotient cannot see their scale, and without d_g(Ŷ) pulling them towards
@@ -178,9 +189,11 @@ class ThesisMethod:
         # is larger than the gains (docs/results.md, "The thesis step"). The layer then only
         # corrects what is left.
         reference = (lambda: quotient(self.reference)) if self.use_reference else None
-        info = self.step.step(quotient, lambda: net(b.states), lambda: net(b.states[::self.gn_subsample]), reference)
+        n = self.gn_subsample
+        sub = Batch(b.states[::n], b.u, b.v, b.edges_per_state, None if b.state_scale is None else b.state_scale[::n])
+        info = self.step.step(quotient, outputs, lambda: outputs(sub), reference)
         with torch.no_grad():
-            m = edge_form(chol(net(b.u)), chol(net(b.v)), b.edges_per_state)
+            m = edge_form(*ends(), b.edges_per_state)
         return {**info, "loss": info.get("quotient_after", info["quotient"]), "rayleigh": m.diagonal().numpy()}
 
 
@@ -217,6 +230,8 @@ class SpectralTrainer:
         batch = Batch(net.preprocess(sampler.sample_states(cfg.state_batch, self.rng)),
                       net.preprocess(u_obs), net.preprocess(v_obs), float(sampler.edges_per_state))
         net.calibrate(batch.states)  # keypoints: centre from the first batch, running statistics of the positions
+        if cfg.distinct and getattr(self.method, "weighs_rows", False):
+            batch = distinct(batch)
         info = self.method(batch)
         self.iterations += 1
         self.samples += cfg.state_batch + 2 * cfg.edge_batch

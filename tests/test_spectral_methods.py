@@ -215,3 +215,69 @@ def test_shuffled_sampler_covers_every_state_and_edge_once_per_pass():
     assert len(pairs) == e
     _, iid_counts = np.unique(iid.sample_states(3 * n, rng).reshape(3 * n, -1), axis=0, return_counts=True)
     assert not (iid_counts == 3).all()  # independent draws do not balance
+
+
+def _repeating_batch(seed=0):
+    """A batch of 64 states and 48 edges drawn with repeats from 6 states and their 5 path edges."""
+    g = torch.Generator().manual_seed(seed)
+    eye = torch.eye(6)
+    s = torch.randint(0, 6, (64,), generator=g)
+    e = torch.randint(0, 5, (48,), generator=g)
+    return Batch(eye[s], eye[e], eye[e + 1], 5 / 6)
+
+
+def test_a_distinct_batch_gives_the_full_batch_means_from_fewer_rows():
+    from spectral_worker.baselines import distinct, edge_form, scaled
+
+    torch.manual_seed(0)
+    net = torch.nn.Sequential(torch.nn.Linear(6, 16), torch.nn.Tanh(), torch.nn.Linear(16, 3))
+    full = _repeating_batch()
+    d = distinct(full)
+    assert d.states.shape == (6, 6) and d.u.shape == (5, 6) and d.v.shape == (5, 6)
+    assert d.edges_per_state == full.edges_per_state
+
+    def means(b):
+        y = scaled(net(b.states), b.state_scale)
+        yu, yv = scaled(net(b.u), b.edge_scale), scaled(net(b.v), b.edge_scale)
+        q = sequential_quotient(y, yu, yv, b.edges_per_state)[0]
+        grad = torch.cat([p.reshape(-1) for p in torch.autograd.grad(q, list(net.parameters()))])
+        return y.T @ y / y.shape[0], edge_form(yu, yv, b.edges_per_state), q, grad, grassmann_distance(y)
+
+    for a, b in zip(means(full), means(d)):  # the same to float32 round-off, relative to each one's size
+        torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-5 * float(a.detach().abs().max()))
+    # each distinct edge keeps its own orientation: (u, v) pairs, not states
+    assert torch.equal(d.v.argmax(1), d.u.argmax(1) + 1)
+
+
+def test_a_batch_without_repeats_is_kept_whole():
+    from spectral_worker.baselines import distinct
+
+    eye = torch.eye(8)
+    b = Batch(eye, eye[:7], eye[1:], 7 / 8)
+    d = distinct(b)
+    assert d.states is b.states and d.u is b.u and d.state_scale is None and d.edge_scale is None
+
+
+class _DrawnPath(FullPath):
+    """Uniform draws, with repeats, from a path graph's states and edges."""
+
+    def sample_states(self, m, rng):
+        return self.obs[rng.integers(len(self.obs), size=m)]
+
+    def sample_edges(self, m, rng):
+        e = rng.integers(self.src.size, size=m)
+        return self.obs[self.src[e]], self.obs[self.dst[e]]
+
+
+@pytest.mark.parametrize("every_row", [True, False])
+def test_the_thesis_method_runs_the_network_once_per_distinct_state_unless_told_otherwise(every_row):
+    torch.set_num_threads(1)
+    n = 8
+    trainer = SpectralTrainer("onehot", (n,), n, SpectralConfig(method="thesis", k=3, hidden=(16,), seed=2,
+                                                                state_batch=256, edge_batch=256,
+                                                                distinct=not every_row))
+    rows = []
+    trainer.net.register_forward_pre_hook(lambda module, args: rows.append(args[0].shape[0]))
+    infos = [trainer.step(_DrawnPath(n)) for _ in range(3)]
+    assert all(np.isfinite(i["loss"]) for i in infos) and any(i["accepted"] for i in infos)
+    assert max(rows) == (256 if every_row else n)
