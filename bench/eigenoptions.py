@@ -82,11 +82,9 @@ SETTINGS = {
     "defaults": [],
 }
 # the frame the learned method reads when --spectral-weights names no file that exists: the worker's network
-# trained on the n=36 goal-free room's exact graph (spectral_worker/offline.py), seed 0, on every row of each
-# batch, as the measured frames were (one n=36 run of three stalled with the distinct batch: docs/results.md,
-# "The distinct batch, and each room again")
+# trained on the n=36 goal-free room's exact graph (spectral_worker/offline.py), seed 0
 OFFLINE_FLAGS = ["--size", "36", "--obs", "onehot", "--iterations", "1500", "--state-batch", "4096",
-                 "--edge-batch", "4096", "--seed", "0", "--no-distinct"]
+                 "--edge-batch", "4096", "--seed", "0"]
 DEFAULT_WEIGHTS = Path("runs/spectral36/weights.bin")
 
 

@@ -58,7 +58,9 @@ ROOMS = {
 # raised it (docs/results.md, "Spectral defaults"). The classic room's onehot planes are
 # read flat: the keypoints encoder reduces them to the agent's two coordinates, which brings
 # back the degenerate start below (the limit froze at score 0.21; "Spectral accuracy").
-ROOM_SETTINGS = {"classic": {"decay": 0.97, "decay_test": "reference", "damping": 1e-2, "encoder": "flatten"}}
+# The classic room also runs each distinct state and edge of a batch once (2,048 draws of 104 states: 10x faster).
+ROOM_SETTINGS = {"classic": {"decay": 0.97, "decay_test": "reference", "damping": 1e-2, "encoder": "flatten",
+                             "distinct": True}}
 # The classic room is scored with onehot inputs whatever --obs says: from two
 # coordinates a freshly initialised MLP spans only a handful of independent
 # functions (docs/results.md, "Spectral accuracy"), so 50 columns start degenerate;
@@ -72,10 +74,11 @@ STRICT_OF_LIMIT = 0.95
 
 
 def room_settings(room_name: str, args) -> dict:
-    """decay, decay_test, damping and encoder: the flag where given, else the room's setting, else SpectralConfig's."""
+    """decay, decay_test, damping, encoder and distinct: the flag where given, else the room's setting, else
+    SpectralConfig's."""
     room = ROOM_SETTINGS.get(room_name, {})
     return {name: room.get(name, getattr(SpectralConfig, name)) if getattr(args, name) is None else getattr(args, name)
-            for name in ("decay", "decay_test", "damping", "encoder")}
+            for name in ("decay", "decay_test", "damping", "encoder", "distinct")}
 
 
 def run_one(room_name: str, obs: str, method: str, seed: int, args) -> dict:
@@ -88,7 +91,7 @@ def run_one(room_name: str, obs: str, method: str, seed: int, args) -> dict:
     states, edges = (len(sampler.obs), sampler.src.size) if full else (batch, batch)
     cfg = SpectralConfig(method="thesis" if full else method, k=d + args.guard, seed=seed,
                          hidden=tuple(args.hidden), lr=args.lr, state_batch=states, edge_batch=edges,
-                         gn_subsample=args.gn_subsample, distinct=args.distinct, patience=args.patience,
+                         gn_subsample=args.gn_subsample, patience=args.patience,
                          max_change=args.max_change,
                          **room_settings(room_name, args))
     trainer = SpectralTrainer(obs, sampler.obs.shape[1:], room.size, cfg)
@@ -179,9 +182,10 @@ def main() -> None:
                         + ", ".join(f"{r} {d['decay']}" for r, d in ROOM_SETTINGS.items()) + ")")
     p.add_argument("--sampling", choices=("iid", "shuffled"), default="iid",
                    help="independent uniform draws, or shuffled passes over the room's states and edges")
-    p.add_argument("--distinct", action=argparse.BooleanOptionalAction, default=SpectralConfig.distinct,
+    p.add_argument("--distinct", action=argparse.BooleanOptionalAction, default=None,
                    help="thesis method: the network runs once per distinct state and edge of a batch, weighted by "
-                        "its count (--no-distinct: once per row, as before stop 41)")
+                        f"its count (default {SpectralConfig.distinct}, classic "
+                        f"{ROOM_SETTINGS['classic']['distinct']}; --no-distinct: every row)")
     p.add_argument("--max-change", type=float, default=SpectralConfig.max_change,
                    help="thesis method: δ, the bound on one step's covariance change (its ceiling is 100 δ)")
     p.add_argument("--damping", type=float, default=None,

@@ -1,4 +1,4 @@
-"""Seconds per thesis iteration with each distinct state and edge once (the default) against every row.
+"""Seconds per thesis iteration with each distinct state and edge once (``--distinct``) against every row.
 
 On a room much smaller than a batch most of a uniform batch repeats; the distinct batch runs the network
 once per distinct state and edge, weighted by its count (``SpectralConfig.distinct``,

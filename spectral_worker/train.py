@@ -48,9 +48,9 @@ class SpectralConfig:
     decay_test: str = setting("window", "thesis: window compares window means of the batch quotients; reference "
                                         "the quotient on one fixed batch (the first)", choices=("window", "reference"))
     gn_subsample: int = setting(1, "thesis: Gauss-Newton products on every n-th state of the batch (cheaper CG)")
-    distinct: bool = setting(True, "thesis: run the network once per distinct state and edge of a batch, weighted "
-                                   "by its count (the same batch means, fewer rows on a small room; --no-distinct: "
-                                   "every row)")
+    distinct: bool = setting(False, "thesis: run the network once per distinct state and edge of a batch, weighted "
+                                    "by its count (the same batch means from fewer rows: several times faster on a "
+                                    "small room; off by default, as n=36 runs stalled more often with it)")
     objective: str = setting("weighted", "adam: weighted = sum (k-i+1) M_ii + beta ||A - I||^2; quotient = "
                                          "sum_j Tr(A_j^-1 M_j)", choices=("weighted", "quotient"))
     beta: float = setting(1.0, "adam: weight of ||A - I||^2")
