@@ -25,12 +25,13 @@ import torch
 
 from actors.fourrooms import make_layout
 from bench.report import target, write
+from bench.spectral_accuracy import ROOM_SETTINGS
 from spectral_worker.train import ExactSampler, SpectralConfig, SpectralTrainer
 
 # name: (layout, size, k, batch, extra SpectralConfig settings, agent-only observations)
 SETTINGS = {
-    "classic": ("classic", None, 50, 2048, {"decay": 0.97, "decay_test": "reference", "damping": 1e-2,
-                                             "encoder": "flatten"}, False),
+    "classic": ("classic", None, 50, 2048,
+                {k: v for k, v in ROOM_SETTINGS["classic"].items() if k != "distinct"}, False),
     "n16": ("thesis", 16, 8, 1024, {}, True),
     "n36": ("thesis", 36, 8, 4096, {}, True),
 }
@@ -55,9 +56,9 @@ def measure(name: str, iterations: int) -> dict:
             trainer.step(sampler)
             if i >= WARMUP:
                 seconds[distinct].append(time.perf_counter() - t0)
-    rows, every = statistics.median(seconds[True]), statistics.median(seconds[False])
-    return {"states": len(sampler.obs), "batch": batch, "every_row_s": every, "distinct_s": rows,
-            "speedup": every / rows}
+    once, every = statistics.median(seconds[True]), statistics.median(seconds[False])
+    return {"states": len(sampler.obs), "batch": batch, "every_row_s": every, "distinct_s": once,
+            "speedup": every / once}
 
 
 def main(argv=None) -> int:
