@@ -7,7 +7,7 @@ from dataclasses import asdict, dataclass
 
 from actors.fourrooms import WorldConfig
 from plumbing.flags import setting
-from protocol.models import EIGEN_STARTS, EIGEN_STOPS, TASK_STOPS, check_encoder
+from protocol.models import EIGEN_STARTS, EIGEN_STOPS, EIGEN_VIEWS, TASK_STOPS, check_encoder
 
 from .eigenoptions import ROTATIONS as EIGEN_ROTATIONS
 
@@ -39,7 +39,8 @@ PREDATING = {"usage_weight": 0.0,  # the gate had no usage term
              "task_stop": "tau",  # task options ran their τ steps
              "eigen_stop_after": None, "eigen_start_after": None, "entropy_weight_after": None,
              "eigen_rules_below": None,  # and eigen_stop, eigen_start held to the end
-             "eigen_duration": 0, "eigen_duration_after": None}  # eigenoptions ran the gate's τ
+             "eigen_duration": 0, "eigen_duration_after": None,  # eigenoptions ran the gate's τ
+             "eigen_view": "full"}  # and read the whole observation
 
 
 @dataclass
@@ -117,6 +118,10 @@ class TrainConfig:
                                            "anywhere; climbing, only in cells where one of its steps raises its "
                                            "phi (Machado et al.'s initiation set), not on a peak of it",
                                choices=EIGEN_STARTS)
+    eigen_view: str = setting("full", "what an eigenoption's policy reads (learner/eigenoptions.py): full, the "
+                                      "whole observation, as a task option; agent, the agent's part alone (its "
+                                      "reward, the change of phi at the agent's cell, does not depend on the "
+                                      "goal); coords or onehot", choices=EIGEN_VIEWS)
     eigen_stop_after: str | None = setting(None, "what --usage-task-below switches --eigen-stop to once the "
                                                  "policy is good: no-raise (from tau); default: unchanged",
                                            choices=EIGEN_STOPS[1:])
@@ -202,6 +207,12 @@ class TrainConfig:
             raise ValueError(f"eigen_start={self.eigen_start} closes eigenoptions on their peaks: it needs "
                              "eigenoptions (exact or learned, eigen_uses options or both) and coords or onehot "
                              "observations, which give the agent's cell")
+        if self.eigen_view not in EIGEN_VIEWS:
+            raise ValueError(f"eigen_view must be one of {', '.join(EIGEN_VIEWS)}; got {self.eigen_view!r}")
+        if self.eigen_view != "full" and (not self.num_eigenoptions or self.obs == "rgb"):
+            raise ValueError(f"eigen_view={self.eigen_view} masks the goal out of the eigenoptions' inputs: it "
+                             "needs eigenoptions (exact or learned, eigen_uses options or both) and coords or "
+                             "onehot observations, whose goal inputs stand apart")
         if self.task_stop not in TASK_STOPS:
             raise ValueError(f"task_stop must be one of {', '.join(TASK_STOPS)}; got {self.task_stop!r}")
         if self.task_stop != "tau" and (self.algo != "trhpo" or self.options + self.num_eigenoptions < 2):

@@ -89,6 +89,14 @@ The choices this module makes, and why:
   option's field, learned smooth over the room, bumps a wall (on n=8 "left"
   into the small room's west wall), a deterministic option never tries the
   step that climbs; the entropy term keeps trying it.
+- **What an eigenoption reads** (``--eigen-view``): ``full``, the default,
+  the whole observation, as a task option; or ``agent``, the agent's part
+  alone. Its reward is the change of φ at the agent's cell, which does not
+  depend on the goal, so with ``agent`` what it learns in a cell under one
+  goal holds under every goal. The goal's inputs are masked out of its
+  networks (nets/policy.py, ``EnsembleNet.blind_goal``): the goal's
+  coordinates, its onehot plane, and the goal's half of the φ inputs. An rgb
+  frame draws the goal among the walls, with no input of its own to mask.
 - **No Î term in an eigenoption's step.** The intrinsic reward already makes
   each eigenoption act differently from the others; the gate's objective
   (task reward, Î, usage) covers all k + 2m options.

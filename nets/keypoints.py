@@ -87,6 +87,16 @@ class AxisSoftArgmax(nn.Module):
         self.register_buffer("scale", torch.ones(2 * channels))
         if planes == 2 and width == height:  # one-hot planes: positions per coordinate pair (module doc)
             self.register_buffer("pair_table", pair_profiles(width), persistent=False)
+        self.register_buffer("plane_mask", None, persistent=False)  # (P,) or None: ``blind_planes``
+
+    def blind_planes(self, planes) -> None:
+        """The detectors no longer read ``planes`` (the goal's, for a goal-blind option): their weights there
+        are 0 and stay 0, held by a mask that the spec rebuilds (not a buffer of the state)."""
+        mask = torch.ones(self.detect.weight.shape[1])
+        mask[list(planes)] = 0.0
+        with torch.no_grad():
+            self.detect.weight.mul_(mask)
+        self.plane_mask = mask
 
     @torch.no_grad()
     def calibrate(self, profile: torch.Tensor, pairs: torch.Tensor | None = None) -> None:
@@ -106,7 +116,8 @@ class AxisSoftArgmax(nn.Module):
     def _positions(self, profile: torch.Tensor) -> torch.Tensor:
         b, w = profile.shape[0], self.width
         # the softmax runs over the last, contiguous axis: over the middle one it took most of an update
-        scaled = self.detect.weight.T * self.log_scale.exp()  # (P, C)
+        weight = self.detect.weight if self.plane_mask is None else self.detect.weight * self.plane_mask
+        scaled = weight.T * self.log_scale.exp()  # (P, C)
         logits = ((profile - self.centre) @ scaled).transpose(1, 2)  # (B, C, W + H)
         if self.xs.shape[0] == self.ys.shape[0]:  # square: both axes in one softmax
             p = torch.softmax(logits.reshape(b, -1, 2, w), dim=-1)  # (B, C, 2, W)

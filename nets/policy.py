@@ -47,15 +47,31 @@ class EnsembleLinear(nn.Module):
         self.weight = nn.Parameter(w)
         self.bias = nn.Parameter(torch.zeros(members, d_out))
 
+        self.register_buffer("mask", None, persistent=False)  # (m, in, 1) or None: ``blind``
+
+    def blind(self, members, rows) -> None:
+        """Members ``members`` no longer read inputs ``rows``: their weights there are 0 and stay 0 (a
+        mask, not a buffer of the state: the spec rebuilds it, and its gradient there is 0)."""
+        mask = torch.ones(self.weight.shape[:2] + (1,))
+        mask[np.ix_(list(members), list(rows))] = 0.0
+        with torch.no_grad():
+            self.weight.mul_(mask)
+        self.mask = mask
+
+    def _weight(self, member: int | None = None) -> torch.Tensor:
+        if member is None:
+            return self.weight if self.mask is None else self.weight * self.mask
+        return self.weight[member] if self.mask is None else self.weight[member] * self.mask[member]
+
     def forward(self, x: torch.Tensor, member: int | None = None) -> torch.Tensor:
         """x: (B, m, in), or (B, in) shared by all members, or (B, in) for ``member``."""
         if member is not None:
-            return x @ self.weight[member] + self.bias[member]
+            return x @ self._weight(member) + self.bias[member]
         m, d_in, d_out = self.weight.shape
         if x.dim() == 2:  # one input for every member: a single matrix product
-            w = self.weight.permute(1, 0, 2).reshape(d_in, m * d_out)
+            w = self._weight().permute(1, 0, 2).reshape(d_in, m * d_out)
             return (x @ w).view(-1, m, d_out) + self.bias
-        return torch.bmm(x.transpose(0, 1), self.weight).transpose(0, 1) + self.bias
+        return torch.bmm(x.transpose(0, 1), self._weight()).transpose(0, 1) + self.bias
 
 
 class EnsembleNet(nn.Module):
@@ -65,7 +81,10 @@ class EnsembleNet(nn.Module):
     alone, (B, out). ``member_slices(j)`` names member j's parameters.
     """
 
-    def __init__(self, spec: dict, members: int, d_out: int, out_gain: float, extra: int = 0):
+    def __init__(self, spec: dict, members: int, d_out: int, out_gain: float, extra: int = 0,
+                 blind: tuple[int, ...] = ()):
+        """``extra``: features the caller appends to the encoder's, the agent's half then the goal's;
+        ``blind``: members that read none of the goal's inputs (:meth:`blind_goal`)."""
         super().__init__()
         self.members = members
         encoder = spec.get("encoder", legacy_encoder(spec["obs"]))
@@ -73,6 +92,7 @@ class EnsembleNet(nn.Module):
         hidden = list(spec["hidden"])
         planes = 3 if spec["obs"] == "rgb" else 2  # rgb channels, or onehot's agent and goal planes
         self.keypoints = None
+        self.register_buffer("conv_mask", None, persistent=False)  # (c m, planes, 3, 3) or None: ``blind_goal``
         if encoder == "keypoints":
             n = spec["size"]
             self.keypoints = nn.ModuleList(AxisSoftArgmax(KEYPOINTS, n, n, planes, rate=KEYPOINT_RATE)
@@ -88,6 +108,33 @@ class EnsembleNet(nn.Module):
         dims = [d_in + extra, *hidden]  # extra: features the caller appends to the encoder's (forward's extra)
         self.hidden = nn.ModuleList(EnsembleLinear(members, a, b, gain=math.sqrt(2)) for a, b in zip(dims, dims[1:]))
         self.out = EnsembleLinear(members, dims[-1], d_out, gain=out_gain)
+        if blind:
+            self.blind_goal(spec, blind, d_in, extra)
+
+    def blind_goal(self, spec: dict, members: tuple[int, ...], d_in: int, extra: int) -> None:
+        """Mask the goal's inputs out of ``members``: the goal's coordinates (coords) or plane (onehot: the
+        MLP's flattened rows, the keypoints' detectors, the CNN's first filters), and the goal's half of
+        ``extra``. An rgb frame draws the goal among the walls, with no input of its own to mask."""
+        if spec["obs"] == "rgb":
+            raise ValueError("a goal-blind member needs coords or onehot observations, not rgb")
+        rows = list(range(d_in + extra // 2, d_in + extra))
+        if self.keypoints is not None:
+            for j in members:
+                self.keypoints[j].blind_planes([1])
+        elif self.conv:
+            c = self.conv1.out_channels // self.members
+            mask = torch.ones_like(self.conv1.weight)
+            for j in members:
+                mask[j * c:(j + 1) * c, 1] = 0.0
+            with torch.no_grad():
+                self.conv1.weight.mul_(mask)
+            self.conv_mask = mask
+        elif spec["obs"] == "coords":
+            rows += list(range(2, d_in))
+        else:  # onehot planes, flattened: the agent's n² rows, then the goal's
+            rows += list(range(d_in // 2, d_in))
+        if rows:
+            self.hidden[0].blind(members, rows)
 
     def calibrate(self, x: torch.Tensor, pairs: torch.Tensor | None = None) -> None:
         """The keypoints encoders' centre (from the first batch) and running statistics; a no-op for other encoders.
@@ -104,13 +151,14 @@ class EnsembleNet(nn.Module):
         if not self.conv:
             return x.reshape(b, -1)
         m = self.members
+        w1 = self.conv1.weight if self.conv_mask is None else self.conv1.weight * self.conv_mask
         if member is None:
-            h = torch.relu(self.conv1(x.repeat(1, m, 1, 1)))
+            h = torch.relu(nn.functional.conv2d(x.repeat(1, m, 1, 1), w1, self.conv1.bias, padding=1, groups=m))
             h = torch.relu(self.conv2(h))
             return h.reshape(b, m, -1)
         c = self.conv1.out_channels // m
         sl = slice(member * c, (member + 1) * c)
-        h = torch.relu(nn.functional.conv2d(x, self.conv1.weight[sl], self.conv1.bias[sl], padding=1))
+        h = torch.relu(nn.functional.conv2d(x, w1[sl], self.conv1.bias[sl], padding=1))
         h = torch.relu(nn.functional.conv2d(h, self.conv2.weight[sl], self.conv2.bias[sl], stride=2, padding=1))
         return h.reshape(b, -1)
 
@@ -166,7 +214,13 @@ class HierarchicalPolicy(nn.Module):
                              "not rgb")
         extra = 2 * self.eigen_inputs
         self.gate = EnsembleNet(p, 1, self.k, out_gain=0.01, extra=extra)
-        self.options = EnsembleNet(p, self.k, int(p["actions"]), out_gain=0.01, extra=extra)
+        self.eigenoptions = int(p.get("eigenoptions", 0))  # the last of the k options (learner/eigenoptions.py)
+        self.eigen_view = p.get("eigen_view", "full")  # what an eigenoption's policy reads
+        if self.eigen_view not in ("full", "agent") or (self.eigen_view == "agent" and not self.eigenoptions):
+            raise ValueError(f"eigen_view {self.eigen_view!r} must be full, or agent with eigenoptions")
+        # agent: the eigenoptions' purpose, the change of φ of the agent's cell, does not depend on the goal
+        blind = tuple(range(self.k - self.eigenoptions, self.k)) if self.eigen_view == "agent" else ()
+        self.options = EnsembleNet(p, self.k, int(p["actions"]), out_gain=0.01, extra=extra, blind=blind)
         self.values = EnsembleNet(p, 1, self.k + 1, out_gain=1.0, extra=extra)
         if self.eigen_inputs:
             # (n*n, m) φ at every flat cell, from the learner (exact, or the spectral worker's); a buffer, so
@@ -175,7 +229,6 @@ class HierarchicalPolicy(nn.Module):
         # keypoints over onehot planes compute their positions per coordinate pair (nets/keypoints.py); False
         # forces the direct path, the same function, for bench/keypoint_pairs.py's baseline and the tests
         self.keypoint_pairs = True
-        self.eigenoptions = int(p.get("eigenoptions", 0))  # the last of the k options (learner/eigenoptions.py)
         if self.eigenoptions:
             # 1 where the gate may not choose: eigenoptions stay closed until the learner has their φ. A
             # buffer, so the actors' copies of the gate close and open with the learner's.

@@ -47,13 +47,14 @@ def legacy_encoder(obs: str) -> str:
 EIGEN_STOPS = ("tau", "no-raise")  # when an eigenoption ends (learner/eigenoptions.py)
 EIGEN_STARTS = ("anywhere", "climbing")  # where the gate may start one (learner/eigenoptions.py)
 TASK_STOPS = ("tau", "bump")  # when a task option ends (learner/eigenoptions.py)
+EIGEN_VIEWS = ("full", "agent")  # what an eigenoption's policy reads (learner/eigenoptions.py)
 
 
 def policy_spec(obs: str, obs_shape, size: int, options: int = 4, hidden=(64, 64), channels: int = 16,
                 encoder: str | None = None, option_duration: int | None = None, eigenoptions: int = 0,
                 eigen_inputs: int = 0, eigen_stop: str = "tau", eigen_start: str = "anywhere",
                 task_stop: str = "tau", eigen_duration: int | None = None,
-                eigen_duration_after: int | None = None) -> ModelSpec:
+                eigen_duration_after: int | None = None, eigen_view: str = "full") -> ModelSpec:
     """``encoder``: mlp (coords, onehot), cnn or keypoints (rgb, onehot); default by ``obs``
     (``default_encoder``). ``option_duration``: the gate's τ, which the actors act with; it travels
     in the spec so that they cannot act with another than the learner's. ``eigen_stop``: when an
@@ -64,7 +65,9 @@ def policy_spec(obs: str, obs_shape, size: int, options: int = 4, hidden=(64, 64
     when a task option ends, ``tau`` or ``bump`` (also after a step that leaves the agent in its cell).
     ``eigen_duration``: τ_e, the steps an eigenoption runs before the gate decides again (None: τ, as the
     task options). ``eigen_duration_after``: the τ_e once the rules of eigen_stop or eigen_start are in
-    force (the model's ``rules_in_force``), where a run brings them in later."""
+    force (the model's ``rules_in_force``), where a run brings them in later. ``eigen_view``: what an
+    eigenoption's policy reads, ``full`` (the whole observation, as a task option) or ``agent`` (the agent's
+    part alone: the goal's inputs are masked out of its networks)."""
     params = {"obs": obs, "obs_shape": [int(d) for d in obs_shape], "size": int(size), "options": int(options),
               "actions": NUM_ACTIONS, "hidden": [int(h) for h in hidden], "channels": int(channels),
               "encoder": encoder or default_encoder(obs)}
@@ -101,6 +104,15 @@ def policy_spec(obs: str, obs_shape, size: int, options: int = 4, hidden=(64, 64
         if int(eigen_duration_after) < 1:
             raise ValueError(f"eigen_duration_after must be >= 1 steps; got {eigen_duration_after!r}")
         params["eigen_duration_after"] = int(eigen_duration_after)
+    if eigen_view not in EIGEN_VIEWS:
+        raise ValueError(f"eigen_view must be one of {', '.join(EIGEN_VIEWS)}; got {eigen_view!r}")
+    if eigen_view != "full":  # left out at the default, as eigen_stop
+        if not eigenoptions:
+            raise ValueError(f"eigen_view={eigen_view} masks the goal out of the eigenoptions: it needs eigenoptions")
+        if obs == "rgb":
+            raise ValueError("eigen_view=agent masks the goal's inputs, which an rgb frame does not keep apart: "
+                             "use coords or onehot")
+        params["eigen_view"] = eigen_view
     if task_stop not in TASK_STOPS:
         raise ValueError(f"task_stop must be one of {', '.join(TASK_STOPS)}; got {task_stop!r}")
     if task_stop != "tau":  # left out at the default, as eigen_stop

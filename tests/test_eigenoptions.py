@@ -982,3 +982,49 @@ def test_eigen_rotation_and_directions_are_checked_and_size_the_eigenoptions_and
     t.train_update()
     row = t.evaluate()
     assert all(np.isfinite(row[f"eigen{j}.raises"]) for j in range(10))
+
+
+@pytest.mark.parametrize("obs, encoder", [("coords", "mlp"), ("onehot", "mlp"), ("onehot", "keypoints"),
+                                          ("onehot", "cnn")])
+def test_with_eigen_view_agent_the_eigenoptions_ignore_the_goal_and_the_task_options_still_read_it(obs, encoder):
+    from nets.policy import build_model
+    from protocol.models import load_weights, to_weights
+
+    cfg = TrainConfig(size=8, obs=obs, encoder=encoder, num_envs=8, batch_steps=64, total_steps=128, options=2,
+                      eigenoptions="exact", eigenfunctions=1, eigen_uses="both", eigen_view="agent", seed=0)
+    t = Trainer(cfg)
+    model = t.learner.model
+    cells, goals = ROOM.free_flat[:12], ROOM.free_flat[-12:]
+    view = Observer(obs, ROOM)
+
+    def logits(m, goal_cells):
+        with torch.no_grad():
+            return m.option_logp(m.preprocess(view(cells, goal_cells[:, None])))
+
+    def differ(m):  # per option, the largest change of a log-probability when only the goals move
+        return (logits(m, goals) - logits(m, goals[::-1])).abs().amax(dim=(0, 2))
+
+    t.train_update()  # a trust-region step on every option keeps the eigenoptions blind
+    moved = differ(model)
+    assert (moved[:2] > 1e-4).all() and (moved[2:] == 0).all(), moved
+    copy = build_model(model.spec)  # the actors' copy, built from the spec and loaded from the wire
+    load_weights(copy, to_weights(model, model.spec, 1))
+    assert (differ(copy)[2:] == 0).all() and torch.equal(logits(copy, goals), logits(model, goals))
+    full = Trainer(TrainConfig(**{**cfg.to_dict(), "eigen_view": "full"})).learner.model
+    assert (differ(full) > 1e-4).all()  # by default an eigenoption reads the goal as a task option does
+    assert "eigen_view" not in full.spec.params  # older specs mean full
+
+
+def test_eigen_view_is_checked():
+    from protocol.models import policy_spec
+
+    with pytest.raises(ValueError, match="eigen_view must be one of"):
+        TrainConfig(eigenoptions="exact", eigen_view="goal")
+    with pytest.raises(ValueError, match="eigen_view=agent masks the goal"):
+        TrainConfig(eigen_view="agent")
+    with pytest.raises(ValueError, match="eigen_view=agent masks the goal"):
+        TrainConfig(eigenoptions="exact", obs="rgb", eigen_view="agent")
+    with pytest.raises(ValueError, match="needs eigenoptions"):
+        policy_spec("coords", (4,), 8, 4, eigen_view="agent")
+    with pytest.raises(ValueError, match="coords or onehot"):
+        policy_spec("rgb", (8, 8, 3), 8, 6, eigenoptions=2, eigen_view="agent")
