@@ -190,17 +190,34 @@ def test_an_eigenoption_learns_from_its_steps_off_its_peaks_only():
 
 
 @functools.cache
-def trained(seed: int, stop: str = "tau"):
+def trained(seed: int, stop: str = "tau", updates: int = 60, settings: tuple = ()):
     """n=8 stochastic coords, m=1: options 0-1 are the task's, 2 climbs φ_2 (the first non-constant
-    eigenvector) and 3 descends it; 60 updates, once per seed for the module's tests."""
+    eigenvector) and 3 descends it; 60 updates (or ``updates``), once per seed and ``settings`` (TrainConfig
+    (name, value) pairs) for the module's tests."""
     cfg = TrainConfig(size=8, mode="stochastic", obs="coords", num_envs=32, batch_steps=1024, total_steps=200_000,
                       eval_episodes=32, options=2, eigenoptions="exact", eigenfunctions=1, max_kl=0.02, seed=seed,
-                      eigen_stop=stop)
+                      eigen_stop=stop, **dict(settings))
     t = Trainer(cfg)
     before = t.evaluate()
-    for _ in range(60):
+    for _ in range(updates):
         stats = t.train_update()
     return t, before, stats
+
+
+def walk_ratios(model, room, option: int, phi_e: np.ndarray) -> list[tuple[float, float]]:
+    """Per fixed goal, the drawn walk of ``option`` from every cell to the argmax of ``phi_e`` (n*n,): its exact
+    expected steps over the shortest path's, summed over the cells, and the worst cell's."""
+    top = room.free_flat[np.argmax(phi_e[room.free_flat])]
+    shortest = distances(room)[room.cell_id[top]].astype(float)
+    away = shortest > 0
+    out = []
+    for goal in eo.fixed_goals(room):
+        x = model.preprocess(Observer("coords", room)(room.free_flat, np.full((room.free_flat.size, 1), goal)))
+        with torch.no_grad():
+            probs = model.option_logp(x, option).exp().double().numpy()
+        steps = eo.hitting_steps(probs, room, top)
+        out.append((steps[away].sum() / shortest[away].sum(), (steps[away] / shortest[away]).max()))
+    return out
 
 
 @pytest.mark.slow
@@ -230,20 +247,26 @@ def test_the_plus_phi2_eigenoption_walks_to_the_argmax_of_phi2_from_every_cell(s
     argmax makes a loop that the drawn actions leave."""
     t, option = trained(seed)[0], 2
     room, phi = t.env.room, t.learner.phi[:, 0]
-    top = room.free_flat[np.argmax(phi[room.free_flat])]
-    shortest = distances(room)[room.cell_id[top]].astype(float)
-    away = shortest > 0
     untrained = Trainer(t.cfg).model
-    for goal in eo.fixed_goals(room):
-        x = t.model.preprocess(Observer("coords", room)(room.free_flat, np.full((room.free_flat.size, 1), goal)))
-        ratios = []
-        for model in (t.model, untrained):
-            with torch.no_grad():
-                probs = model.option_logp(x, option).exp().double().numpy()
-            steps = eo.hitting_steps(probs, room, top)
-            ratios.append((steps[away].sum() / shortest[away].sum(), (steps[away] / shortest[away]).max()))
-        (mean, worst), (mean0, worst0) = ratios
-        assert mean <= 2.5 and worst <= 10 and mean0 > 10, (goal, ratios)
+    for (mean, worst), (mean0, _) in zip(walk_ratios(t.model, room, option, phi),
+                                         walk_ratios(untrained, room, option, phi)):
+        assert mean <= 2.5 and worst <= 10 and mean0 > 10, (mean, worst, mean0)
+
+
+@pytest.mark.slow
+def test_with_the_agent_view_and_entropy_every_eigenoption_climbs_from_nine_cells_in_ten():
+    """The issue's option-quality target on n=8 with exact φ: after 150 updates both eigenoptions' greedy steps
+    climb in at least 90% of their cells, where entropy weight 0.01 and the whole observation left −φ_2 at
+    0.78–0.99 on seeds 0–4 (docs/results.md, "Option quality"); and each one's drawn walk reaches its maximum
+    in at most twice the shortest steps, summed over the cells, for every goal."""
+    t, before, _ = trained(0, updates=150, settings=(("eigen_view", "agent"), ("eigen_entropy_weight", 0.3)))
+    after = t.evaluate()
+    raises = [(before[f"eigen{j}.raises"], after[f"eigen{j}.raises"]) for j in range(2)]
+    assert all(a >= 0.9 > b for b, a in raises), raises
+    phi = t.learner.phi[:, 0]
+    for option, phi_e in ((2, phi), (3, -phi)):
+        ratios = walk_ratios(t.model, t.env.room, option, phi_e)
+        assert max(mean for mean, _ in ratios) <= 2.0, (option, ratios)
 
 
 def test_hitting_steps_are_the_shortest_path_for_a_policy_that_follows_it_and_grow_for_a_random_one():

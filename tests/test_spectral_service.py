@@ -343,7 +343,8 @@ def test_worker_learns_from_the_stream_publishes_and_stops_cleanly(tmp_path, por
         assert len(replies) == 1 and decode(replies[0].ok.payload.to_bytes(), expect=Weights).version == 120
         feeder.close()
         sub.undeclare()
-        assert worker.stop(timeout=10) == 0
+        # the worker runs niced (--nice): with both cores busy its exit took 11.8 s once, so the guard is wider
+        assert worker.stop(timeout=30) == 0
         stopped = worker.wait_event("stopped", timeout=5)
     finally:
         if feeder is not None:
