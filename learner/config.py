@@ -11,6 +11,9 @@ from protocol.models import EIGEN_STARTS, EIGEN_STOPS, EIGEN_VIEWS, TASK_STOPS, 
 
 from .eigenoptions import ROTATIONS as EIGEN_ROTATIONS
 
+EIGEN_LEARNING = ("on", "off")  # whether the eigenoptions' policies take steps (learner/eigenoptions.py)
+EIGEN_CALIBRATIONS = ("running", "first")  # the eigenoptions' keypoints statistics (learner/eigenoptions.py)
+
 ALGOS = ("trpo", "trhpo")
 EIGEN_SOURCES = ("none", "exact", "learned")
 KL_BOUNDS = ("plain", "adaptive")
@@ -40,7 +43,9 @@ PREDATING = {"usage_weight": 0.0,  # the gate had no usage term
              "eigen_stop_after": None, "eigen_start_after": None, "entropy_weight_after": None,
              "eigen_rules_below": None,  # and eigen_stop, eigen_start held to the end
              "eigen_duration": 0, "eigen_duration_after": None,  # eigenoptions ran the gate's τ
-             "eigen_view": "full"}  # and read the whole observation
+             "eigen_view": "full",  # and read the whole observation
+             "eigen_learning": "on", "eigen_learning_after": None,  # and learned to the end
+             "eigen_calibration": "running"}  # their keypoints' statistics followed every batch
 
 
 @dataclass
@@ -122,6 +127,17 @@ class TrainConfig:
                                       "whole observation, as a task option; agent, the agent's part alone (its "
                                       "reward, the change of phi at the agent's cell, does not depend on the "
                                       "goal); coords or onehot", choices=EIGEN_VIEWS)
+    eigen_learning: str = setting("on", "whether the eigenoptions' policies take trust-region steps: on; off, "
+                                        "never (an ablation: they act as initialised)", choices=EIGEN_LEARNING)
+    eigen_learning_after: str | None = setting(None, "what --usage-task-below switches --eigen-learning to once "
+                                                     "the policy is good: off, so that the eigenoptions keep what "
+                                                     "they learned while the gate used them all; default: "
+                                                     "unchanged", choices=EIGEN_LEARNING[1:])
+    eigen_calibration: str = setting("running", "the eigenoptions' keypoints standardisation (nets/keypoints.py): "
+                                                "running, moved by every batch as the other networks'; first, "
+                                                "set by the first batch and then held, so that an eigenoption's "
+                                                "inputs do not drift as the state distribution narrows",
+                                     choices=EIGEN_CALIBRATIONS)
     eigen_stop_after: str | None = setting(None, "what --usage-task-below switches --eigen-stop to once the "
                                                  "policy is good: no-raise (from tau); default: unchanged",
                                            choices=EIGEN_STOPS[1:])
@@ -213,6 +229,24 @@ class TrainConfig:
             raise ValueError(f"eigen_view={self.eigen_view} masks the goal out of the eigenoptions' inputs: it "
                              "needs eigenoptions (exact or learned, eigen_uses options or both) and coords or "
                              "onehot observations, whose goal inputs stand apart")
+        if self.eigen_calibration not in EIGEN_CALIBRATIONS:
+            raise ValueError(f"eigen_calibration must be one of {', '.join(EIGEN_CALIBRATIONS)}; got "
+                             f"{self.eigen_calibration!r}")
+        if self.eigen_calibration != "running" and not self.num_eigenoptions:
+            raise ValueError(f"eigen_calibration={self.eigen_calibration} holds the eigenoptions' keypoints "
+                             "statistics: it needs eigenoptions (exact or learned, eigen_uses options or both)")
+        if self.eigen_learning not in EIGEN_LEARNING:
+            raise ValueError(f"eigen_learning must be one of {', '.join(EIGEN_LEARNING)}; got {self.eigen_learning!r}")
+        if self.eigen_learning != "on" and not self.num_eigenoptions:
+            raise ValueError(f"eigen_learning={self.eigen_learning} holds the eigenoptions still: it needs "
+                             "eigenoptions (exact or learned, eigen_uses options or both)")
+        if self.eigen_learning_after is not None and (self.eigen_learning_after not in EIGEN_LEARNING[1:]
+                                                      or self.eigen_learning != "on" or not self.num_eigenoptions
+                                                      or self.usage_task_below is None):
+            raise ValueError(f"eigen_learning_after is what usage_task_below switches eigen_learning=on to: it "
+                             f"must be off, with eigen_learning=on, eigenoptions and usage_task_below; got "
+                             f"eigen_learning={self.eigen_learning!r}, eigen_learning_after="
+                             f"{self.eigen_learning_after!r}, usage_task_below={self.usage_task_below!r}")
         if self.task_stop not in TASK_STOPS:
             raise ValueError(f"task_stop must be one of {', '.join(TASK_STOPS)}; got {self.task_stop!r}")
         if self.task_stop != "tau" and (self.algo != "trhpo" or self.options + self.num_eigenoptions < 2):

@@ -97,6 +97,20 @@ The choices this module makes, and why:
   networks (nets/policy.py, ``EnsembleNet.blind_goal``): the goal's
   coordinates, its onehot plane, and the goal's half of the φ inputs. An rgb
   frame draws the goal among the walls, with no input of its own to mask.
+- **Their keypoints statistics** (``--eigen-calibration``): the keypoints
+  encoders standardise their positions by running statistics that every
+  update's batch moves (nets/keypoints.py). An eigenoption's purpose does not
+  change as the task is learned, but the batch's states do: they narrow to
+  the paths to the goals, and the standardisation moves the inputs of an
+  eigenoption in the cells it no longer visits. On n=36 an eigenoption held
+  still from the usage switch on (``--eigen-learning-after off`` before the
+  hold below) lost 0.05–0.07 of its ``raises`` by that drift alone. With
+  ``first`` the eigenoptions keep the statistics of the first batch; the
+  default ``running`` moves them as the other networks'.
+- **Or no learning at all** (``--eigen-learning off``, an ablation; or
+  ``--eigen-learning-after off``, from the switch of ``--usage-task-below``
+  on): the eigenoptions take no trust-region step, and their keypoints
+  statistics stay as they are.
 - **No Î term in an eigenoption's step.** The intrinsic reward already makes
   each eigenoption act differently from the others; the gate's objective
   (task reward, Î, usage) covers all k + 2m options.

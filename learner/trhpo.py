@@ -254,7 +254,9 @@ def policy_update(model, batch: Batch, cfg: TrainConfig) -> dict:
     can broadcast it and fit the values while the actors collect.
     """
     tr = TrustRegionConfig(cfg.max_kl, cfg.damping, cfg.cg_iters, 0.5, cfg.max_backtracks, cfg.damped_step)
-    model.calibrate(batch.x)  # keypoints encoders: centres from the first batch, positions' running statistics
+    # keypoints encoders: centres from the first batch, positions' running statistics (an eigenoption that takes
+    # no step, or whose --eigen-calibration is first, keeps the first batch's: learner/eigenoptions.py)
+    model.calibrate(batch.x, hold_eigenoptions=cfg.eigen_learning == "off" or cfg.eigen_calibration == "first")
     with torch.no_grad():
         gate_old = model.gate_logp(batch.x)
         opt_old = model.option_logp(batch.x)
@@ -264,8 +266,11 @@ def policy_update(model, batch: Batch, cfg: TrainConfig) -> dict:
         stats.update(gate_step(model, batch, taken, gate_old, cfg))
     with torch.no_grad():
         gate_now = model.gate_logp(batch.x)
-    for o in range(model.k):
+    held = cfg.eigen_learning == "off"  # the eigenoptions, the last of the k options, take no step
+    for o in range(model.k - model.eigenoptions if held else model.k):
         stats.update(option_step(model, o, batch, gate_now, opt_old, taken, cfg, tr))
+    for o in range(model.k - model.eigenoptions, model.k) if held else ():
+        stats.update(_step_stats(f"option{o}", StepResult(False, 0.0, 0.0, 0.0, 0, 0.0), 0))
     stats.update(diagnostics(model, batch, gate_old, opt_old, cfg))
     return stats
 

@@ -136,11 +136,13 @@ class EnsembleNet(nn.Module):
         if rows:
             self.hidden[0].blind(members, rows)
 
-    def calibrate(self, x: torch.Tensor, pairs: torch.Tensor | None = None) -> None:
+    def calibrate(self, x: torch.Tensor, pairs: torch.Tensor | None = None, hold: tuple[int, ...] = ()) -> None:
         """The keypoints encoders' centre (from the first batch) and running statistics; a no-op for other encoders.
-        ``pairs``: the one-hot planes' coordinate pairs, for the keypoints encoders (nets/keypoints.py)."""
-        for enc in self.keypoints or ():
-            enc.calibrate(x, pairs)
+        ``pairs``: the one-hot planes' coordinate pairs, for the keypoints encoders (nets/keypoints.py).
+        ``hold``: members whose statistics stay as the first batch set them."""
+        for j, enc in enumerate(self.keypoints or ()):
+            if j not in hold or not enc.calibrated.item():
+                enc.calibrate(x, pairs)
 
     def _features(self, x: torch.Tensor, member: int | None, pairs: torch.Tensor | None) -> torch.Tensor:
         b = x.shape[0]
@@ -297,11 +299,14 @@ class HierarchicalPolicy(nn.Module):
             return x.float()
         return x.permute(0, 3, 1, 2).float() / 255.0
 
-    def calibrate(self, x: torch.Tensor) -> None:
-        """Data-dependent initialisation from a preprocessed batch: the keypoints encoders' statistics."""
+    def calibrate(self, x: torch.Tensor, hold_eigenoptions: bool = False) -> None:
+        """Data-dependent initialisation from a preprocessed batch: the keypoints encoders' statistics.
+        ``hold_eigenoptions``: the eigenoptions' encoders keep the statistics of the first batch."""
         _, pairs = self._layout(x)
-        for net in (self.gate, self.options, self.values):
-            net.calibrate(x, pairs)
+        hold = tuple(range(self.k - self.eigenoptions, self.k)) if hold_eigenoptions else ()
+        self.gate.calibrate(x, pairs)
+        self.options.calibrate(x, pairs, hold)
+        self.values.calibrate(x, pairs)
 
     def set_phi_inputs(self, table: np.ndarray) -> None:
         """φ (n*n, m) at every flat cell, as the networks' cell features."""

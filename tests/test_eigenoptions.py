@@ -1051,3 +1051,48 @@ def test_eigen_view_is_checked():
         policy_spec("coords", (4,), 8, 4, eigen_view="agent")
     with pytest.raises(ValueError, match="coords or onehot"):
         policy_spec("rgb", (8, 8, 3), 8, 6, eigenoptions=2, eigen_view="agent")
+
+
+def test_with_eigen_learning_off_the_eigenoptions_take_no_step_and_the_switch_can_turn_it_off():
+    def members(model, options):
+        return torch.cat([p[i].detach().flatten() for o in options for p, i in model.options.member_parameters(o)])
+
+    cfg = dict(size=8, obs="coords", num_envs=8, batch_steps=128, total_steps=1024, options=2, eigenoptions="exact",
+               eigenfunctions=1, seed=0)
+    for learning in ("on", "off"):
+        t = Trainer(TrainConfig(**cfg, eigen_learning=learning))
+        before = [members(t.model, range(2)), members(t.model, range(2, 4))]
+        stats = t.train_update()
+        task_moved = not torch.equal(before[0], members(t.model, range(2)))
+        eigen_moved = not torch.equal(before[1], members(t.model, range(2, 4)))
+        assert task_moved and eigen_moved == (learning == "on"), learning
+        assert (stats["option2.samples"] == 0) == (learning == "off")
+    switched = Trainer(TrainConfig(**cfg, usage_task_below=3.0, eigen_learning_after="off")).learner.switched_config()
+    assert (switched.eigen_learning, switched.eigen_learning_after) == ("off", None)
+    with pytest.raises(ValueError, match="eigen_learning must be one of"):
+        TrainConfig(eigenoptions="exact", eigen_learning="later")
+    with pytest.raises(ValueError, match="eigen_learning=off holds the eigenoptions still"):
+        TrainConfig(eigen_learning="off")
+    with pytest.raises(ValueError, match="eigen_learning_after is what usage_task_below switches"):
+        TrainConfig(eigenoptions="exact", eigen_learning_after="off")
+
+
+def test_eigen_calibration_first_holds_the_eigenoptions_keypoints_statistics_after_the_first_batch():
+    cfg = dict(size=8, obs="onehot", encoder="keypoints", num_envs=8, batch_steps=128, total_steps=1024, options=2,
+               eigenoptions="exact", eigenfunctions=1, seed=0)
+
+    def stats(model):
+        return [torch.cat([enc.mean, enc.scale]).clone() for enc in model.options.keypoints]
+
+    for calibration in ("running", "first"):
+        t = Trainer(TrainConfig(**cfg, eigen_calibration=calibration))
+        t.train_update()
+        first = stats(t.model)
+        t.train_update()
+        later = stats(t.model)
+        moved = [not torch.equal(a, b) for a, b in zip(first, later)]
+        assert moved == [True, True] + [calibration == "running"] * 2, (calibration, moved)
+    with pytest.raises(ValueError, match="eigen_calibration must be one of"):
+        TrainConfig(eigenoptions="exact", eigen_calibration="never")
+    with pytest.raises(ValueError, match="eigen_calibration=first holds"):
+        TrainConfig(eigen_calibration="first")
