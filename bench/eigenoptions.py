@@ -73,12 +73,14 @@ SPARSE_SUCCESS = 0.95
 # the usage term over all options until the first evaluation at >= 0.95 success and <= 3x, then over the task
 # options, with the MI term over them, a wider gate step and no task-option entropy bonus; the eigenoptions run
 # 32 steps (--eigen-duration) until the first evaluation at <= 150x, then 8, ending at their first step that does
-# not climb and starting only where one climbs; the degenerate pair turned to its most peaked rotation.
+# not climb and starting only where one climbs; the degenerate pair turned to its most peaked rotation. Its
+# runs held the eigenoptions' keypoints statistics running, as every run before stop 42 did; --extra
+# --eigen-calibration first (the learner's default since) gave the stop-42 runs (docs/results.md, "Option quality").
 SETTINGS = {
     "switch": ["--usage-task-below", "3.0", "--mi-after", "task", "--gate-max-kl-after", "0.04",
                "--entropy-weight-after", "0", "--eigen-rules-below", "150", "--eigen-stop-after", "no-raise",
                "--eigen-start-after", "climbing", "--eigen-rotation", "varimax", "--eigen-duration", "32",
-               "--eigen-duration-after", "8"],
+               "--eigen-duration-after", "8", "--eigen-calibration", "running"],
     "defaults": [],
 }
 # the frame the learned method reads when --spectral-weights names no file that exists: the worker's network

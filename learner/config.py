@@ -26,6 +26,10 @@ MI_OPTIONS = ("all", "task")
 # configs that differ only in these train the same policy.
 UNUSED_BY_TRPO = ("mi_weight", "mi_over", "gate_max_kl", "usage_weight", "usage_over", "usage_after")
 
+# Settings that act on eigenoptions alone and whose default changed after runs were saved: two runs without
+# eigenoptions trained alike whatever they hold (learner/runs.py).
+EIGEN_ONLY = ("eigen_calibration",)
+
 # Settings added after configs were first saved (checkpoints, run folders), with the value those older
 # runs trained with: a saved config that lacks one means this.
 PREDATING = {"usage_weight": 0.0,  # the gate had no usage term
@@ -133,10 +137,10 @@ class TrainConfig:
                                                      "the policy is good: off, so that the eigenoptions keep what "
                                                      "they learned while the gate used them all; default: "
                                                      "unchanged", choices=EIGEN_LEARNING[1:])
-    eigen_calibration: str = setting("running", "the eigenoptions' keypoints standardisation (nets/keypoints.py): "
-                                                "running, moved by every batch as the other networks'; first, "
-                                                "set by the first batch and then held, so that an eigenoption's "
-                                                "inputs do not drift as the state distribution narrows",
+    eigen_calibration: str = setting("first", "the eigenoptions' keypoints standardisation (nets/keypoints.py): "
+                                              "first, set by the first batch and then held, so that an "
+                                              "eigenoption's inputs do not drift as the state distribution "
+                                              "narrows; running, moved by every batch as the other networks'",
                                      choices=EIGEN_CALIBRATIONS)
     eigen_stop_after: str | None = setting(None, "what --usage-task-below switches --eigen-stop to once the "
                                                  "policy is good: no-raise (from tau); default: unchanged",
@@ -232,9 +236,6 @@ class TrainConfig:
         if self.eigen_calibration not in EIGEN_CALIBRATIONS:
             raise ValueError(f"eigen_calibration must be one of {', '.join(EIGEN_CALIBRATIONS)}; got "
                              f"{self.eigen_calibration!r}")
-        if self.eigen_calibration != "running" and not self.num_eigenoptions:
-            raise ValueError(f"eigen_calibration={self.eigen_calibration} holds the eigenoptions' keypoints "
-                             "statistics: it needs eigenoptions (exact or learned, eigen_uses options or both)")
         if self.eigen_learning not in EIGEN_LEARNING:
             raise ValueError(f"eigen_learning must be one of {', '.join(EIGEN_LEARNING)}; got {self.eigen_learning!r}")
         if self.eigen_learning != "on" and not self.num_eigenoptions:

@@ -105,8 +105,9 @@ The choices this module makes, and why:
   eigenoption in the cells it no longer visits. On n=36 an eigenoption held
   still from the usage switch on (``--eigen-learning-after off`` before the
   hold below) lost 0.05–0.07 of its ``raises`` by that drift alone. With
-  ``first`` the eigenoptions keep the statistics of the first batch; the
-  default ``running`` moves them as the other networks'.
+  ``first``, the default since stop 42, the eigenoptions keep the statistics
+  of the first batch, and on n=36 their ``raises`` held at 0.91–0.95 to the
+  end; ``running``, as every run before, moves them as the other networks'.
 - **Or no learning at all** (``--eigen-learning off``, an ablation; or
   ``--eigen-learning-after off``, from the switch of ``--usage-task-below``
   on): the eigenoptions take no trust-region step, and their keypoints

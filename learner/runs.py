@@ -12,7 +12,7 @@ import json
 from pathlib import Path
 
 from .cli import config_from, target_from
-from .config import PREDATING, UNUSED_BY_TRPO
+from .config import EIGEN_ONLY, PREDATING, UNUSED_BY_TRPO
 from .core import RESUMABLE
 from .local import build_parser
 
@@ -34,6 +34,8 @@ def _config_of(args) -> dict:
 def _trained_alike(a: dict, b: dict) -> bool:
     """The same run, but for the settings a resumed run may change (a longer budget, say)."""
     a, b = ({k: v for k, v in {**PREDATING, **c}.items() if k not in RESUMABLE} for c in (a, b))
+    if a.get("eigenoptions") == b.get("eigenoptions") == "none":
+        a, b = ({k: v for k, v in c.items() if k not in EIGEN_ONLY} for c in (a, b))
     if a.get("algo") == b.get("algo") == "trpo":
         a, b = ({k: v for k, v in c.items() if k not in UNUSED_BY_TRPO} for c in (a, b))
     return a == b

@@ -1094,5 +1094,12 @@ def test_eigen_calibration_first_holds_the_eigenoptions_keypoints_statistics_aft
         assert moved == [True, True] + [calibration == "running"] * 2, (calibration, moved)
     with pytest.raises(ValueError, match="eigen_calibration must be one of"):
         TrainConfig(eigenoptions="exact", eigen_calibration="never")
-    with pytest.raises(ValueError, match="eigen_calibration=first holds"):
-        TrainConfig(eigen_calibration="first")
+    assert TrainConfig(eigenoptions="exact").eigen_calibration == "first"  # the default, since stop 42
+    # a run saved before the setting held the statistics running; without eigenoptions it does not matter
+    from learner.config import PREDATING
+    from learner.runs import _trained_alike
+
+    saved = {k: v for k, v in TrainConfig().to_dict().items() if k != "eigen_calibration"}
+    assert PREDATING["eigen_calibration"] == "running" and _trained_alike(saved, TrainConfig().to_dict())
+    with_eigen = {k: v for k, v in TrainConfig(eigenoptions="exact").to_dict().items() if k != "eigen_calibration"}
+    assert not _trained_alike(with_eigen, TrainConfig(eigenoptions="exact").to_dict())
