@@ -12,15 +12,18 @@ with exact φ. Two rooms:
 Settings (``SETTINGS``), each one run per room and seed from the same seed:
 
 - ``before``: the eigenoptions as they were trained up to stop 41, entropy weight 0.01, reading the whole
-  observation;
+  observation, their keypoints statistics running (``--eigen-calibration running``);
 - ``entropy``: entropy weight 0.3;
 - ``agent``: entropy weight 0.3, and the eigenoptions read the agent's part of the observation alone
-  (``--eigen-view agent``).
+  (``--eigen-view agent``);
+- ``defaults``: the learner's defaults, which hold the eigenoptions' keypoints statistics after the first
+  batch (``--eigen-calibration first``; n=8 reads coords, which have no keypoints, so there it is ``before``).
 
 Beside them, each run's untrained policy (its first evaluation) and the task's success and steps/optimal at
 the end, so that a gain in option quality that costs the task shows.
 
-    python -m bench.option_quality [--rooms n8,n16] [--seeds 3] [--settings before,entropy,agent] [--workers 2]
+    python -m bench.option_quality [--rooms n8,n16] [--seeds 3] [--settings before,entropy,agent,defaults]
+        [--workers 2]
 """
 
 from __future__ import annotations
@@ -38,9 +41,10 @@ ROOMS = {
     "n16": ({"eigenfunctions": 2}, 732),
 }
 SETTINGS = {
-    "before": {"eigen_entropy_weight": 0.01, "eigen_view": "full"},
-    "entropy": {"eigen_entropy_weight": 0.3, "eigen_view": "full"},
-    "agent": {"eigen_entropy_weight": 0.3, "eigen_view": "agent"},
+    "before": {"eigen_entropy_weight": 0.01, "eigen_view": "full", "eigen_calibration": "running"},
+    "entropy": {"eigen_entropy_weight": 0.3, "eigen_view": "full", "eigen_calibration": "running"},
+    "agent": {"eigen_entropy_weight": 0.3, "eigen_view": "agent", "eigen_calibration": "running"},
+    "defaults": {},
 }
 TARGET = 0.9  # the issue's, for every eigenoption
 
