@@ -17,12 +17,13 @@ Settings (``SETTINGS``), each one run per room and seed from the same seed:
 - ``agent``: entropy weight 0.3, and the eigenoptions read the agent's part of the observation alone
   (``--eigen-view agent``);
 - ``defaults``: the learner's defaults, which hold the eigenoptions' keypoints statistics after the first
-  batch (``--eigen-calibration first``; n=8 reads coords, which have no keypoints, so there it is ``before``).
+  batch (``--eigen-calibration first``; n=8 reads coords, which have no keypoints, so there it is ``before``);
+- ``agent-first``: ``agent`` with the defaults' calibration.
 
 Beside them, each run's untrained policy (its first evaluation) and the task's success and steps/optimal at
 the end, so that a gain in option quality that costs the task shows.
 
-    python -m bench.option_quality [--rooms n8,n16] [--seeds 3] [--settings before,entropy,agent,defaults]
+    python -m bench.option_quality [--rooms n8,n16] [--seeds 3] [--settings before,entropy,agent,defaults,agent-first]
         [--workers 2]
 """
 
@@ -45,6 +46,7 @@ SETTINGS = {
     "entropy": {"eigen_entropy_weight": 0.3, "eigen_view": "full", "eigen_calibration": "running"},
     "agent": {"eigen_entropy_weight": 0.3, "eigen_view": "agent", "eigen_calibration": "running"},
     "defaults": {},
+    "agent-first": {"eigen_entropy_weight": 0.3, "eigen_view": "agent"},
 }
 TARGET = 0.9  # the issue's, for every eigenoption
 
