@@ -175,7 +175,7 @@ def option_step(model, o: int, batch: Batch, gate_now: torch.Tensor, opt_old: to
     options, is read for the MI term and its column ``o`` refreshed after the step."""
     mine = (batch.options == o) & batch.learn
     n = int(mine.sum())
-    if n == 0:
+    if n == 0 or (o >= cfg.options and cfg.eigen_learning == "off"):  # eigenoptions held still take no step
         return _step_stats(f"option{o}", StepResult(False, 0.0, 0.0, 0.0, 0, 0.0), 0)
     adv = torch.as_tensor(normalise(batch.adv_option[mine].numpy()))
     acts = batch.actions
@@ -266,11 +266,8 @@ def policy_update(model, batch: Batch, cfg: TrainConfig) -> dict:
         stats.update(gate_step(model, batch, taken, gate_old, cfg))
     with torch.no_grad():
         gate_now = model.gate_logp(batch.x)
-    held = cfg.eigen_learning == "off"  # the eigenoptions, the last of the k options, take no step
-    for o in range(model.k - model.eigenoptions if held else model.k):
+    for o in range(model.k):
         stats.update(option_step(model, o, batch, gate_now, opt_old, taken, cfg, tr))
-    for o in range(model.k - model.eigenoptions, model.k) if held else ():
-        stats.update(_step_stats(f"option{o}", StepResult(False, 0.0, 0.0, 0.0, 0, 0.0), 0))
     stats.update(diagnostics(model, batch, gate_old, opt_old, cfg))
     return stats
 

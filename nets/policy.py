@@ -46,7 +46,6 @@ class EnsembleLinear(nn.Module):
             nn.init.orthogonal_(w[i].T, gain=gain)
         self.weight = nn.Parameter(w)
         self.bias = nn.Parameter(torch.zeros(members, d_out))
-
         self.register_buffer("mask", None, persistent=False)  # (m, in, 1) or None: ``blind``
 
     def blind(self, members, rows) -> None:
