@@ -26,7 +26,7 @@ import torch
 from torch import nn
 
 from protocol.messages import ModelSpec
-from protocol.models import TASK_STOPS, check_encoder, legacy_encoder
+from protocol.models import EIGEN_VIEWS, TASK_STOPS, check_encoder, legacy_encoder
 
 from .keypoints import KEYPOINTS, AxisSoftArgmax, profiles
 
@@ -217,7 +217,7 @@ class HierarchicalPolicy(nn.Module):
         self.gate = EnsembleNet(p, 1, self.k, out_gain=0.01, extra=extra)
         self.eigenoptions = int(p.get("eigenoptions", 0))  # the last of the k options (learner/eigenoptions.py)
         self.eigen_view = p.get("eigen_view", "full")  # what an eigenoption's policy reads
-        if self.eigen_view not in ("full", "agent") or (self.eigen_view == "agent" and not self.eigenoptions):
+        if self.eigen_view not in EIGEN_VIEWS or (self.eigen_view != "full" and not self.eigenoptions):
             raise ValueError(f"eigen_view {self.eigen_view!r} must be full, or agent with eigenoptions")
         # agent: the eigenoptions' purpose, the change of φ of the agent's cell, does not depend on the goal
         blind = tuple(range(self.k - self.eigenoptions, self.k)) if self.eigen_view == "agent" else ()
