@@ -18,12 +18,13 @@ Settings (``SETTINGS``), each one run per room and seed from the same seed:
   (``--eigen-view agent``);
 - ``defaults``: the learner's defaults, which hold the eigenoptions' keypoints statistics after the first
   batch (``--eigen-calibration first``; n=8 reads coords, which have no keypoints, so there it is ``before``);
-- ``agent-first``: ``agent`` with the defaults' calibration.
+- ``agent-first``: ``agent`` with the defaults' calibration;
+- ``entropy-first``: ``entropy`` with the defaults' calibration (the whole observation).
 
 Beside them, each run's untrained policy (its first evaluation) and the task's success and steps/optimal at
 the end, so that a gain in option quality that costs the task shows.
 
-    python -m bench.option_quality [--rooms n8,n16] [--seeds 3] [--settings before,entropy,agent,defaults,agent-first]
+    python -m bench.option_quality [--rooms n8,n16] [--seeds 3] [--settings before,entropy,agent,defaults,agent-first,entropy-first]
         [--workers 2]
 """
 
@@ -47,6 +48,7 @@ SETTINGS = {
     "agent": {"eigen_entropy_weight": 0.3, "eigen_view": "agent", "eigen_calibration": "running"},
     "defaults": {},
     "agent-first": {"eigen_entropy_weight": 0.3, "eigen_view": "agent"},
+    "entropy-first": {"eigen_entropy_weight": 0.3},
 }
 TARGET = 0.9  # the issue's, for every eigenoption
 
