@@ -73,14 +73,16 @@ SPARSE_SUCCESS = 0.95
 # the usage term over all options until the first evaluation at >= 0.95 success and <= 3x, then over the task
 # options, with the MI term over them, a wider gate step and no task-option entropy bonus; the eigenoptions run
 # 32 steps (--eigen-duration) until the first evaluation at <= 150x, then 8, ending at their first step that does
-# not climb and starting only where one climbs; the degenerate pair turned to its most peaked rotation. Its
-# runs held the eigenoptions' keypoints statistics running, as every run before stop 42 did; --extra
-# --eigen-calibration first (the learner's default since) gave the stop-42 runs (docs/results.md, "Option quality").
+# not climb and starting only where one climbs; the degenerate pair turned to its most peaked rotation. The
+# eigenoptions' entropy weight stays at 0.01, below the learner's default: on n=36 0.3 let their greedy steps
+# flip where the gate no longer runs them. Their keypoints statistics are held after the first batch, the
+# learner's default since stop 42 (stop 43 ran the learned method so); stops 39-40 moved them, which --extra
+# --eigen-calibration --extra running gives back (docs/results.md, "Option quality").
 SETTINGS = {
     "switch": ["--usage-task-below", "3.0", "--mi-after", "task", "--gate-max-kl-after", "0.04",
                "--entropy-weight-after", "0", "--eigen-rules-below", "150", "--eigen-stop-after", "no-raise",
                "--eigen-start-after", "climbing", "--eigen-rotation", "varimax", "--eigen-duration", "32",
-               "--eigen-duration-after", "8", "--eigen-calibration", "running"],
+               "--eigen-duration-after", "8", "--eigen-entropy-weight", "0.01"],
     "defaults": [],
 }
 # the frame the learned method reads when --spectral-weights names no file that exists: the worker's network

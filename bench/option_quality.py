@@ -13,19 +13,21 @@ Settings (``SETTINGS``), each one run per room and seed from the same seed:
 
 - ``before``: the eigenoptions as they were trained up to stop 41, entropy weight 0.01, reading the whole
   observation, their keypoints statistics running (``--eigen-calibration running``);
-- ``entropy``: entropy weight 0.3;
+- ``entropy``: entropy weight 0.3, statistics running;
 - ``agent``: entropy weight 0.3, and the eigenoptions read the agent's part of the observation alone
-  (``--eigen-view agent``);
-- ``defaults``: the learner's defaults, which hold the eigenoptions' keypoints statistics after the first
-  batch (``--eigen-calibration first``; n=8 reads coords, which have no keypoints, so there it is ``before``);
-- ``agent-first``: ``agent`` with the defaults' calibration;
-- ``entropy-first``: ``entropy`` with the defaults' calibration (the whole observation).
+  (``--eigen-view agent``), statistics running;
+- ``defaults``: the learner's defaults: entropy weight 0.3 (since stop 43), the whole observation, and the
+  eigenoptions' keypoints statistics held after the first batch (``--eigen-calibration first``);
+- ``held``: the defaults of stop 42, entropy weight 0.01 with the statistics held (n=8 reads coords, which
+  have no keypoints, so there it is ``before``);
+- ``agent-first``: ``agent`` with the statistics held;
+- ``entropy-first``: ``entropy`` with the statistics held, the defaults of stop 43 pinned.
 
 Beside them, each run's untrained policy (its first evaluation) and the task's success and steps/optimal at
 the end, so that a gain in option quality that costs the task shows.
 
-    python -m bench.option_quality [--rooms n8,n16] [--seeds 3] [--settings before,entropy,agent,defaults,agent-first,entropy-first]
-        [--workers 2]
+    python -m bench.option_quality [--rooms n8,n16] [--seeds 3] [--workers 2]
+        [--settings before,entropy,agent,defaults,held,agent-first,entropy-first]
 """
 
 from __future__ import annotations
@@ -47,6 +49,7 @@ SETTINGS = {
     "entropy": {"eigen_entropy_weight": 0.3, "eigen_view": "full", "eigen_calibration": "running"},
     "agent": {"eigen_entropy_weight": 0.3, "eigen_view": "agent", "eigen_calibration": "running"},
     "defaults": {},
+    "held": {"eigen_entropy_weight": 0.01},
     "agent-first": {"eigen_entropy_weight": 0.3, "eigen_view": "agent"},
     "entropy-first": {"eigen_entropy_weight": 0.3},
 }

@@ -27,8 +27,8 @@ MI_OPTIONS = ("all", "task")
 UNUSED_BY_TRPO = ("mi_weight", "mi_over", "gate_max_kl", "usage_weight", "usage_over", "usage_after")
 
 # Settings that act on eigenoptions alone and whose default changed after runs were saved: two runs without
-# eigenoptions trained alike whatever they hold (learner/runs.py).
-EIGEN_ONLY = ("eigen_calibration",)
+# eigenoptions: settings that runs without eigenoptions train alike whatever they hold (learner/runs.py).
+EIGEN_ONLY = ("eigen_calibration", "eigen_entropy_weight")
 
 # Settings added after configs were first saved (checkpoints, run folders), with the value those older
 # runs trained with: a saved config that lacks one means this.
@@ -151,8 +151,9 @@ class TrainConfig:
     eigen_rules_below: float | None = setting(None, "with --eigen-stop-after or --eigen-start-after: they come in "
                                                     "from the first evaluation at success >= 0.95 and "
                                                     "steps/optimal <= this; default: at --usage-task-below's switch")
-    eigen_entropy_weight: float = setting(0.01, "beta of the eigenoptions (in place of --entropy-weight): it keeps "
-                                                "them trying the step that climbs where their field bumps a wall")
+    eigen_entropy_weight: float = setting(0.3, "beta of the eigenoptions (in place of --entropy-weight): it keeps "
+                                               "them trying the step that climbs where their field bumps a wall; "
+                                               "bench.eigenoptions runs n=36 with 0.01 (learner/eigenoptions.py)")
     mi_over: str = setting("state_action", "X of the mutual information: (s, a) as in the thesis, or s alone "
                                            "(the gate's I(O; S))", choices=("state_action", "state"))
     mi_options: str = setting("all", "options the mutual information ranges over: all open ones; task: the task "

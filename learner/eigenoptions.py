@@ -85,10 +85,20 @@ The choices this module makes, and why:
   optimal policy turns myopic and stops on local maxima; 0.8 is the lowest
   tried at which that policy still reaches the maximum from every cell of
   the n=8, 16 and 36 rooms (docs/results.md, "Eigenoptions").
-- **Its own entropy weight, ``eigen_entropy_weight`` (0.01).** Where an
+- **Its own entropy weight, ``eigen_entropy_weight`` (0.3).** Where an
   option's field, learned smooth over the room, bumps a wall (on n=8 "left"
   into the small room's west wall), a deterministic option never tries the
-  step that climbs; the entropy term keeps trying it.
+  step that climbs: its value there falls to that of the bump, and the
+  climbing step, never drawn, gets no advantage. The entropy term keeps
+  trying it. With 0.01, as up to stop 42, the bumps left some eigenoption
+  below 0.9 ``raises`` on n=8 and n=16. But the greedy step in a cell is
+  only as firm as the option's margin there, and the gate stops running an
+  eigenoption where it no longer helps the task, near its own peak above
+  all: on n=36 an eigenoption got under 2% of its steps in the cells where
+  it then failed. There the updates from its other cells flip a margin
+  that 0.3 keeps small, and its ``raises`` fell from 0.95 to 0.73 as the
+  task was learned; with 0.01 the saturated fields held. So
+  ``bench.eigenoptions`` runs n=36 with 0.01.
 - **What an eigenoption reads** (``--eigen-view``): ``full``, the default,
   the whole observation, as a task option; or ``agent``, the agent's part
   alone. Its reward is the change of φ at the agent's cell, which does not

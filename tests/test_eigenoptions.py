@@ -254,12 +254,14 @@ def test_the_plus_phi2_eigenoption_walks_to_the_argmax_of_phi2_from_every_cell(s
 
 
 @pytest.mark.slow
-def test_with_the_agent_view_and_entropy_every_eigenoption_climbs_from_nine_cells_in_ten():
+@pytest.mark.parametrize("settings", [(), (("eigen_view", "agent"),)], ids=["defaults", "agent-view"])
+def test_every_eigenoption_climbs_from_nine_cells_in_ten_with_the_default_entropy_weight(settings):
     """The issue's option-quality target on n=8 with exact φ: after 150 updates both eigenoptions' greedy steps
-    climb in at least 90% of their cells, where entropy weight 0.01 and the whole observation left −φ_2 at
-    0.78–0.99 on seeds 0–4 (docs/results.md, "Option quality"); and each one's drawn walk reaches its maximum
-    in at most twice the shortest steps, summed over the cells, for every goal."""
-    t, before, _ = trained(0, updates=150, settings=(("eigen_view", "agent"), ("eigen_entropy_weight", 0.3)))
+    climb in at least 90% of their cells, with the whole observation (the default) or the agent's part, where
+    entropy weight 0.01, the default up to stop 42, left −φ_2 at 0.78–0.99 on seeds 0–4 (docs/results.md,
+    "Option quality"); and each one's drawn walk reaches its maximum in at most twice the shortest steps,
+    summed over the cells, for every goal."""
+    t, before, _ = trained(0, updates=150, settings=settings)
     after = t.evaluate()
     raises = [(before[f"eigen{j}.raises"], after[f"eigen{j}.raises"]) for j in range(2)]
     assert all(a >= 0.9 > b for b, a in raises), raises
@@ -543,7 +545,7 @@ def test_eigenoptions_have_their_own_discount_and_entropy_weight_and_older_runs_
     from learner.config import PREDATING
 
     cfg = TrainConfig(eigenoptions="exact", gamma=0.95, entropy_weight=0.02)
-    assert (cfg.eigenoption_gamma, cfg.eigenoption_entropy_weight) == (0.8, 0.01)
+    assert (cfg.eigenoption_gamma, cfg.eigenoption_entropy_weight) == (0.8, 0.3)
     older = TrainConfig(**{**cfg.to_dict(), **{k: PREDATING[k] for k in ("eigen_gamma", "eigen_entropy_weight")}})
     assert (older.eigenoption_gamma, older.eigenoption_entropy_weight) == (0.95, 0.02)  # as they trained then
     for bad in ({"eigen_gamma": 0.0}, {"eigen_gamma": 1.5}, {"eigen_entropy_weight": -0.1}):
