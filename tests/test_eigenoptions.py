@@ -551,6 +551,12 @@ def test_eigenoptions_have_their_own_discount_and_entropy_weight_and_older_runs_
     for bad in ({"eigen_gamma": 0.0}, {"eigen_gamma": 1.5}, {"eigen_entropy_weight": -0.1}):
         with pytest.raises(ValueError, match=next(iter(bad))):
             TrainConfig(**bad)
+    # runs saved with the default of stop 42 (0.01): the same run without eigenoptions, another with them
+    from learner.runs import _trained_alike
+
+    for eigen, alike in (("none", True), ("exact", False)):
+        saved = {**TrainConfig(eigenoptions=eigen).to_dict(), "eigen_entropy_weight": 0.01}
+        assert _trained_alike(saved, TrainConfig(eigenoptions=eigen).to_dict()) is alike
 
 
 def test_shaping_is_the_discounted_change_of_the_laplacian_potential_and_zero_where_an_episode_is_cut():
