@@ -85,6 +85,10 @@ SETTINGS = {
                "--eigen-duration-after", "8", "--eigen-entropy-weight", "0.01"],
     "defaults": [],
 }
+# and on the sparse task: the keypoints statistics running. Its episodes all start in one corner, so the first
+# batch, whose statistics "first" holds, saw a corner of the room; with it 3 of 9 frame-seed runs never reached
+# 95% evaluation success in the budget, where every run with running statistics did (docs/results.md, stop 43)
+SPARSE_SETTINGS = {"switch": ["--eigen-calibration", "running"], "defaults": []}
 # the frame the learned method reads when --spectral-weights names no file that exists: the worker's network
 # trained on the n=36 goal-free room's exact graph (spectral_worker/offline.py), seed 0
 OFFLINE_FLAGS = ["--size", "36", "--obs", "onehot", "--iterations", "1500", "--state-batch", "4096",
@@ -122,7 +126,8 @@ def plan(args) -> dict[str, list[str]]:
             out[f"{m}{tag}-s{s}"] = dense + method_flags(m, args) + extra + ["--seed", str(s)]
         if args.sparse:
             for m in args.methods:
-                out[f"sparse-{m}{tag}-s{s}"] = sparse + method_flags(m, args) + extra + ["--seed", str(s)]
+                own = SPARSE_SETTINGS[args.setting] if m in ("exact", "learned") else []
+                out[f"sparse-{m}{tag}-s{s}"] = sparse + method_flags(m, args) + own + extra + ["--seed", str(s)]
     return out
 
 
@@ -277,7 +282,8 @@ def main() -> None:
                         "trained first (python -m spectral_worker.offline, about 25 minutes) if it does not exist")
     p.add_argument("--setting", choices=sorted(SETTINGS), default="switch",
                    help="learner.local flags of the exact and learned runs: switch (those of the runs that met "
-                        f"the targets: {' '.join(SETTINGS['switch'])}) or defaults (learner.local's own); "
+                        f"the targets: {' '.join(SETTINGS['switch'])}, and on the sparse task "
+                        f"{' '.join(SPARSE_SETTINGS['switch'])}) or defaults (learner.local's own); "
                         "--extra comes after them")
     p.add_argument("--no-sparse", dest="sparse", action="store_false", help="leave out the corner-to-corner task")
     p.add_argument("--only-sparse", action="store_true",
