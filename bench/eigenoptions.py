@@ -86,8 +86,8 @@ SETTINGS = {
     "defaults": [],
 }
 # and on the sparse task: the keypoints statistics running. Its episodes all start in one corner, so the first
-# batch, whose statistics "first" holds, saw a corner of the room; with it 3 of 9 frame-seed runs never reached
-# 95% evaluation success in the budget, where every run with running statistics did (docs/results.md, stop 43)
+# batch, whose statistics "first" holds, saw only a corner of the room, and with them some runs never reached 95%
+# evaluation success in the budget (docs/results.md, "Option quality", stop 43)
 SPARSE_SETTINGS = {"switch": ["--eigen-calibration", "running"], "defaults": []}
 # the frame the learned method reads when --spectral-weights names no file that exists: the worker's network
 # trained on the n=36 goal-free room's exact graph (spectral_worker/offline.py), seed 0

@@ -94,11 +94,11 @@ The choices this module makes, and why:
   below 0.9 ``raises`` on n=8 and n=16. But the greedy step in a cell is
   only as firm as the option's margin there, and the gate stops running an
   eigenoption where it no longer helps the task, near its own peak above
-  all: on n=36 an eigenoption got under 2% of its steps in the cells where
-  it then failed. There the updates from its other cells flip a margin
-  that 0.3 keeps small, and its ``raises`` fell from 0.95 to 0.73 as the
-  task was learned; with 0.01 the saturated fields held. So
-  ``bench.eigenoptions`` runs n=36 with 0.01.
+  all. In the cells it no longer visits the updates from its other cells
+  flip a margin that 0.3 keeps small: on n=36 its ``raises`` fell as the
+  task was learned, where with 0.01 the saturated fields held. So
+  ``bench.eigenoptions`` runs n=36 with 0.01 (docs/results.md, "Option
+  quality").
 - **What an eigenoption reads** (``--eigen-view``): ``full``, the default,
   the whole observation, as a task option; or ``agent``, the agent's part
   alone. Its reward is the change of φ at the agent's cell, which does not
