@@ -21,13 +21,15 @@ Settings (``SETTINGS``), each one run per room and seed from the same seed:
 - ``held``: the defaults of stop 42, entropy weight 0.01 with the statistics held (n=8 reads coords, which
   have no keypoints, so there it is ``before``);
 - ``agent-first``: ``agent`` with the statistics held;
-- ``entropy-first``: ``entropy`` with the statistics held, the defaults of stop 43 pinned.
+- ``entropy-first``: ``entropy`` with the statistics held, the defaults of stop 43 pinned;
+- ``cells``: ``entropy`` with the statistics set from every free cell of the room and held
+  (``--eigen-calibration cells``).
 
 Beside them, each run's untrained policy (its first evaluation) and the task's success and steps/optimal at
 the end, so that a gain in option quality that costs the task shows.
 
     python -m bench.option_quality [--rooms n8,n16] [--seeds 3] [--workers 2]
-        [--settings before,entropy,agent,defaults,held,agent-first,entropy-first]
+        [--settings before,entropy,agent,defaults,held,agent-first,entropy-first,cells]
 """
 
 from __future__ import annotations
@@ -49,9 +51,10 @@ SETTINGS = {
     "entropy": {"eigen_entropy_weight": 0.3, "eigen_view": "full", "eigen_calibration": "running"},
     "agent": {"eigen_entropy_weight": 0.3, "eigen_view": "agent", "eigen_calibration": "running"},
     "defaults": {},
-    "held": {"eigen_entropy_weight": 0.01},
-    "agent-first": {"eigen_entropy_weight": 0.3, "eigen_view": "agent"},
-    "entropy-first": {"eigen_entropy_weight": 0.3},
+    "held": {"eigen_entropy_weight": 0.01, "eigen_calibration": "first"},
+    "agent-first": {"eigen_entropy_weight": 0.3, "eigen_view": "agent", "eigen_calibration": "first"},
+    "entropy-first": {"eigen_entropy_weight": 0.3, "eigen_calibration": "first"},
+    "cells": {"eigen_entropy_weight": 0.3, "eigen_calibration": "cells"},
 }
 TARGET = 0.9  # the issue's, for every eigenoption
 

@@ -112,12 +112,16 @@ The choices this module makes, and why:
   update's batch moves (nets/keypoints.py). An eigenoption's purpose does not
   change as the task is learned, but the batch's states do: they narrow to
   the paths to the goals, and the standardisation moves the inputs of an
-  eigenoption in the cells it no longer visits. On n=36 an eigenoption held
-  still from the usage switch on (``--eigen-learning-after off`` before the
-  hold below) lost 0.05–0.07 of its ``raises`` by that drift alone. With
-  ``first``, the default since stop 42, the eigenoptions keep the statistics
-  of the first batch, and on n=36 their ``raises`` held at 0.91–0.95 to the
-  end; ``running``, as every run before, moves them as the other networks'.
+  eigenoption in the cells it no longer visits: on n=36 an eigenoption held
+  still lost ``raises`` by that drift alone. With ``first``, the default
+  since stop 42, the eigenoptions keep the statistics of the first batch;
+  ``running``, as every run before, moves them as the other networks'.
+  ``cells`` sets them once from every free cell of the room (each four times,
+  under the task's goals: the fixed ones of a deterministic room, or goals
+  drawn as a stochastic room draws them) and holds them. The sparse task's
+  first batch, all from its start corner, sees little of the room, and the
+  cells it missed lie far out of the spread that ``first`` holds
+  (docs/results.md, "Option quality").
 - **Or no learning at all** (``--eigen-learning off``, an ablation; or
   ``--eigen-learning-after off``, from the switch of ``--usage-task-below``
   on): the eigenoptions take no trust-region step, and their keypoints
