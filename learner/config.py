@@ -12,7 +12,7 @@ from protocol.models import EIGEN_STARTS, EIGEN_STOPS, EIGEN_VIEWS, TASK_STOPS, 
 from .eigenoptions import ROTATIONS as EIGEN_ROTATIONS
 
 EIGEN_LEARNING = ("on", "off")  # whether the eigenoptions' policies take steps (learner/eigenoptions.py)
-EIGEN_CALIBRATIONS = ("running", "first", "cells")  # the eigenoptions' keypoints statistics (learner/eigenoptions.py)
+EIGEN_CALIBRATIONS = ("running", "first")  # the eigenoptions' keypoints statistics (learner/eigenoptions.py)
 
 ALGOS = ("trpo", "trhpo")
 EIGEN_SOURCES = ("none", "exact", "learned")
@@ -140,10 +140,7 @@ class TrainConfig:
     eigen_calibration: str = setting("first", "the eigenoptions' keypoints standardisation (nets/keypoints.py): "
                                               "first, set by the first batch and then held, so that an "
                                               "eigenoption's inputs do not drift as the state distribution "
-                                              "narrows; cells, set once from every free cell of the room "
-                                              "(under the task's goals) and then held, so that cells the "
-                                              "first batch missed are in it too; running, moved by every "
-                                              "batch as the other networks'",
+                                              "narrows; running, moved by every batch as the other networks'",
                                      choices=EIGEN_CALIBRATIONS)
     eigen_stop_after: str | None = setting(None, "what --usage-task-below switches --eigen-stop to once the "
                                                  "policy is good: no-raise (from tau); default: unchanged",

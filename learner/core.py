@@ -33,7 +33,7 @@ from protocol.models import policy_spec
 
 from .config import PREDATING, TrainConfig
 from .eigenoptions import arrange, exact_table, follow, learned_table, optimum_reach, peaks
-from .evaluate import calibration_inputs, eigenoption_quality, evaluate
+from .evaluate import eigenoption_quality, evaluate
 from .stopping import Target
 from .trhpo import advantage_part, fit_values, join_parts, policy_update
 
@@ -170,9 +170,7 @@ class Learner:
         batch = join_parts(parts)
         freed = self.usage_freed
         cfg = self.switched_config() if freed else self.cfg
-        cells = (calibration_inputs(self.model, self.env_options, self.cfg.seed)
-                 if cfg.eigen_calibration == "cells" and self.model.eigen_uncalibrated() else None)
-        stats = policy_update(self.model, batch, cfg, eigen_x=cells)
+        stats = policy_update(self.model, batch, cfg)
         if self.cfg.usage_task_below is not None:
             stats["usage_over_task"] = float(freed)
         self.updates += 1

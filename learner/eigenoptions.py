@@ -116,12 +116,9 @@ The choices this module makes, and why:
   still lost ``raises`` by that drift alone. With ``first``, the default
   since stop 42, the eigenoptions keep the statistics of the first batch;
   ``running``, as every run before, moves them as the other networks'.
-  ``cells`` sets them once from every free cell of the room (each four times,
-  under the task's goals: the fixed ones of a deterministic room, or goals
-  drawn as a stochastic room draws them) and holds them. The sparse task's
-  first batch, all from its start corner, sees little of the room, and the
-  cells it missed lie far out of the spread that ``first`` holds
-  (docs/results.md, "Option quality").
+  Statistics set once from every free cell of the room, then held, did far
+  worse than ``running`` on the sparse task (docs/results.md, "Option
+  quality", stop 44), so there is no such setting.
 - **Or no learning at all** (``--eigen-learning off``, an ablation; or
   ``--eigen-learning-after off``, from the switch of ``--usage-task-below``
   on): the eigenoptions take no trust-region step, and their keypoints

@@ -141,25 +141,6 @@ def cell_inputs(model, env_options: dict, goals: np.ndarray):
 
 
 @torch.no_grad()
-def calibration_inputs(model, env_options: dict, seed: int, repeats: int = 4) -> torch.Tensor:
-    """The model's inputs with the agent at every free cell ``repeats`` times, under the task's goals: the
-    fixed goals of a deterministic room, or goals drawn uniformly among the other free cells (seeded), as
-    a stochastic room draws them. The eigenoptions' keypoints statistics under ``eigen_calibration`` cells."""
-    from actors.fourrooms.observe import Observer
-
-    env = FourRoomsVectorEnv(num_envs=1, **env_options)
-    room, g = env.room, env.config.num_goals
-    free = room.free_flat
-    agent = np.tile(free, repeats)
-    if env.config.mode == "deterministic":
-        goal = np.array([room.flat(*c) for c in env.config.fixed_cells()[1]])[None].repeat(agent.size, axis=0)
-    else:  # each row's own cell sorts last, so its goals are g distinct other cells
-        keys = np.random.default_rng(seed).random((agent.size, free.size)) + (free[None] == agent[:, None])
-        goal = free[np.argsort(keys, axis=1)[:, :g]]
-    return model.preprocess(Observer(env_options["obs"], room)(agent, goal))
-
-
-@torch.no_grad()
 def eigenoption_greedy(model, env_options: dict, goals: np.ndarray) -> np.ndarray:
     """(E, G, C) each eigenoption's greedy action at every free cell, for each of the G ``goals``."""
     room, x = cell_inputs(model, env_options, goals)

@@ -247,19 +247,16 @@ def fit_values(model, optimiser, batch: Batch, cfg: TrainConfig, generator: torc
     return float(np.mean(losses))
 
 
-def policy_update(model, batch: Batch, cfg: TrainConfig, eigen_x: torch.Tensor | None = None) -> dict:
+def policy_update(model, batch: Batch, cfg: TrainConfig) -> dict:
     """The trust-region steps of the gate and of each option, and their diagnostics; the values stay.
-    ``eigen_x``: the inputs whose statistics the eigenoptions' keypoints encoders take, where they have none
-    yet (``eigen_calibration`` cells; by default the batch's).
 
     The acting policy is final once this returns, so a distributed learner
     can broadcast it and fit the values while the actors collect.
     """
     tr = TrustRegionConfig(cfg.max_kl, cfg.damping, cfg.cg_iters, 0.5, cfg.max_backtracks, cfg.damped_step)
     # keypoints encoders: centres from the first batch, positions' running statistics (an eigenoption that takes
-    # no step, or whose --eigen-calibration is first or cells, keeps the first ones: learner/eigenoptions.py)
-    model.calibrate(batch.x, hold_eigenoptions=cfg.eigen_learning == "off" or cfg.eigen_calibration != "running",
-                    eigen_x=eigen_x)
+    # no step, or whose --eigen-calibration is first, keeps the first batch's: learner/eigenoptions.py)
+    model.calibrate(batch.x, hold_eigenoptions=cfg.eigen_learning == "off" or cfg.eigen_calibration == "first")
     with torch.no_grad():
         gate_old = model.gate_logp(batch.x)
         opt_old = model.option_logp(batch.x)

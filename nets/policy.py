@@ -298,25 +298,14 @@ class HierarchicalPolicy(nn.Module):
             return x.float()
         return x.permute(0, 3, 1, 2).float() / 255.0
 
-    def calibrate(self, x: torch.Tensor, hold_eigenoptions: bool = False,
-                  eigen_x: torch.Tensor | None = None) -> None:
+    def calibrate(self, x: torch.Tensor, hold_eigenoptions: bool = False) -> None:
         """Data-dependent initialisation from a preprocessed batch: the keypoints encoders' statistics.
-        ``hold_eigenoptions``: the eigenoptions' encoders keep the statistics of the first batch, or of
-        ``eigen_x`` where given (a batch of its own, read only while they have none)."""
+        ``hold_eigenoptions``: the eigenoptions' encoders keep the statistics of the first batch."""
         _, pairs = self._layout(x)
         hold = tuple(range(self.k - self.eigenoptions, self.k)) if hold_eigenoptions else ()
-        if eigen_x is not None and self.eigen_uncalibrated():
-            _, eigen_pairs = self._layout(eigen_x)
-            for j in range(self.k - self.eigenoptions, self.k):
-                self.options.keypoints[j].calibrate(eigen_x, eigen_pairs)
         self.gate.calibrate(x, pairs)
         self.options.calibrate(x, pairs, hold)
         self.values.calibrate(x, pairs)
-
-    def eigen_uncalibrated(self) -> bool:
-        """Whether the eigenoptions have keypoints encoders that no batch has calibrated yet."""
-        enc = self.options.keypoints
-        return bool(self.eigenoptions and enc is not None and not enc[self.k - 1].calibrated.item())
 
     def set_phi_inputs(self, table: np.ndarray) -> None:
         """φ (n*n, m) at every flat cell, as the networks' cell features."""

@@ -1085,55 +1085,6 @@ def test_with_eigen_learning_off_the_eigenoptions_take_no_step_and_the_switch_ca
         TrainConfig(eigenoptions="exact", eigen_learning_after="off")
 
 
-def test_eigen_calibration_cells_takes_the_statistics_of_every_free_cell_and_holds_them():
-    from learner.evaluate import calibration_inputs
-
-    # the sparse task's start corner: the first batch sees few cells, the room's batch sees them all
-    cfg = dict(size=8, obs="onehot", encoder="keypoints", num_envs=8, batch_steps=64, total_steps=1024, options=2,
-               eigenoptions="exact", eigenfunctions=1, seed=0, mode="deterministic", eigen_calibration="cells")
-    t = Trainer(TrainConfig(**cfg))
-    assert t.model.eigen_uncalibrated()
-    t.train_update()
-    assert not t.model.eigen_uncalibrated()
-    x = calibration_inputs(t.model, t.env_options, seed=0)
-    assert x.shape[0] == 4 * FourRoomsVectorEnv(num_envs=1, **t.env_options).room.num_free
-    fresh = Trainer(TrainConfig(**cfg)).model  # the same initial weights, calibrated on the room's batch alone
-    _, pairs = fresh._layout(x)
-    for j in (2, 3):
-        fresh.options.keypoints[j].calibrate(x, pairs)
-    kp, ref = t.model.options.keypoints, fresh.options.keypoints
-    for j in (2, 3):  # the eigenoptions: the room's statistics, not the batch's
-        for name in ("centre", "mean", "scale"):
-            assert torch.allclose(getattr(kp[j], name), getattr(ref[j], name)), (j, name)
-    first = [torch.cat([enc.mean, enc.scale]).clone() for enc in kp]
-    assert not torch.allclose(first[0], first[2])  # the task options took the batch's
-    t.train_update()
-    later = [torch.cat([enc.mean, enc.scale]) for enc in kp]
-    assert [not torch.equal(a, b) for a, b in zip(first, later)] == [True, True, False, False]
-
-
-def test_calibration_inputs_put_the_agent_on_every_cell_under_the_tasks_goals():
-    from learner.evaluate import calibration_inputs
-
-    class Raw:  # the observations themselves, as the model's preprocess would receive them
-        preprocess = staticmethod(np.asarray)
-
-    for mode in ("deterministic", "stochastic"):
-        options = dict(size=8, obs="coords", mode=mode, num_goals=1)
-        env = FourRoomsVectorEnv(num_envs=1, **options)
-        free = env.room.free_flat
-        obs = calibration_inputs(Raw, options, seed=0)  # coords: agent (row, col), then each goal's
-        n = env.room.size
-        agent, goal = obs[:, 0] * n + obs[:, 1], obs[:, 2] * n + obs[:, 3]
-        assert sorted(agent.tolist()) == sorted(np.repeat(free, 4).tolist())
-        if mode == "deterministic":
-            assert set(goal.tolist()) == {env.room.flat(*env.config.fixed_cells()[1][0])}
-        else:
-            assert (goal != agent).all() and np.isin(goal, free).all() and len(set(goal.tolist())) > free.size // 2
-    again = calibration_inputs(Raw, options, seed=0)
-    assert np.array_equal(obs, again) and not np.array_equal(obs, calibration_inputs(Raw, options, seed=1))
-
-
 def test_eigen_calibration_first_holds_the_eigenoptions_keypoints_statistics_after_the_first_batch():
     cfg = dict(size=8, obs="onehot", encoder="keypoints", num_envs=8, batch_steps=128, total_steps=1024, options=2,
                eigenoptions="exact", eigenfunctions=1, seed=0)
