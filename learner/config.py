@@ -45,7 +45,8 @@ PREDATING = {"usage_weight": 0.0,  # the gate had no usage term
              "mi_options": "all", "mi_after": "all", "gate_max_kl_after": None,  # and so did the MI term, δ_g
              "task_stop": "tau",  # task options ran their τ steps
              "eigen_stop_after": None, "eigen_start_after": None, "entropy_weight_after": None,
-             "eigen_rules_below": None,  # and eigen_stop, eigen_start held to the end
+             "eigen_rules_below": None, "eigen_entropy_weight_after": None,  # and eigen_stop, eigen_start, the
+             # eigenoptions' entropy weight held to the end
              "eigen_duration": 0, "eigen_duration_after": None,  # eigenoptions ran the gate's τ
              "eigen_view": "full",  # and read the whole observation
              "eigen_learning": "on", "eigen_learning_after": None,  # and learned to the end
@@ -154,6 +155,9 @@ class TrainConfig:
     eigen_entropy_weight: float = setting(0.3, "beta of the eigenoptions (in place of --entropy-weight): it keeps "
                                                "them trying the step that climbs where their field bumps a wall; "
                                                "bench.eigenoptions runs n=36 with 0.01 (learner/eigenoptions.py)")
+    eigen_entropy_weight_after: float | None = setting(None, "what --usage-task-below switches "
+                                                             "--eigen-entropy-weight to once the policy is good "
+                                                             "(default: unchanged)")
     mi_over: str = setting("state_action", "X of the mutual information: (s, a) as in the thesis, or s alone "
                                            "(the gate's I(O; S))", choices=("state_action", "state"))
     mi_options: str = setting("all", "options the mutual information ranges over: all open ones; task: the task "
@@ -308,6 +312,9 @@ class TrainConfig:
         if self.entropy_weight_after is not None and self.usage_task_below is None:
             raise ValueError("entropy_weight_after is what usage_task_below switches entropy_weight to: it needs "
                              "usage_task_below")
+        if self.eigen_entropy_weight_after is not None and self.usage_task_below is None:
+            raise ValueError("eigen_entropy_weight_after is what usage_task_below switches eigen_entropy_weight "
+                             "to: it needs usage_task_below")
         if self.gate_max_kl_after is not None and self.usage_task_below is None:
             raise ValueError("gate_max_kl_after is what usage_task_below switches gate_max_kl to: it needs "
                              "usage_task_below")
@@ -329,6 +336,8 @@ class TrainConfig:
             "entropy_weight": self.entropy_weight >= 0, "shaping_weight": self.shaping_weight >= 0,
             "entropy_weight_after": self.entropy_weight_after is None or self.entropy_weight_after >= 0,
             "eigen_entropy_weight": self.eigen_entropy_weight is None or self.eigen_entropy_weight >= 0,
+            "eigen_entropy_weight_after": (self.eigen_entropy_weight_after is None
+                                           or self.eigen_entropy_weight_after >= 0),
             "max_kl": self.max_kl > 0,
             "gate_max_kl": self.gate_max_kl is None or self.gate_max_kl > 0,
             "gate_max_kl_after": self.gate_max_kl_after is None or self.gate_max_kl_after > 0,

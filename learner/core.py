@@ -46,7 +46,7 @@ USAGE_FREE_SUCCESS = 0.95
 RESUMABLE = ("total_steps", "eval_every", "eval_greedy", "threads", "checkpoint_every")
 # settings read only once usage_task_below has switched: a run branched before the switch may change them
 AFTER_SWITCH = ("usage_after", "mi_after", "gate_max_kl_after", "eigen_stop_after", "eigen_start_after",
-                "entropy_weight_after", "eigen_learning_after")
+                "entropy_weight_after", "eigen_learning_after", "eigen_entropy_weight_after")
 # the model's buffers that eigen_stop_after and eigen_start_after add: a branch from a run without them has none
 AFTER_SWITCH_BUFFERS = ("phi_options", "peak_cells", "rules_in_force")
 
@@ -199,7 +199,9 @@ class Learner:
                        eigen_start_after=None, eigen_rules_below=None, entropy_weight_after=None,
                        eigen_duration=c.eigen_duration_after or c.eigen_duration, eigen_duration_after=None,
                        eigen_learning=c.eigen_learning_after or c.eigen_learning, eigen_learning_after=None,
-                       entropy_weight=c.entropy_weight if c.entropy_weight_after is None else c.entropy_weight_after)
+                       entropy_weight=c.entropy_weight if c.entropy_weight_after is None else c.entropy_weight_after,
+                       eigen_entropy_weight=(c.eigen_entropy_weight if c.eigen_entropy_weight_after is None
+                                             else c.eigen_entropy_weight_after), eigen_entropy_weight_after=None)
 
     @property
     def usage_freed(self) -> bool:

@@ -426,7 +426,7 @@ def test_a_run_branched_at_its_switch_trains_what_the_new_settings_train_from_th
                 eigenoptions="exact", eigenfunctions=1, usage_task_below=2.0, seed=0)
     parent_cfg = TrainConfig(**base)
     branch_cfg = TrainConfig(**base, mi_after="task", usage_after="task-pull", gate_max_kl_after=0.05,
-                             entropy_weight_after=0.05)
+                             entropy_weight_after=0.05, eigen_entropy_weight_after=0.01)
     parent = _switching_run(parent_cfg, 2, 1)
     at_switch = Trainer(parent_cfg)
     at_switch.start()
@@ -442,6 +442,10 @@ def test_a_run_branched_at_its_switch_trains_what_the_new_settings_train_from_th
     assert branched.learner.switched_config().delta_gate == 0.05  # the gate's bound after the switch
     assert branched.learner.cfg.delta_gate == 0.01  # and before it
     assert (branched.learner.cfg.entropy_weight, branched.learner.switched_config().entropy_weight) == (0.0, 0.05)
+    assert (branched.learner.cfg.eigenoption_entropy_weight,
+            branched.learner.switched_config().eigenoption_entropy_weight) == (0.3, 0.01)
+    with pytest.raises(ValueError, match="eigen_entropy_weight_after is what usage_task_below switches"):
+        TrainConfig(**{**base, "usage_task_below": None}, eigen_entropy_weight_after=0.01)
     with pytest.raises(ValueError, match="mi_after='all' \\(now 'task'\\)"):
         Trainer(branch_cfg).load_state_dict(state)  # a resume keeps every setting but RESUMABLE
     with pytest.raises(ValueError, match="seed=0 \\(now 1\\)"):
