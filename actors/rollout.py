@@ -2,7 +2,9 @@
 
 The gate picks an option at the first step of every episode and every τ-th
 step after that (fixed termination; the model's eigen_duration τ_e for an
-eigenoption); between decisions the chosen option acts.
+eigenoption); between decisions the chosen option acts. In a training
+actor's explore envs (the model's eigen_explore) a uniform draw over the
+eigenoptions stands in for the gate.
 With the model's eigen_stop ``no-raise`` an eigenoption also ends after a step
 that does not raise its φ, and with task_stop ``bump`` a task option after a
 step that leaves the agent in its cell; the gate decides at the next step.
@@ -73,10 +75,13 @@ def sample_probs(rng: np.random.Generator, probs: np.ndarray) -> np.ndarray:
 class HierarchicalActor:
     """Steps ``env`` with ``model`` (a nets.policy.HierarchicalPolicy)."""
 
-    def __init__(self, env: FourRoomsVectorEnv, model, option_duration: int, seed: int):
+    def __init__(self, env: FourRoomsVectorEnv, model, option_duration: int, seed: int, explore: bool = False):
+        """``explore``: a training actor, whose envs of the model's ``explore_envs`` draw eigenoptions uniformly
+        instead of by the gate (the spec's eigen_explore; an evaluation acts with the gate everywhere)."""
         if option_duration < 1:
             raise ValueError(f"option_duration must be >= 1, got {option_duration}")
         self.env, self.model, self.tau = env, model, option_duration
+        self.explore = model.explore_envs(env.num_envs) if explore else np.zeros(env.num_envs, dtype=bool)
         self.rng = np.random.default_rng(seed)
         b = env.num_envs
         self.obs, _ = env.reset(seed=seed)
@@ -108,6 +113,9 @@ class HierarchicalActor:
         if decision.any():
             picks = decision if active is None else decision[live]
             gate = self.model.gate_logp(x[torch.from_numpy(picks)])
+            drawn = self.explore[decision]
+            if drawn.any():
+                gate[torch.from_numpy(drawn)] = self.model.explore_logp(gate[torch.from_numpy(drawn)])
             chosen = sample_categorical(self.rng, gate)
             self.option[decision] = chosen
             self.age[decision] = 0

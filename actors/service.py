@@ -181,7 +181,7 @@ class ActorService:
         if self.actor is None or self.actor.model.spec.params != p:
             model = build_model(w.model)
             load_weights(model, w)
-            self.actor = self._actor_cls(self.env, model, int(p["option_duration"]), self.seed)
+            self.actor = self._actor_cls(self.env, model, int(p["option_duration"]), self.seed, explore=True)
         else:
             load_weights(self.actor.model, w)
 

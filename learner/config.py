@@ -50,7 +50,8 @@ PREDATING = {"usage_weight": 0.0,  # the gate had no usage term
              "eigen_duration": 0, "eigen_duration_after": None,  # eigenoptions ran the gate's τ
              "eigen_view": "full",  # and read the whole observation
              "eigen_learning": "on", "eigen_learning_after": None,  # and learned to the end
-             "eigen_calibration": "running"}  # their keypoints' statistics followed every batch
+             "eigen_calibration": "running",  # their keypoints' statistics followed every batch
+             "eigen_explore": 0.0}  # the gate chose in every env
 
 
 @dataclass
@@ -155,6 +156,10 @@ class TrainConfig:
     eigen_entropy_weight: float = setting(0.3, "beta of the eigenoptions (in place of --entropy-weight): it keeps "
                                                "them trying the step that climbs where their field bumps a wall; "
                                                "bench.eigenoptions runs n=36 with 0.01 (learner/eigenoptions.py)")
+    eigen_explore: float = setting(0.0, "share of each actor's envs (its last ones) where an eigenoption drawn "
+                                        "uniformly stands in for the gate's choice, so that every eigenoption "
+                                        "keeps acting in every cell; their steps train the eigenoptions alone "
+                                        "(learner/eigenoptions.py)")
     eigen_entropy_weight_after: float | None = setting(None, "what --usage-task-below switches "
                                                              "--eigen-entropy-weight to once the policy is good "
                                                              "(default: unchanged)")
@@ -312,6 +317,9 @@ class TrainConfig:
         if self.entropy_weight_after is not None and self.usage_task_below is None:
             raise ValueError("entropy_weight_after is what usage_task_below switches entropy_weight to: it needs "
                              "usage_task_below")
+        if self.eigen_explore and not (self.num_eigenoptions and 0 < self.eigen_explore < 1):
+            raise ValueError(f"eigen_explore must be a share of the envs in [0, 1), with eigenoptions (exact or "
+                             f"learned, eigen_uses options or both); got {self.eigen_explore!r}")
         if self.eigen_entropy_weight_after is not None and self.usage_task_below is None:
             raise ValueError("eigen_entropy_weight_after is what usage_task_below switches eigen_entropy_weight "
                              "to: it needs usage_task_below")

@@ -75,7 +75,8 @@ def spec_for(cfg: TrainConfig, obs_shape, size: int):
     return policy_spec(cfg.obs, obs_shape, size, cfg.options + cfg.num_eigenoptions, cfg.hidden, cfg.channels,
                        cfg.encoder, cfg.option_duration, cfg.num_eigenoptions, cfg.eigen_inputs,
                        cfg.eigen_stop_after or cfg.eigen_stop, cfg.eigen_start_after or cfg.eigen_start,
-                       cfg.task_stop, cfg.eigen_duration or None, cfg.eigen_duration_after, cfg.eigen_view)
+                       cfg.task_stop, cfg.eigen_duration or None, cfg.eigen_duration_after, cfg.eigen_view,
+                       cfg.eigen_explore)
 
 
 @dataclass

@@ -29,7 +29,8 @@ class Trainer:
         seeds = [cfg.seed] if cfg.actors == 1 else [actor_seed(cfg.seed, f"actor-{i}") for i in range(cfg.actors)]
         self.actors = [HierarchicalActor(FourRoomsVectorEnv(num_envs=cfg.num_envs // cfg.actors,
                                                             **self.cfg.world.train_env_options),
-                                         self.learner.model, cfg.option_duration, seed) for seed in seeds]
+                                         self.learner.model, cfg.option_duration, seed, explore=True)
+                       for seed in seeds]
         self.env = self.actors[0].env  # the room, spaces and options of every group
 
     @property

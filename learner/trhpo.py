@@ -17,7 +17,7 @@ step with plain GAE.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
 import numpy as np
 import torch
@@ -44,6 +44,11 @@ class Batch:
     adv_gate: torch.Tensor  # (N,), meaningful at decisions
     ret_gate: torch.Tensor  # (N,)
     learn: torch.Tensor  # (N,) bool: the step counts in its option's step (not an eigenoption's at its peak)
+    explore: torch.Tensor  # (N,) bool: a step of an explore env, where a uniform draw stood in for the gate
+
+    def rows(self, keep: torch.Tensor) -> Batch:
+        """The steps where ``keep`` (N,) bool holds."""
+        return Batch(**{f.name: getattr(self, f.name)[keep] for f in fields(self)})
 
 
 def advantage_part(model, rollout, cfg: TrainConfig, phi: np.ndarray | None = None,
@@ -80,10 +85,11 @@ def advantage_part(model, rollout, cfg: TrainConfig, phi: np.ndarray | None = No
     if phi is not None and cfg.num_eigenoptions:
         adv_o, ret_o, learn = _with_eigenoptions(model, rollout, cfg, phi, peaks, v, vb, adv_o, ret_o)
     flat = lambda a: np.ascontiguousarray(a).reshape(-1)
+    explore = np.broadcast_to(model.explore_envs(b)[None], (t_len, b))
     return {"x": x, "actions": flat(rollout.actions), "options": flat(opts), "decisions": flat(rollout.decisions),
             "logp_action": flat(rollout.logp_action), "logp_option": flat(rollout.logp_option),
             "adv_option": flat(adv_o), "ret_option": flat(ret_o), "adv_gate": flat(adv_g), "ret_gate": flat(ret_g),
-            "learn": flat(learn)}
+            "learn": flat(learn), "explore": flat(explore)}
 
 
 def _with_eigenoptions(model, rollout, cfg, phi, peaks, v, vb, adv_o, ret_o):
@@ -111,7 +117,7 @@ def join_parts(parts: list[dict]) -> Batch:
     return Batch(x=cat["x"], actions=t("actions", torch.long), options=t("options", torch.long),
                  decisions=t("decisions", torch.bool), logp_action=t("logp_action"), logp_option=t("logp_option"),
                  adv_option=t("adv_option"), ret_option=t("ret_option"), adv_gate=t("adv_gate"),
-                 ret_gate=t("ret_gate"), learn=t("learn", torch.bool))
+                 ret_gate=t("ret_gate"), learn=t("learn", torch.bool), explore=t("explore", torch.bool))
 
 
 def _taken(logp: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
@@ -230,7 +236,7 @@ def option_step(model, o: int, batch: Batch, gate_now: torch.Tensor, opt_old: to
 def fit_values(model, optimiser, batch: Batch, cfg: TrainConfig, generator: torch.Generator) -> float:
     """Regress V(s, o_t) on option returns and V_g(s) on gate returns (decision steps)."""
     n = batch.x.shape[0]
-    dec = batch.decisions.float()
+    dec = (batch.decisions & ~batch.explore).float()  # the gate's values: its own decisions only
     losses = []
     for _ in range(cfg.value_epochs):
         for idx in torch.randperm(n, generator=generator).split(cfg.value_minibatch):
@@ -261,14 +267,25 @@ def policy_update(model, batch: Batch, cfg: TrainConfig) -> dict:
         gate_old = model.gate_logp(batch.x)
         opt_old = model.option_logp(batch.x)
     stats: dict = {}
-    taken = _taken(opt_old, batch.actions)  # the gate step leaves the options as they are
+    # the explore envs' steps serve the eigenoptions' own steps alone: the gate did not choose there
+    keep = ~batch.explore
+    own = batch if bool(keep.all()) else batch.rows(keep)
+    gate_old_own, opt_old_own = (gate_old, opt_old) if own is batch else (gate_old[keep], opt_old[keep])
+    taken = _taken(opt_old_own, own.actions)  # the gate step leaves the options as they are
     if cfg.algo == "trhpo" and model.k > 1:
-        stats.update(gate_step(model, batch, taken, gate_old, cfg))
+        stats.update(gate_step(model, own, taken, gate_old_own, cfg))
     with torch.no_grad():
         gate_now = model.gate_logp(batch.x)
+    gate_now_own = gate_now if own is batch else gate_now[keep]
+    every_taken = taken if own is batch else _taken(opt_old, batch.actions)  # an eigenoption's step has no Î term
     for o in range(model.k):
-        stats.update(option_step(model, o, batch, gate_now, opt_old, taken, cfg, tr))
-    stats.update(diagnostics(model, batch, gate_old, opt_old, cfg))
+        if o < cfg.options:
+            stats.update(option_step(model, o, own, gate_now_own, opt_old_own, taken, cfg, tr))
+        else:
+            stats.update(option_step(model, o, batch, gate_now, opt_old, every_taken, cfg, tr))
+    stats.update(diagnostics(model, own, gate_old_own, opt_old_own, cfg))
+    if own is not batch:
+        stats["explore_steps"] = float(batch.explore.sum())
     return stats
 
 

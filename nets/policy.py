@@ -261,9 +261,29 @@ class HierarchicalPolicy(nn.Module):
         self.eigen_duration_after = int(p.get("eigen_duration_after", 0))  # τ_e under the rules; 0: unchanged
         if self.eigen_duration_after and not hasattr(self, "rules_in_force"):
             raise ValueError("eigen_duration_after acts under the eigen_stop or eigen_start rules: set one")
+        self.eigen_explore = float(p.get("eigen_explore", 0.0))  # share of the envs that draw eigenoptions
+        if self.eigen_explore and not (self.eigenoptions and 0 < self.eigen_explore < 1):
+            raise ValueError(f"eigen_explore {self.eigen_explore!r} must be a share in [0, 1), with eigenoptions")
         # whether the actors must check each step for an option's early end (``stalled_cells``)
         self.ends_early = self.eigen_stop != "tau" or self.task_stop != "tau"
         self._needs_cells = bool(self.eigen_inputs) or self.eigen_start != "anywhere"
+
+    def explore_envs(self, num_envs: int) -> np.ndarray:
+        """(num_envs,) bool: the envs of an actor's batch where the eigenoptions are drawn uniformly instead of
+        by the gate (the spec's eigen_explore share, rounded, of the last envs); the learner leaves their steps
+        out of everything but the eigenoptions' own steps and values."""
+        out = np.zeros(num_envs, dtype=bool)
+        out[num_envs - int(np.floor(self.eigen_explore * num_envs + 0.5)):] = True
+        return out
+
+    def explore_logp(self, gate: torch.Tensor) -> torch.Tensor:
+        """(B, k) log-probabilities uniform over the eigenoptions the gate may choose in each row (finite in
+        ``gate``, the gate's log-probabilities); a row where it may choose none keeps the gate's."""
+        eigen = torch.zeros(self.k, dtype=torch.bool)
+        eigen[self.k - self.eigenoptions:] = True
+        allowed = eigen & torch.isfinite(gate)
+        uniform = torch.log_softmax(torch.zeros_like(gate).masked_fill(~allowed, float("-inf")), dim=-1)
+        return torch.where(allowed.any(-1, keepdim=True), uniform, gate)
 
     def option_limits(self, tau: int) -> np.ndarray:
         """(k,) int64: the steps each option runs before the gate decides again, unless it stalls first:

@@ -54,7 +54,8 @@ def policy_spec(obs: str, obs_shape, size: int, options: int = 4, hidden=(64, 64
                 encoder: str | None = None, option_duration: int | None = None, eigenoptions: int = 0,
                 eigen_inputs: int = 0, eigen_stop: str = "tau", eigen_start: str = "anywhere",
                 task_stop: str = "tau", eigen_duration: int | None = None,
-                eigen_duration_after: int | None = None, eigen_view: str = "full") -> ModelSpec:
+                eigen_duration_after: int | None = None, eigen_view: str = "full",
+                eigen_explore: float = 0.0) -> ModelSpec:
     """``encoder``: mlp (coords, onehot), cnn or keypoints (rgb, onehot); default by ``obs``
     (``default_encoder``). ``option_duration``: the gate's τ, which the actors act with; it travels
     in the spec so that they cannot act with another than the learner's. ``eigen_stop``: when an
@@ -67,7 +68,9 @@ def policy_spec(obs: str, obs_shape, size: int, options: int = 4, hidden=(64, 64
     task options). ``eigen_duration_after``: the τ_e once the rules of eigen_stop or eigen_start are in
     force (the model's ``rules_in_force``), where a run brings them in later. ``eigen_view``: what an
     eigenoption's policy reads, ``full`` (the whole observation, as a task option) or ``agent`` (the agent's
-    part alone: the goal's inputs are masked out of its networks)."""
+    part alone: the goal's inputs are masked out of its networks). ``eigen_explore``: the share of each
+    actor's envs (its last ones) where an eigenoption drawn uniformly stands in for the gate's choice, so
+    that every eigenoption keeps acting in every cell (learner/eigenoptions.py)."""
     params = {"obs": obs, "obs_shape": [int(d) for d in obs_shape], "size": int(size), "options": int(options),
               "actions": NUM_ACTIONS, "hidden": [int(h) for h in hidden], "channels": int(channels),
               "encoder": encoder or default_encoder(obs)}
@@ -113,6 +116,12 @@ def policy_spec(obs: str, obs_shape, size: int, options: int = 4, hidden=(64, 64
             raise ValueError("eigen_view=agent masks the goal's inputs, which an rgb frame does not keep apart: "
                              "use coords or onehot")
         params["eigen_view"] = eigen_view
+    if eigen_explore:  # left out at 0, as eigen_stop
+        if not eigenoptions:
+            raise ValueError(f"eigen_explore={eigen_explore} draws eigenoptions in some envs: it needs eigenoptions")
+        if not 0 < float(eigen_explore) < 1:
+            raise ValueError(f"eigen_explore must be a share of the envs in [0, 1); got {eigen_explore!r}")
+        params["eigen_explore"] = float(eigen_explore)
     if task_stop not in TASK_STOPS:
         raise ValueError(f"task_stop must be one of {', '.join(TASK_STOPS)}; got {task_stop!r}")
     if task_stop != "tau":  # left out at the default, as eigen_stop

@@ -1,6 +1,7 @@
 """Eigenoptions (learner/eigenoptions.py): exact eigenfunctions, intrinsic rewards, on-option advantages, and
 options that learn to climb them."""
 
+import copy
 import functools
 
 import numpy as np
@@ -1115,3 +1116,49 @@ def test_eigen_calibration_first_holds_the_eigenoptions_keypoints_statistics_aft
     assert PREDATING["eigen_calibration"] == "running" and _trained_alike(saved, TrainConfig().to_dict())
     with_eigen = {k: v for k, v in TrainConfig(eigenoptions="exact").to_dict().items() if k != "eigen_calibration"}
     assert not _trained_alike(with_eigen, TrainConfig(eigenoptions="exact").to_dict())
+
+
+def _explore_trainer(share: float) -> Trainer:
+    return Trainer(TrainConfig(size=8, mode="stochastic", obs="coords", num_envs=8, batch_steps=256, options=2,
+                               eigenoptions="exact", eigenfunctions=1, eigen_explore=share, seed=0))
+
+
+def test_explore_envs_draw_eigenoptions_uniformly_where_the_gate_chooses_elsewhere():
+    t = _explore_trainer(0.25)
+    t.start()
+    assert t.model.explore_envs(8).tolist() == [False] * 6 + [True] * 2
+    r = t.actor.collect(64)
+    k = t.model.k
+    dec = r.decisions
+    drawn = r.options[:, 6:][dec[:, 6:]]
+    assert drawn.size > 8 and set(drawn.tolist()) == {k - 2, k - 1}  # both eigenoptions, nothing else
+    assert np.allclose(r.logp_option[:, 6:][dec[:, 6:]], np.log(0.5))
+    assert (r.options[:, :6][dec[:, :6]] < k - 2).any()  # the gate's envs choose task options too
+    # an evaluation acts with the gate in every env
+    from actors.rollout import HierarchicalActor
+
+    assert not HierarchicalActor(t.env, t.model, 8, 0).explore.any()
+    with pytest.raises(ValueError, match="eigen_explore must be a share"):
+        TrainConfig(eigenoptions="exact", eigen_explore=1.0)
+    with pytest.raises(ValueError, match="eigen_explore must be a share"):
+        TrainConfig(eigen_explore=0.1)  # no eigenoptions
+
+
+def test_the_explore_envs_steps_train_the_eigenoptions_and_nothing_else():
+    from learner.trhpo import join_parts, policy_update
+
+    t = _explore_trainer(0.25)
+    t.start()
+    t.train_update()  # φ in place, statistics set
+    batch = join_parts([t.learner.prepare(t.actor.collect(32))])
+    assert batch.explore.sum() == 2 * 32
+    without = batch.rows(~batch.explore)
+    models = [copy.deepcopy(t.model) for _ in range(2)]
+    policy_update(models[0], batch, t.cfg)
+    policy_update(models[1], without, t.cfg)
+    gate = lambda m: torch.cat([p.detach().flatten() for p in m.gate.parameters()])
+    member = lambda m, o: torch.cat([p[i].detach().flatten() for p, i in m.options.member_parameters(o)])
+    assert torch.equal(gate(models[0]), gate(models[1]))  # the gate and the task options: as without them
+    for o in range(2):
+        assert torch.equal(member(models[0], o), member(models[1], o))
+    assert not torch.equal(member(models[0], 2), member(models[1], 2))  # the eigenoptions learn from them
