@@ -76,6 +76,17 @@ The choices this module makes, and why:
   return makes the telescoping rewards cancel: an action's advantage is
   then about (1 − γ) times the φ it reaches, and on n=8 greedy walks of
   such options oscillated between two cells short of the maximum.
+- **Or also in envs of their own** (``--eigen-explore S``, off by default).
+  The gate stops running an eigenoption where it does not help the task,
+  next to the eigenoption's own peak above all, and there its greedy steps,
+  no longer trained, drift with the updates from its other cells. With a
+  share S of each actor's envs (its last ones) set apart, a uniform draw
+  over the eigenoptions the gate may start stands in for the gate's choice
+  there, so every eigenoption keeps acting all over the room. Those envs'
+  steps train the eigenoptions' policies and values alone: the gate's step,
+  its Î and usage terms, its values and the task options leave them out,
+  since the gate did not choose there. Their env steps count in the run's
+  budget like any other.
 - **Its own discount, γ_e = ``eigen_gamma`` (0.8).** Within an execution the
   rewards telescope too: a step that waits (bumps a wall) and climbs later
   loses only (1 − γ_e) times the rise it puts off. φ is flattest next to its
