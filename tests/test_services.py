@@ -121,6 +121,9 @@ def test_actor_applies_only_newer_fitting_weights(actor):
     actor.inbox.put(encode(to_weights(model, reading, 5)))
     assert actor.apply_new_weights() and actor.version == 5
     assert np.array_equal(actor.actor.model.phi_inputs.numpy()[:, 0], np.arange(64))
+    exploring = policy_spec("coords", (4,), 8, 4, option_duration=3, eigenoptions=2, eigen_explore=0.25)
+    actor.inbox.put(encode(to_weights(build_model(exploring), exploring, 6)))  # the share travels in the spec
+    assert actor.apply_new_weights() and actor.actor.explore.tolist() == [False, False, False, True]
 
 
 def test_garbage_or_an_older_frame_after_the_newest_weights_cannot_push_them_out(actor):
