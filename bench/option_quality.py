@@ -21,13 +21,14 @@ Settings (``SETTINGS``), each one run per room and seed from the same seed:
 - ``held``: the defaults of stop 42, entropy weight 0.01 with the statistics held (n=8 reads coords, which
   have no keypoints, so there it is ``before``);
 - ``agent-first``: ``agent`` with the statistics held;
-- ``entropy-first``: ``entropy`` with the statistics held, the defaults of stop 43 pinned.
+- ``entropy-first``: ``entropy`` with the statistics held, the defaults of stop 43 pinned;
+- ``explore``: the defaults with one env in 16 set apart for the eigenoptions (``--eigen-explore 0.0625``).
 
 Beside them, each run's untrained policy (its first evaluation) and the task's success and steps/optimal at
 the end, so that a gain in option quality that costs the task shows.
 
     python -m bench.option_quality [--rooms n8,n16] [--seeds 3] [--workers 2]
-        [--settings before,entropy,agent,defaults,held,agent-first,entropy-first]
+        [--settings before,entropy,agent,defaults,held,agent-first,entropy-first,explore]
 """
 
 from __future__ import annotations
@@ -52,6 +53,7 @@ SETTINGS = {
     "held": {"eigen_entropy_weight": 0.01, "eigen_calibration": "first"},
     "agent-first": {"eigen_entropy_weight": 0.3, "eigen_view": "agent", "eigen_calibration": "first"},
     "entropy-first": {"eigen_entropy_weight": 0.3, "eigen_calibration": "first"},
+    "explore": {"eigen_explore": 0.0625},
 }
 TARGET = 0.9  # the issue's, for every eigenoption
 
