@@ -86,7 +86,9 @@ The choices this module makes, and why:
   steps train the eigenoptions' policies and values alone: the gate's step,
   its Î and usage terms, its values and the task options leave them out,
   since the gate did not choose there. Their env steps count in the run's
-  budget like any other.
+  budget like any other. While the eigenoptions are closed (learned φ
+  below its score threshold) those envs act with the gate, and their steps
+  go unused.
 - **Its own discount, γ_e = ``eigen_gamma`` (0.8).** Within an execution the
   rewards telescope too: a step that waits (bumps a wall) and climbs later
   loses only (1 − γ_e) times the rise it puts off. φ is flattest next to its
