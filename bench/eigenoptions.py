@@ -77,7 +77,9 @@ SPARSE_SUCCESS = 0.95
 # eigenoptions' entropy weight stays at 0.01, below the learner's default: on n=36 0.3 let their greedy steps
 # flip where the gate no longer runs them. Their keypoints statistics are held after the first batch, the
 # learner's default since stop 42 (stop 43 ran the learned method so); stops 39-40 moved them, which --extra
-# --eigen-calibration --extra running gives back (docs/results.md, "Option quality").
+# --eigen-calibration --extra running gives back (docs/results.md, "Option quality"). One env in 16 of each
+# actor draws the eigenoptions uniformly (--eigen-explore 0.0625), the learner's default since stop 45; every
+# run before it had the gate choose everywhere, which --extra=--eigen-explore --extra=0 gives back.
 SETTINGS = {
     "switch": ["--usage-task-below", "3.0", "--mi-after", "task", "--gate-max-kl-after", "0.04",
                "--entropy-weight-after", "0", "--eigen-rules-below", "150", "--eigen-stop-after", "no-raise",

@@ -16,19 +16,22 @@ Settings (``SETTINGS``), each one run per room and seed from the same seed:
 - ``entropy``: entropy weight 0.3, statistics running;
 - ``agent``: entropy weight 0.3, and the eigenoptions read the agent's part of the observation alone
   (``--eigen-view agent``), statistics running;
-- ``defaults``: the learner's defaults: entropy weight 0.3 (since stop 43), the whole observation, and the
-  eigenoptions' keypoints statistics held after the first batch (``--eigen-calibration first``);
+- ``defaults``: the learner's defaults: entropy weight 0.3 (since stop 43), the whole observation, the
+  eigenoptions' keypoints statistics held after the first batch (``--eigen-calibration first``), and since stop
+  45 one env in 16 set apart for the eigenoptions (``--eigen-explore 0.0625``);
 - ``held``: the defaults of stop 42, entropy weight 0.01 with the statistics held (n=8 reads coords, which
   have no keypoints, so there it is ``before``);
 - ``agent-first``: ``agent`` with the statistics held;
-- ``entropy-first``: ``entropy`` with the statistics held, the defaults of stop 43 pinned;
-- ``explore``: the defaults with one env in 16 set apart for the eigenoptions (``--eigen-explore 0.0625``).
+- ``entropy-first``: ``entropy`` with the statistics held, the gate choosing in every env: the defaults of
+  stops 43–44.
+
+Every setting but ``defaults`` pins ``--eigen-explore 0``, so each gives back the rows it gave when measured.
 
 Beside them, each run's untrained policy (its first evaluation) and the task's success and steps/optimal at
 the end, so that a gain in option quality that costs the task shows.
 
     python -m bench.option_quality [--rooms n8,n16] [--seeds 3] [--workers 2]
-        [--settings before,entropy,agent,defaults,held,agent-first,entropy-first,explore]
+        [--settings before,entropy,agent,defaults,held,agent-first,entropy-first]
 """
 
 from __future__ import annotations
@@ -45,15 +48,15 @@ ROOMS = {
             "eval_episodes": 32, "options": 2, "eigenfunctions": 1, "max_kl": 0.02}, 150),
     "n16": ({"eigenfunctions": 2}, 732),
 }
+NO_EXPLORE = {"eigen_explore": 0.0}  # the gate chose in every env, as in every setting measured before stop 45
 SETTINGS = {
-    "before": {"eigen_entropy_weight": 0.01, "eigen_view": "full", "eigen_calibration": "running"},
-    "entropy": {"eigen_entropy_weight": 0.3, "eigen_view": "full", "eigen_calibration": "running"},
-    "agent": {"eigen_entropy_weight": 0.3, "eigen_view": "agent", "eigen_calibration": "running"},
+    "before": {"eigen_entropy_weight": 0.01, "eigen_view": "full", "eigen_calibration": "running", **NO_EXPLORE},
+    "entropy": {"eigen_entropy_weight": 0.3, "eigen_view": "full", "eigen_calibration": "running", **NO_EXPLORE},
+    "agent": {"eigen_entropy_weight": 0.3, "eigen_view": "agent", "eigen_calibration": "running", **NO_EXPLORE},
     "defaults": {},
-    "held": {"eigen_entropy_weight": 0.01, "eigen_calibration": "first"},
-    "agent-first": {"eigen_entropy_weight": 0.3, "eigen_view": "agent", "eigen_calibration": "first"},
-    "entropy-first": {"eigen_entropy_weight": 0.3, "eigen_calibration": "first"},
-    "explore": {"eigen_explore": 0.0625},
+    "held": {"eigen_entropy_weight": 0.01, "eigen_calibration": "first", **NO_EXPLORE},
+    "agent-first": {"eigen_entropy_weight": 0.3, "eigen_view": "agent", "eigen_calibration": "first", **NO_EXPLORE},
+    "entropy-first": {"eigen_entropy_weight": 0.3, "eigen_calibration": "first", **NO_EXPLORE},
 }
 TARGET = 0.9  # the issue's, for every eigenoption
 

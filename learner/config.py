@@ -26,9 +26,9 @@ MI_OPTIONS = ("all", "task")
 # configs that differ only in these train the same policy.
 UNUSED_BY_TRPO = ("mi_weight", "mi_over", "gate_max_kl", "usage_weight", "usage_over", "usage_after")
 
-# Settings that act on eigenoptions alone and whose default changed after runs were saved: two runs without
-# eigenoptions: settings that runs without eigenoptions train alike whatever they hold (learner/runs.py).
-EIGEN_ONLY = ("eigen_calibration", "eigen_entropy_weight")
+# Settings that act on eigenoptions alone: runs without eigenoptions train alike whatever they hold
+# (learner/runs.py), so their defaults may change without making older runs of that kind differ.
+EIGEN_ONLY = ("eigen_calibration", "eigen_entropy_weight", "eigen_explore")
 
 # Settings added after configs were first saved (checkpoints, run folders), with the value those older
 # runs trained with: a saved config that lacks one means this.
@@ -156,10 +156,10 @@ class TrainConfig:
     eigen_entropy_weight: float = setting(0.3, "beta of the eigenoptions (in place of --entropy-weight): it keeps "
                                                "them trying the step that climbs where their field bumps a wall; "
                                                "bench.eigenoptions runs n=36 with 0.01 (learner/eigenoptions.py)")
-    eigen_explore: float = setting(0.0, "share of each actor's envs (its last ones) where an eigenoption drawn "
-                                        "uniformly stands in for the gate's choice, so that every eigenoption "
-                                        "keeps acting in every cell; their steps train the eigenoptions alone "
-                                        "(learner/eigenoptions.py)")
+    eigen_explore: float = setting(0.0625, "share of each actor's envs (its last ones) where an eigenoption drawn "
+                                           "uniformly stands in for the gate's choice, so that every eigenoption "
+                                           "keeps acting in every cell; their steps train the eigenoptions alone; "
+                                           "0 turns it off; read only with eigenoptions (learner/eigenoptions.py)")
     eigen_entropy_weight_after: float | None = setting(None, "what --usage-task-below switches "
                                                              "--eigen-entropy-weight to once the policy is good "
                                                              "(default: unchanged)")
@@ -317,9 +317,8 @@ class TrainConfig:
         if self.entropy_weight_after is not None and self.usage_task_below is None:
             raise ValueError("entropy_weight_after is what usage_task_below switches entropy_weight to: it needs "
                              "usage_task_below")
-        if self.eigen_explore and not (self.num_eigenoptions and 0 < self.eigen_explore < 1):
-            raise ValueError(f"eigen_explore must be a share of the envs in [0, 1), with eigenoptions (exact or "
-                             f"learned, eigen_uses options or both); got {self.eigen_explore!r}")
+        if not 0 <= self.eigen_explore < 1:
+            raise ValueError(f"eigen_explore must be a share of the envs in [0, 1); got {self.eigen_explore!r}")
         if self.eigen_entropy_weight_after is not None and self.usage_task_below is None:
             raise ValueError("eigen_entropy_weight_after is what usage_task_below switches eigen_entropy_weight "
                              "to: it needs usage_task_below")

@@ -76,7 +76,7 @@ def spec_for(cfg: TrainConfig, obs_shape, size: int):
                        cfg.encoder, cfg.option_duration, cfg.num_eigenoptions, cfg.eigen_inputs,
                        cfg.eigen_stop_after or cfg.eigen_stop, cfg.eigen_start_after or cfg.eigen_start,
                        cfg.task_stop, cfg.eigen_duration or None, cfg.eigen_duration_after, cfg.eigen_view,
-                       cfg.eigen_explore)
+                       cfg.eigen_explore if cfg.num_eigenoptions else 0.0)
 
 
 @dataclass

@@ -76,7 +76,7 @@ The choices this module makes, and why:
   return makes the telescoping rewards cancel: an action's advantage is
   then about (1 − γ) times the φ it reaches, and on n=8 greedy walks of
   such options oscillated between two cells short of the maximum.
-- **Or also in envs of their own** (``--eigen-explore S``, off by default).
+- **Or also in envs of their own** (``--eigen-explore S``, 0.0625 by default; 0 turns it off).
   The gate stops running an eigenoption where it does not help the task,
   next to the eigenoption's own peak above all, and there its greedy steps,
   no longer trained, drift with the updates from its other cells. With a

@@ -1141,7 +1141,12 @@ def test_explore_envs_draw_eigenoptions_uniformly_where_the_gate_chooses_elsewhe
     with pytest.raises(ValueError, match="eigen_explore must be a share"):
         TrainConfig(eigenoptions="exact", eigen_explore=1.0)
     with pytest.raises(ValueError, match="eigen_explore must be a share"):
-        TrainConfig(eigen_explore=0.1)  # no eigenoptions
+        TrainConfig(eigen_explore=-0.1)
+    # without eigenoptions there is nothing to draw: the share, on by default, is not read
+    from learner.core import spec_for
+
+    plain = TrainConfig(size=8, obs="coords")
+    assert plain.eigen_explore > 0 and "eigen_explore" not in spec_for(plain, t.obs_shape, 8).params
 
 
 def test_the_explore_envs_steps_train_the_eigenoptions_and_nothing_else():
