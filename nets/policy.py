@@ -277,11 +277,12 @@ class HierarchicalPolicy(nn.Module):
         return out
 
     def explore_logp(self, gate: torch.Tensor) -> torch.Tensor:
-        """(B, k) log-probabilities uniform over the eigenoptions the gate may choose in each row (finite in
-        ``gate``, the gate's log-probabilities); a row where it may choose none keeps the gate's."""
+        """(B, k) log-probabilities uniform over the eigenoptions the gate may choose in each row (those
+        ``gate``, the gate's log-probabilities, does not close: a closed option's log-probability is about
+        -CLOSED_LOGIT, finite, and its probability exactly 0); a row where it may choose none keeps the gate's."""
         eigen = torch.zeros(self.k, dtype=torch.bool)
         eigen[self.k - self.eigenoptions:] = True
-        allowed = eigen & torch.isfinite(gate)
+        allowed = eigen & (gate.exp() > 0)
         uniform = torch.log_softmax(torch.zeros_like(gate).masked_fill(~allowed, float("-inf")), dim=-1)
         return torch.where(allowed.any(-1, keepdim=True), uniform, gate)
 

@@ -1134,6 +1134,15 @@ def test_explore_envs_draw_eigenoptions_uniformly_where_the_gate_chooses_elsewhe
     assert drawn.size > 8 and set(drawn.tolist()) == {k - 2, k - 1}  # both eigenoptions, nothing else
     assert np.allclose(r.logp_option[:, 6:][dec[:, 6:]], np.log(0.5))
     assert (r.options[:, :6][dec[:, :6]] < k - 2).any()  # the gate's envs choose task options too
+    # a draw never starts an eigenoption the gate closes (its log-probability is finite, its probability 0):
+    # one closed in a row leaves the other; all closed leave the gate's own choice
+    gate = torch.log_softmax(torch.tensor([[0.0, 0.0, 0.0, -1e4], [0.0, 1.0, -1e4, -1e4]]), dim=-1)
+    drawn_p = t.model.explore_logp(gate).exp()
+    assert torch.equal(drawn_p[0], torch.tensor([0.0, 0.0, 1.0, 0.0])) and torch.equal(drawn_p[1], gate[1].exp())
+    t.model.close_eigenoptions()
+    closed = t.actor.collect(64)
+    assert (closed.options[closed.decisions] < k - 2).all()
+    t.model.close_eigenoptions(False)
     # an evaluation acts with the gate in every env
     from actors.rollout import HierarchicalActor
 
